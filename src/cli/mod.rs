@@ -1,0 +1,201 @@
+//! The command line: `meltpoint check`, `meltpoint run`, `meltpoint --version`.
+//!
+//! PETSc's single-dash options (`-ksp_type cg`, `-log_view`) are split off before clap parses
+//! the rest and go to PETSc's options database after the scene's `solver.petsc_options`.
+
+mod check;
+mod run;
+
+use std::path::PathBuf;
+
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+
+use crate::petsc::PetscError;
+use crate::scene::SceneError;
+
+/// Exit code of bad input (scene, usage, checkpoint refused).
+pub const EXIT_BAD_INPUT: i32 = 2;
+/// Exit code of a failure during the run.
+pub const EXIT_FAILURE: i32 = 1;
+
+/// Everything that ends a command early.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// The scene is invalid.
+    #[error("{0}")]
+    Scene(#[from] SceneError),
+    /// A PETSc call failed.
+    #[error("petsc: {0}")]
+    Petsc(#[from] PetscError),
+    /// Output could not be written.
+    #[error("output: {0}")]
+    Output(String),
+    /// A check the run performs on itself failed.
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl CliError {
+    /// The process exit code for this error.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            CliError::Scene(_) => EXIT_BAD_INPUT,
+            _ => EXIT_FAILURE,
+        }
+    }
+}
+
+#[derive(Parser, Debug)]
+#[command(name = "meltpoint", about = "OTM meshfree solver for selective laser melting")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Validate a scene and print the model it builds.
+    Check {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Override a scene key before validation: `--set laser.power_W=30`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+    /// Run a scene (under mpirun for several ranks).
+    Run {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Output directory (summary.json, fields, checkpoints).
+        #[arg(long, default_value = "runs/out")]
+        out: PathBuf,
+        /// Override a scene key before validation: `--set time.dt_s=1e-8`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+    },
+}
+
+/// `meltpoint --version`: version, git hash, and the native libraries built against.
+pub(crate) fn version_line() -> String {
+    format!(
+        "{} (git {}) PETSc {} via {}, {}, {}",
+        env!("CARGO_PKG_VERSION"),
+        env!("MELTPOINT_GIT_HASH"),
+        env!("MELTPOINT_PETSC_VERSION_BUILT"),
+        env!("MELTPOINT_DEPS_ROUTE"),
+        mpi_library_line(),
+        hdf5_line()
+    )
+}
+
+fn mpi_library_line() -> String {
+    let v = mpi::environment::library_version().unwrap_or_else(|_| "MPI (unknown)".into());
+    v.lines().next().unwrap_or("").trim().trim_end_matches(',').to_owned()
+}
+
+fn hdf5_line() -> String {
+    crate::hdf5_version()
+}
+
+/// Split PETSc options (single dash, e.g. `-ksp_type cg`, `-log_view`) from the rest.
+/// A token after a PETSc option is its value unless it looks like another option.
+pub fn split_petsc_args(args: &[String]) -> (Vec<String>, Vec<String>) {
+    let is_petsc =
+        |a: &str| a.starts_with('-') && !a.starts_with("--") && a.len() > 2 && a.parse::<f64>().is_err();
+    let (mut rest, mut petsc) = (Vec::new(), Vec::new());
+    let mut i = 0;
+    while i < args.len() {
+        let a = &args[i];
+        if i > 0 && is_petsc(a) {
+            petsc.push(a.clone());
+            if let Some(v) = args.get(i + 1) {
+                if !v.starts_with('-') || v.parse::<f64>().is_ok() {
+                    petsc.push(v.clone());
+                    i += 1;
+                }
+            }
+        } else {
+            rest.push(a.clone());
+        }
+        i += 1;
+    }
+    (rest, petsc)
+}
+
+/// Entry point: returns the process exit code. MPI is finalized before this returns.
+pub fn main() -> i32 {
+    let args: Vec<String> = std::env::args().collect();
+    let (rest, petsc_args) = split_petsc_args(&args);
+    let parsed = Cli::command()
+        .version(version_line())
+        .try_get_matches_from(&rest)
+        .and_then(|m| Cli::from_arg_matches(&m));
+    let cli = match parsed {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { EXIT_BAD_INPUT } else { 0 };
+            let _ = e.print();
+            return code;
+        }
+    };
+    let Some(universe) = mpi::initialize_with_threading(mpi::Threading::Funneled).map(|(u, _)| u) else {
+        eprintln!("error: MPI could not be initialized");
+        return EXIT_FAILURE;
+    };
+    let world = universe.world();
+    use mpi::traits::Communicator;
+    let rank = world.rank();
+    let result = match cli.command {
+        Command::Check { scene, set } => check::run(&world, &scene, &set),
+        Command::Run { scene, out, set } => run::run(&world, &scene, &out, &set, &petsc_args),
+    };
+    let code = match result {
+        Ok(()) => 0,
+        Err(e) => {
+            if rank == 0 {
+                eprintln!("error: {e}");
+            }
+            e.exit_code()
+        }
+    };
+    drop(universe);
+    code
+}
+
+#[cfg(test)]
+mod tests {
+    use super::split_petsc_args;
+
+    fn s(v: &[&str]) -> Vec<String> {
+        v.iter().map(|x| x.to_string()).collect()
+    }
+
+    #[test]
+    fn petsc_options_are_split_with_their_values() {
+        let (rest, petsc) = split_petsc_args(&s(&[
+            "meltpoint",
+            "run",
+            "a.toml",
+            "--out",
+            "d",
+            "-ksp_type",
+            "cg",
+            "-log_view",
+            "-ksp_rtol",
+            "1e-8",
+            "--set",
+            "x.y=-1",
+            "-pc_type",
+            "hypre",
+        ]));
+        assert_eq!(rest, s(&["meltpoint", "run", "a.toml", "--out", "d", "--set", "x.y=-1"]));
+        assert_eq!(petsc, s(&["-ksp_type", "cg", "-log_view", "-ksp_rtol", "1e-8", "-pc_type", "hypre"]));
+    }
+
+    #[test]
+    fn short_clap_flags_stay_with_clap() {
+        let (rest, petsc) = split_petsc_args(&s(&["meltpoint", "-V"]));
+        assert_eq!(rest, s(&["meltpoint", "-V"]));
+        assert!(petsc.is_empty());
+    }
+}

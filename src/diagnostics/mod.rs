@@ -1,0 +1,4 @@
+//! Quantities of interest, timing stages, run summaries.
+pub mod progress;
+pub mod stages;
+pub mod summary;

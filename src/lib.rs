@@ -1,0 +1,18 @@
+//! meltpoint: the stabilized Optimal Transportation Meshfree method for selective laser melting.
+pub mod cli;
+pub mod diagnostics;
+pub mod material;
+pub mod model;
+pub mod petsc;
+pub mod scene;
+pub mod solver;
+
+/// The HDF5 library version loaded at run time (`H5get_libversion`), and whether it is parallel.
+pub fn hdf5_version() -> String {
+    let (mut a, mut b, mut c) = (0u32, 0u32, 0u32);
+    let r = unsafe { hdf5_sys::h5::H5get_libversion(&mut a, &mut b, &mut c) };
+    if r < 0 {
+        return "HDF5 (version unknown)".into();
+    }
+    format!("HDF5 {a}.{b}.{c} (parallel)")
+}

@@ -1,0 +1,467 @@
+//! The scene schema. Units are part of every key name (`_m`, `_s`, `_W`, `_K`).
+#![allow(non_snake_case)] // units are part of key names: power_W, radius_m
+
+use serde::{Deserialize, Serialize};
+
+/// A whole scene.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Free text shown in headers and summaries.
+    #[serde(default)]
+    pub title: String,
+    /// Bodies: substrate boxes, powder spheres, imported meshes, a generated powder bed.
+    pub geometry: Geometry,
+    /// Support search and shape-function parameters (chapter 6).
+    #[serde(default)]
+    pub discretization: Discretization,
+    /// Material data.
+    pub material: Material,
+    /// The heat source; absent means no laser (no source term is built).
+    #[serde(default)]
+    pub laser: Option<Laser>,
+    /// Thermal boundary conditions; bodies not named are insulated.
+    #[serde(default)]
+    pub boundary: Boundary,
+    /// Which terms are active.
+    #[serde(default)]
+    pub physics: Physics,
+    /// Time integration.
+    pub time: Time,
+    /// Output cadence.
+    #[serde(default)]
+    pub output: Output,
+    /// Linear/nonlinear solver options and the random seed.
+    #[serde(default)]
+    pub solver: Solver,
+    /// Diagnostics (quantities of interest) that need extra input.
+    #[serde(default)]
+    pub diagnostics: Diagnostics,
+    /// The stack test: a distributed PETSc solve and a collective HDF5 round-trip.
+    #[serde(default)]
+    pub stack_test: Option<StackTest>,
+}
+
+/// Bodies, meshed separately; the meshfree search connects them.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    /// Default target tetrahedron edge length, used by bodies that give none.
+    pub edge_length_m: Option<f64>,
+    /// Boxes (substrate plates, cubes).
+    #[serde(default, rename = "box")]
+    pub boxes: Vec<BoxBody>,
+    /// Spheres (powder particles).
+    #[serde(default, rename = "sphere")]
+    pub spheres: Vec<SphereBody>,
+    /// Imported gmsh `.msh` v4 tetrahedral meshes.
+    #[serde(default, rename = "mesh")]
+    pub meshes: Vec<MeshBody>,
+    /// A seeded rain-deposition powder bed on the substrate.
+    pub powder: Option<PowderBed>,
+}
+
+/// An axis-aligned box.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxBody {
+    /// Name used by boundary conditions.
+    pub name: String,
+    /// Lower corner.
+    pub min_m: [f64; 3],
+    /// Upper corner.
+    pub max_m: [f64; 3],
+    /// Target edge length (else `geometry.edge_length_m`).
+    pub edge_length_m: Option<f64>,
+}
+
+/// A sphere.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SphereBody {
+    /// Name used by boundary conditions.
+    pub name: String,
+    /// Center.
+    pub center_m: [f64; 3],
+    /// Radius.
+    pub radius_m: f64,
+    /// Target edge length (else `geometry.edge_length_m`).
+    pub edge_length_m: Option<f64>,
+}
+
+/// A user mesh.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshBody {
+    /// Name used by boundary conditions.
+    pub name: String,
+    /// Path of a gmsh `.msh` v4 ASCII file with 4-node tetrahedra, relative to the scene.
+    pub file: String,
+    /// Multiplies the file's coordinates into metres.
+    #[serde(default = "one")]
+    pub scale_to_m: f64,
+}
+
+/// A generated powder bed (rain deposition with a diameter distribution).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PowderBed {
+    /// Number of particles.
+    pub count: usize,
+    /// Smallest particle diameter.
+    pub diameter_min_m: f64,
+    /// Largest particle diameter.
+    pub diameter_max_m: f64,
+    /// Lower (x, y) corner of the deposition region.
+    pub region_min_m: [f64; 2],
+    /// Upper (x, y) corner of the deposition region.
+    pub region_max_m: [f64; 2],
+    /// Seed of the packing (else `solver.seed`).
+    pub seed: Option<u64>,
+    /// Target edge length of particle meshes (else `geometry.edge_length_m`).
+    pub edge_length_m: Option<f64>,
+}
+
+/// Support search (6.36) and LME (6.38) parameters.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Discretization {
+    /// Initial search radius factor α_ext of (6.36).
+    #[serde(default = "default_alpha_ext")]
+    pub alpha_ext: f64,
+    /// Enlarge factor c_enla of fig. 6.5.
+    #[serde(default = "default_c_enla")]
+    pub c_enla: f64,
+    /// LME locality γ_LME: β = γ/h², h = 2 r_p (§6.4, table 8.2).
+    #[serde(default = "default_gamma_lme")]
+    pub gamma_lme: f64,
+    /// Enlargements allowed per point before the search gives up.
+    #[serde(default = "default_max_enlarge")]
+    pub max_enlarge: u32,
+}
+
+impl Default for Discretization {
+    fn default() -> Self {
+        Self {
+            alpha_ext: default_alpha_ext(),
+            c_enla: default_c_enla(),
+            gamma_lme: default_gamma_lme(),
+            max_enlarge: default_max_enlarge(),
+        }
+    }
+}
+
+/// Material data: a library entry, a data file, or constant properties.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// A built-in material data file, e.g. `"ss316l"` (table 8.1).
+    pub library: Option<String>,
+    /// A material data file (TOML), relative to the scene.
+    pub file: Option<String>,
+    /// Constant properties (verification scenes).
+    pub constant: Option<ConstantMaterial>,
+    /// Initial temperature of every body.
+    #[serde(default = "default_ambient")]
+    pub initial_temperature_K: f64,
+}
+
+/// Temperature-independent properties.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConstantMaterial {
+    /// Density ρ0.
+    pub density_kg_m3: f64,
+    /// Conductivity k.
+    pub conductivity_W_mK: f64,
+    /// Specific heat capacity c.
+    pub heat_capacity_J_kgK: f64,
+}
+
+/// Laser heat source (chapter 5).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Laser {
+    /// Nominal power P (5.1).
+    pub power_W: f64,
+    /// Beam radius R (5.5).
+    pub radius_m: f64,
+    /// Heat source model.
+    pub source: SourceModel,
+    /// Radial profile.
+    #[serde(default)]
+    pub profile: RadialProfile,
+    /// Static absorptivity ζ (Beer–Lambert, Gaussian surface source).
+    pub absorptivity: Option<f64>,
+    /// Pulsing (5.2); absent means continuous.
+    pub pulse: Option<Pulse>,
+    /// Scan path: straight tracks; absent means a fixed spot at `spot_m`.
+    #[serde(default, rename = "track")]
+    pub tracks: Vec<Track>,
+    /// Fixed spot center (x, y) when there are no tracks.
+    pub spot_m: Option<[f64; 2]>,
+    /// Laser switched off after this time (e.g. 0.1 ms irradiation in §7.4).
+    pub off_after_s: Option<f64>,
+}
+
+/// Heat source models of chapter 5 and 7.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SourceModel {
+    /// Gaussian surface-layer source (5.5).
+    Gaussian,
+    /// Gusarov volumetric source (5.10)–(5.11), (C.1).
+    Gusarov,
+    /// Beer–Lambert volumetric source (5.13).
+    BeerLambert,
+    /// Ray tracing (chapter 7).
+    Rays,
+}
+
+/// Radial intensity profile.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RadialProfile {
+    /// Gaussian (5.5).
+    #[default]
+    Gaussian,
+    /// Uniform within R.
+    TopHat,
+}
+
+/// Rectangular pulsing (5.2).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pulse {
+    /// Pulse period.
+    pub period_s: f64,
+    /// Fraction of the period the laser is on, in (0, 1].
+    pub duty: f64,
+}
+
+/// One straight scan track.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Track {
+    /// Start (x, y).
+    pub from_m: [f64; 2],
+    /// End (x, y).
+    pub to_m: [f64; 2],
+    /// Scan speed.
+    pub speed_m_s: f64,
+}
+
+/// Thermal boundary conditions (6.49)–(6.53).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Boundary {
+    /// Ambient temperature θ0 of Robin conditions.
+    #[serde(default = "default_ambient")]
+    pub ambient_K: f64,
+    /// Convective (Robin penalty) surfaces.
+    #[serde(default)]
+    pub robin: Vec<Robin>,
+    /// Fixed-temperature surfaces.
+    #[serde(default)]
+    pub fixed: Vec<FixedTemperature>,
+}
+
+impl Default for Boundary {
+    fn default() -> Self {
+        Self { ambient_K: default_ambient(), robin: Vec::new(), fixed: Vec::new() }
+    }
+}
+
+/// α(θ − θ0) on the surfaces of the named bodies.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Robin {
+    /// Bodies whose free surface loses heat.
+    pub bodies: Vec<String>,
+    /// Heat transfer coefficient α.
+    pub alpha_W_m2K: f64,
+}
+
+/// θ = θ_fixed on nodes of a body's face or whole surface.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FixedTemperature {
+    /// Body.
+    pub body: String,
+    /// Face of a box: `"x-" "x+" "y-" "y+" "z-" "z+"`; absent = the whole surface.
+    pub face: Option<String>,
+    /// Prescribed temperature.
+    pub temperature_K: f64,
+}
+
+/// Active physics.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Physics {
+    /// Heat transfer (6.1)–(6.9).
+    #[serde(default = "yes")]
+    pub thermal: bool,
+    /// Thermo-mechanics (6.13)–(6.21).
+    #[serde(default)]
+    pub mechanics: bool,
+    /// Surface tension γ (CSF, 6.16); absent = no CSF pass.
+    pub surface_tension_N_m: Option<f64>,
+    /// Energy form of the capacity term.
+    #[serde(default)]
+    pub capacity: CapacityForm,
+}
+
+impl Default for Physics {
+    fn default() -> Self {
+        Self { thermal: true, mechanics: false, surface_tension_N_m: None, capacity: CapacityForm::default() }
+    }
+}
+
+/// How latent heat enters the lumped capacity.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CapacityForm {
+    /// Nodal enthalpy advanced and inverted: energy-exact across the melting interval.
+    #[default]
+    Enthalpy,
+    /// The seed's (6.4) with c at the previous step's temperatures.
+    Seed,
+}
+
+/// Time integration.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Time {
+    /// Simulated end time.
+    pub end_s: f64,
+    /// Time step.
+    pub dt_s: f64,
+    /// Scheme.
+    #[serde(default)]
+    pub scheme: Scheme,
+    /// Explicit steps above the stability bound: substep or refuse.
+    #[serde(default)]
+    pub over_limit: OverLimit,
+}
+
+/// Time scheme.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scheme {
+    /// Forward Euler (6.9).
+    #[default]
+    Explicit,
+    /// Backward Euler / Newton on PETSc.
+    Implicit,
+}
+
+/// What an explicit step above the stability bound does.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OverLimit {
+    /// Split the step into stable substeps (logged).
+    #[default]
+    Substep,
+    /// Refuse to run.
+    Refuse,
+}
+
+/// Output cadence.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Output {
+    /// XDMF field output every N steps (0 = only the last step).
+    #[serde(default)]
+    pub fields_every_steps: u64,
+    /// Quantities of interest to the CSV every N steps.
+    #[serde(default = "default_qoi_every")]
+    pub qoi_every_steps: u64,
+    /// Checkpoint every N steps (0 = only the final one).
+    #[serde(default)]
+    pub checkpoint_every_steps: u64,
+    /// Checkpoints kept.
+    #[serde(default = "default_keep")]
+    pub keep_checkpoints: u32,
+    /// Progress line period on non-terminals.
+    #[serde(default = "default_progress")]
+    pub progress_every_s: f64,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Self {
+            fields_every_steps: 0,
+            qoi_every_steps: default_qoi_every(),
+            checkpoint_every_steps: 0,
+            keep_checkpoints: default_keep(),
+            progress_every_s: default_progress(),
+        }
+    }
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Solver {
+    /// PETSc options, e.g. `"-ksp_type cg -pc_type gamg"`; the command line overrides them.
+    #[serde(default)]
+    pub petsc_options: String,
+    /// Seed of every random choice (ray placement, packing).
+    #[serde(default)]
+    pub seed: u64,
+}
+
+/// Diagnostics needing geometry input.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Diagnostics {
+    /// Box of the gap indicator (8.12): lower corner.
+    pub gap_box_min_m: Option<[f64; 3]>,
+    /// Box of the gap indicator (8.12): upper corner.
+    pub gap_box_max_m: Option<[f64; 3]>,
+}
+
+/// Stack test parameters.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StackTest {
+    /// Unknowns of the distributed 1D Poisson problem solved with KSP.
+    pub unknowns: usize,
+    /// Rows of the dataset written and read back collectively with HDF5.
+    #[serde(default = "default_h5_rows")]
+    pub hdf5_rows: usize,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn yes() -> bool {
+    true
+}
+fn default_alpha_ext() -> f64 {
+    1.8
+}
+fn default_c_enla() -> f64 {
+    1.1
+}
+fn default_gamma_lme() -> f64 {
+    1.2
+}
+fn default_max_enlarge() -> u32 {
+    40
+}
+fn default_ambient() -> f64 {
+    300.0
+}
+fn default_qoi_every() -> u64 {
+    10
+}
+fn default_keep() -> u32 {
+    3
+}
+fn default_progress() -> f64 {
+    10.0
+}
+fn default_h5_rows() -> usize {
+    1000
+}

@@ -1,0 +1,304 @@
+//! Range checks of every scene value; each error names the key and the unit.
+
+use super::schema::*;
+use super::SceneError;
+
+type R = Result<(), SceneError>;
+
+fn finite(path: &str, v: f64, unit: &str) -> R {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(SceneError::new(path, format!("must be a finite number of {unit}, got {v}")))
+    }
+}
+
+fn positive(path: &str, v: f64, unit: &str) -> R {
+    finite(path, v, unit)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(SceneError::new(path, format!("must be > 0 {unit}, got {v} {unit}")))
+    }
+}
+
+fn non_negative(path: &str, v: f64, unit: &str) -> R {
+    finite(path, v, unit)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        Err(SceneError::new(path, format!("must be >= 0 {unit}, got {v} {unit}")))
+    }
+}
+
+fn in_range(path: &str, v: f64, lo: f64, hi: f64, unit: &str) -> R {
+    finite(path, v, unit)?;
+    if v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(SceneError::new(path, format!("must be in [{lo}, {hi}] {unit}, got {v}")))
+    }
+}
+
+fn all_finite(path: &str, v: &[f64], unit: &str) -> R {
+    for (i, x) in v.iter().enumerate() {
+        finite(&format!("{path}.{i}"), *x, unit)?;
+    }
+    Ok(())
+}
+
+impl Scene {
+    /// Check every value; the first problem is returned with its key path.
+    pub fn validate(&self) -> R {
+        self.geometry.validate()?;
+        let d = &self.discretization;
+        in_range("discretization.alpha_ext", d.alpha_ext, 1.0, 10.0, "(dimensionless)")?;
+        in_range("discretization.c_enla", d.c_enla, 1.0 + 1e-6, 3.0, "(dimensionless)")?;
+        in_range("discretization.gamma_lme", d.gamma_lme, 0.05, 20.0, "(dimensionless)")?;
+        self.material.validate()?;
+        if let Some(l) = &self.laser {
+            l.validate()?;
+        }
+        self.boundary.validate(&self.body_names())?;
+        if let Some(g) = self.physics.surface_tension_N_m {
+            non_negative("physics.surface_tension_N_m", g, "N/m")?;
+        }
+        if !self.physics.thermal && self.stack_test.is_none() {
+            return Err(SceneError::new("physics.thermal", "every physical scene needs heat transfer"));
+        }
+        let t = &self.time;
+        positive("time.end_s", t.end_s, "s")?;
+        positive("time.dt_s", t.dt_s, "s")?;
+        if t.dt_s > t.end_s {
+            return Err(SceneError::new(
+                "time.dt_s",
+                format!("{} s is longer than time.end_s = {} s", t.dt_s, t.end_s),
+            ));
+        }
+        if self.output.keep_checkpoints == 0 {
+            return Err(SceneError::new("output.keep_checkpoints", "must keep at least 1 checkpoint"));
+        }
+        positive("output.progress_every_s", self.output.progress_every_s, "s")?;
+        if let (Some(lo), Some(hi)) = (self.diagnostics.gap_box_min_m, self.diagnostics.gap_box_max_m) {
+            for i in 0..3 {
+                if hi[i] <= lo[i] {
+                    return Err(SceneError::new(
+                        format!("diagnostics.gap_box_max_m.{i}"),
+                        "must exceed gap_box_min_m in every axis (m)",
+                    ));
+                }
+            }
+        } else if self.diagnostics.gap_box_min_m.is_some() != self.diagnostics.gap_box_max_m.is_some() {
+            return Err(SceneError::new("diagnostics", "gap_box_min_m and gap_box_max_m go together"));
+        }
+        if let Some(s) = &self.stack_test {
+            if s.unknowns < 2 {
+                return Err(SceneError::new(
+                    "stack_test.unknowns",
+                    format!("must be >= 2, got {}", s.unknowns),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Names of all declared bodies, in declaration order.
+    pub fn body_names(&self) -> Vec<String> {
+        let g = &self.geometry;
+        let mut v: Vec<String> = g.boxes.iter().map(|b| b.name.clone()).collect();
+        v.extend(g.spheres.iter().map(|s| s.name.clone()));
+        v.extend(g.meshes.iter().map(|m| m.name.clone()));
+        if g.powder.is_some() {
+            v.push("powder".into());
+        }
+        v
+    }
+}
+
+impl Geometry {
+    fn validate(&self) -> R {
+        if self.boxes.is_empty() && self.spheres.is_empty() && self.meshes.is_empty() && self.powder.is_none()
+        {
+            return Err(SceneError::new("geometry", "declares no body (box, sphere, mesh or powder)"));
+        }
+        if let Some(h) = self.edge_length_m {
+            positive("geometry.edge_length_m", h, "m")?;
+        }
+        let mut names = std::collections::BTreeSet::new();
+        let mut check_name = |path: String, n: &str| -> R {
+            if n.is_empty() {
+                return Err(SceneError::new(path, "must not be empty"));
+            }
+            if !names.insert(n.to_owned()) {
+                return Err(SceneError::new(path, format!("body name `{n}` is used twice")));
+            }
+            Ok(())
+        };
+        for (i, b) in self.boxes.iter().enumerate() {
+            let p = format!("geometry.box.{i}");
+            check_name(format!("{p}.name"), &b.name)?;
+            all_finite(&format!("{p}.min_m"), &b.min_m, "m")?;
+            all_finite(&format!("{p}.max_m"), &b.max_m, "m")?;
+            for a in 0..3 {
+                if b.max_m[a] <= b.min_m[a] {
+                    return Err(SceneError::new(format!("{p}.max_m.{a}"), "must exceed min_m (m)"));
+                }
+            }
+            self.edge(&p, b.edge_length_m)?;
+        }
+        for (i, s) in self.spheres.iter().enumerate() {
+            let p = format!("geometry.sphere.{i}");
+            check_name(format!("{p}.name"), &s.name)?;
+            all_finite(&format!("{p}.center_m"), &s.center_m, "m")?;
+            positive(&format!("{p}.radius_m"), s.radius_m, "m")?;
+            self.edge(&p, s.edge_length_m)?;
+        }
+        for (i, m) in self.meshes.iter().enumerate() {
+            let p = format!("geometry.mesh.{i}");
+            check_name(format!("{p}.name"), &m.name)?;
+            positive(&format!("{p}.scale_to_m"), m.scale_to_m, "m per file unit")?;
+        }
+        if let Some(pb) = &self.powder {
+            if pb.count == 0 {
+                return Err(SceneError::new("geometry.powder.count", "must be >= 1"));
+            }
+            positive("geometry.powder.diameter_min_m", pb.diameter_min_m, "m")?;
+            positive("geometry.powder.diameter_max_m", pb.diameter_max_m, "m")?;
+            if pb.diameter_max_m < pb.diameter_min_m {
+                return Err(SceneError::new(
+                    "geometry.powder.diameter_max_m",
+                    "must be >= diameter_min_m (m)",
+                ));
+            }
+            for a in 0..2 {
+                if pb.region_max_m[a] <= pb.region_min_m[a] {
+                    return Err(SceneError::new(
+                        format!("geometry.powder.region_max_m.{a}"),
+                        "must exceed region_min_m (m)",
+                    ));
+                }
+            }
+            if self.boxes.is_empty() {
+                return Err(SceneError::new("geometry.powder", "needs a substrate box to rain onto"));
+            }
+            self.edge("geometry.powder", pb.edge_length_m)?;
+        }
+        Ok(())
+    }
+
+    fn edge(&self, p: &str, own: Option<f64>) -> R {
+        match own.or(self.edge_length_m) {
+            Some(h) => positive(&format!("{p}.edge_length_m"), h, "m"),
+            None => Err(SceneError::new(
+                format!("{p}.edge_length_m"),
+                "missing: give it here or as geometry.edge_length_m (m)",
+            )),
+        }
+    }
+}
+
+impl Material {
+    fn validate(&self) -> R {
+        let n = self.library.is_some() as u8 + self.file.is_some() as u8 + self.constant.is_some() as u8;
+        if n != 1 {
+            return Err(SceneError::new(
+                "material",
+                "give exactly one of `library`, `file` or `[material.constant]`",
+            ));
+        }
+        if let Some(lib) = &self.library {
+            if !crate::material::LIBRARY.iter().any(|(name, _)| name == lib) {
+                let known: Vec<&str> = crate::material::LIBRARY.iter().map(|(n, _)| *n).collect();
+                return Err(SceneError::new(
+                    "material.library",
+                    format!("unknown material `{lib}` (known: {})", known.join(", ")),
+                ));
+            }
+        }
+        if let Some(c) = &self.constant {
+            positive("material.constant.density_kg_m3", c.density_kg_m3, "kg/m^3")?;
+            positive("material.constant.conductivity_W_mK", c.conductivity_W_mK, "W/(m K)")?;
+            positive("material.constant.heat_capacity_J_kgK", c.heat_capacity_J_kgK, "J/(kg K)")?;
+        }
+        positive("material.initial_temperature_K", self.initial_temperature_K, "K")
+    }
+}
+
+impl Laser {
+    fn validate(&self) -> R {
+        non_negative("laser.power_W", self.power_W, "W")?;
+        positive("laser.radius_m", self.radius_m, "m")?;
+        match (self.source, self.absorptivity) {
+            (SourceModel::BeerLambert | SourceModel::Gaussian, None) => {
+                return Err(SceneError::new(
+                    "laser.absorptivity",
+                    "missing: the gaussian and beer-lambert sources need a static absorptivity in [0, 1]",
+                ))
+            }
+            (SourceModel::Gusarov | SourceModel::Rays, Some(_)) => {
+                return Err(SceneError::new(
+                    "laser.absorptivity",
+                    "not used by this source (gusarov absorbs by its own depth profile, rays by Fresnel): remove it",
+                ))
+            }
+            (_, Some(a)) => in_range("laser.absorptivity", a, 0.0, 1.0, "(fraction)")?,
+            _ => {}
+        }
+        if let Some(p) = &self.pulse {
+            positive("laser.pulse.period_s", p.period_s, "s")?;
+            if !(p.duty > 0.0 && p.duty <= 1.0) {
+                return Err(SceneError::new(
+                    "laser.pulse.duty",
+                    format!("must be in (0, 1], got {}", p.duty),
+                ));
+            }
+        }
+        for (i, t) in self.tracks.iter().enumerate() {
+            positive(&format!("laser.track.{i}.speed_m_s"), t.speed_m_s, "m/s")?;
+            all_finite(&format!("laser.track.{i}.from_m"), &t.from_m, "m")?;
+            all_finite(&format!("laser.track.{i}.to_m"), &t.to_m, "m")?;
+        }
+        if self.tracks.is_empty() && self.spot_m.is_none() {
+            return Err(SceneError::new(
+                "laser.spot_m",
+                "missing: give a fixed spot [x, y] or scan tracks (m)",
+            ));
+        }
+        if let Some(t) = self.off_after_s {
+            non_negative("laser.off_after_s", t, "s")?;
+        }
+        Ok(())
+    }
+}
+
+impl Boundary {
+    fn validate(&self, bodies: &[String]) -> R {
+        positive("boundary.ambient_K", self.ambient_K, "K")?;
+        let known = |p: String, b: &str| -> R {
+            if bodies.iter().any(|n| n == b) {
+                Ok(())
+            } else {
+                Err(SceneError::new(p, format!("no body named `{b}` (bodies: {})", bodies.join(", "))))
+            }
+        };
+        for (i, r) in self.robin.iter().enumerate() {
+            non_negative(&format!("boundary.robin.{i}.alpha_W_m2K"), r.alpha_W_m2K, "W/(m^2 K)")?;
+            for (j, b) in r.bodies.iter().enumerate() {
+                known(format!("boundary.robin.{i}.bodies.{j}"), b)?;
+            }
+        }
+        for (i, f) in self.fixed.iter().enumerate() {
+            known(format!("boundary.fixed.{i}.body"), &f.body)?;
+            positive(&format!("boundary.fixed.{i}.temperature_K"), f.temperature_K, "K")?;
+            if let Some(face) = &f.face {
+                if !["x-", "x+", "y-", "y+", "z-", "z+"].contains(&face.as_str()) {
+                    return Err(SceneError::new(
+                        format!("boundary.fixed.{i}.face"),
+                        format!("`{face}` is not one of x- x+ y- y+ z- z+"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,2 @@
+//! Time steppers and the PETSc-backed solves.
+pub mod stack_test;
