@@ -1,10 +1,18 @@
 //! meltpoint: the stabilized Optimal Transportation Meshfree method for selective laser melting.
+// Numerical kernels index several parallel arrays with one loop variable, and `!(x > 0.0)` is
+// the NaN-rejecting range check used throughout input validation.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 pub mod cli;
 pub mod diagnostics;
+pub mod discretization;
+pub mod geometry;
+pub mod laser;
 pub mod material;
 pub mod model;
 pub mod petsc;
+pub mod physics;
 pub mod scene;
+pub mod setup;
 pub mod solver;
 
 /// The HDF5 library version loaded at run time (`H5get_libversion`), and whether it is parallel.

@@ -12,7 +12,7 @@ use crate::diagnostics::stages::{format_table, Stages};
 use crate::diagnostics::summary::{stage_map, Counts, Energy, Summary, Versions};
 use crate::model::Model;
 use crate::petsc::Petsc;
-use crate::scene::SceneError;
+use crate::scene::LoadedScene;
 
 /// Split a scene's `solver.petsc_options` string into tokens.
 fn tokens(s: &str) -> Vec<String> {
@@ -46,6 +46,8 @@ where
         println!("  output        : {}", out.display());
     }
     let mut qoi = BTreeMap::new();
+    let mut counts = Counts::default();
+    let mut energy = Energy::default();
     let (mode, steps, sim_t) = if let Some(st) = &sc.stack_test {
         if rank == 0 {
             println!(
@@ -78,12 +80,8 @@ where
         }
         ("stack-test".to_owned(), 1u64, 0.0)
     } else {
-        return Err(SceneError::new(
-            "physics.thermal",
-            "the thermal solver is not part of this build yet; only stack-test scenes run \
-             (jobs/scenes/stack-test.toml)",
-        )
-        .into());
+        let r = thermal_run(&petsc, world, &loaded, out, &mut stages, &mut qoi, &mut counts, &mut energy)?;
+        ("thermal".to_owned(), r.0, r.1)
     };
 
     let rows = stages.reduce(world);
@@ -110,10 +108,10 @@ where
             steps,
             simulated_time_s: sim_t,
             wall_s,
-            counts: Counts::default(),
+            counts,
             stages: stage_map(&rows),
             qoi,
-            energy: Energy::default(),
+            energy,
             mode,
         };
         summary.write(out).map_err(|e| CliError::Output(format!("{}: {e}", out.display())))?;
@@ -123,4 +121,151 @@ where
     drop(stages);
     drop(petsc);
     Ok(())
+}
+
+/// The thermal run. Until the decomposition lands, rank 0 does all the work and the other
+/// ranks wait; the output says so.
+#[allow(clippy::too_many_arguments)]
+fn thermal_run<C>(
+    petsc: &Petsc,
+    world: &C,
+    loaded: &LoadedScene,
+    out: &Path,
+    stages: &mut Stages,
+    qoi: &mut BTreeMap<String, f64>,
+    counts: &mut Counts,
+    energy: &mut Energy,
+) -> Result<(u64, f64), CliError>
+where
+    C: Communicator + AsRaw<Raw = mpi::ffi::MPI_Comm>,
+{
+    let rank = world.rank();
+    let sc = &loaded.scene;
+    let scene_dir = Path::new(&loaded.source).parent().map(Path::to_path_buf).unwrap_or_default();
+    if world.size() > 1 && rank == 0 {
+        println!(
+            "note: the domain decomposition is not built yet: rank 0 computes the whole problem, \
+             the other {} rank(s) wait",
+            world.size() - 1
+        );
+    }
+    let mut result = Ok((0u64, 0.0f64));
+    if rank == 0 {
+        result = thermal_rank0(petsc, loaded, &scene_dir, out, stages, qoi, counts, energy);
+    }
+    // Every rank learns whether rank 0 succeeded, so none hangs or exits early.
+    let mut ok = i32::from(result.is_ok());
+    world.process_at_rank(0).broadcast_into(&mut ok);
+    if ok == 0 && rank != 0 {
+        return Err(CliError::Failed("rank 0 failed (see its error)".into()));
+    }
+    let _ = sc;
+    result
+}
+
+#[allow(clippy::too_many_arguments)]
+fn thermal_rank0(
+    petsc: &Petsc,
+    loaded: &LoadedScene,
+    scene_dir: &Path,
+    out: &Path,
+    stages: &mut Stages,
+    qoi: &mut BTreeMap<String, f64>,
+    counts: &mut Counts,
+    energy: &mut Energy,
+) -> Result<(u64, f64), CliError> {
+    use crate::solver::driver::ThermalRun;
+    let sc = &loaded.scene;
+    let self_comm = mpi::topology::SimpleCommunicator::self_comm();
+    let problem = stages
+        .time("shape_functions", || crate::setup::build(sc, scene_dir))
+        .map_err(|e| CliError::Failed(format!("setup: {e}")))?;
+    let st = problem.shape.stats();
+    println!("  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
+    println!("  supports/LME  : {st}");
+    let mut run = ThermalRun::new(sc, &problem).map_err(|e| CliError::Failed(e.to_string()))?;
+    let s = run.stability;
+    println!(
+        "  explicit dt   : Gershgorin bound 2/λmax(C⁻¹K) = {:.3e} s, (6.10) with C=1: {:.3e} s{}",
+        s.gershgorin_dt,
+        s.fried_rheinboldt_dt,
+        if s.substeps > 1 && sc.time.scheme == crate::scene::Scheme::Explicit {
+            format!(" — dt = {:e} s is above it: {} stable substeps per step", sc.time.dt_s, s.substeps)
+        } else {
+            String::new()
+        }
+    );
+    if run.orphan_nodes() > 0 {
+        eprintln!(
+            "warning: {} nodes lie in no support and carry no capacity; they are held",
+            run.orphan_nodes()
+        );
+    }
+    let total = run.total_steps();
+    let mut progress = Progress::new(total, sc.output.progress_every_s, 0);
+    let csv_cols = [
+        "step",
+        "time_s",
+        "max_temperature_K",
+        "input_J",
+        "stored_J",
+        "boundary_loss_J",
+        "energy_relative_error",
+    ];
+    let csv_path = out.join("qoi.csv");
+    std::fs::create_dir_all(out).map_err(|e| CliError::Output(format!("{}: {e}", out.display())))?;
+    let mut table = meltpoint_io::QoiTable::create(true, &csv_path, &csv_cols)
+        .map_err(|e| CliError::Output(e.to_string()))?;
+    while run.step < total {
+        run.step(petsc, &self_comm, stages).map_err(|e| CliError::Failed(e.to_string()))?;
+        if run.step % sc.output.qoi_every_steps.max(1) == 0 || run.step == total {
+            let e = run.energy;
+            table
+                .row(&[
+                    run.step as f64,
+                    run.time,
+                    run.qoi.max_temperature,
+                    e.input,
+                    e.stored - e.stored_start,
+                    e.boundary_loss,
+                    e.relative_error(),
+                ])
+                .map_err(|e| CliError::Output(e.to_string()))?;
+        }
+        progress.update(run.step, run.time, &format!("θmax {:.1} K", run.qoi.max_temperature));
+    }
+    run.finish();
+    qoi.extend(run.qoi.to_map());
+    qoi.insert("absorbed_energy_J".into(), run.energy.input);
+    let e = run.energy;
+    *energy = Energy {
+        input_J: e.input,
+        stored_J: e.stored - e.stored_start,
+        boundary_loss_J: e.boundary_loss,
+        relative_error: e.relative_error(),
+        extra: Default::default(),
+    };
+    counts.nodes = problem.cloud.n_nodes() as u64;
+    counts.points = problem.cloud.n_points() as u64;
+    let x = &mut counts.extra;
+    x.insert("support_size_min_median_max".into(), serde_json::json!(st.support_size));
+    x.insert("lme_newton_min_median_max".into(), serde_json::json!(st.newton_iterations));
+    x.insert("lme_fallback_points".into(), serde_json::json!(st.fallback_points));
+    x.insert("support_enlarged_points".into(), serde_json::json!(st.enlarged_points));
+    x.insert("lme_retry_points".into(), serde_json::json!(st.lme_retry_points));
+    x.insert("explicit_substeps".into(), serde_json::json!(s.substeps));
+    x.insert("newton_iterations".into(), serde_json::json!(run.newton_iterations));
+    x.insert("ksp_iterations".into(), serde_json::json!(run.ksp_iterations));
+    x.insert("dt_halvings".into(), serde_json::json!(run.halvings));
+    x.insert("orphan_nodes".into(), serde_json::json!(run.orphan_nodes()));
+    qoi.insert("explicit_dt_bound_s".into(), s.gershgorin_dt);
+    qoi.insert("fried_rheinboldt_dt_s".into(), s.fried_rheinboldt_dt);
+    println!(
+        "energy: input {:.6e} J, stored {:.6e} J, boundary loss {:.6e} J, relative error {:.3e}",
+        e.input,
+        e.stored - e.stored_start,
+        e.boundary_loss,
+        e.relative_error()
+    );
+    Ok((run.step, run.time))
 }

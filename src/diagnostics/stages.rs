@@ -14,6 +14,7 @@ pub const STAGES: &[&str] = &[
     "shape_functions",
     "assembly",
     "ksp",
+    "sources",
     "explicit_update",
     "rays",
     "halo_exchange",

@@ -20,6 +20,9 @@ pub struct Scene {
     /// The heat source; absent means no laser (no source term is built).
     #[serde(default)]
     pub laser: Option<Laser>,
+    /// Uniform volumetric heating of all bodies (verification, energy audits).
+    #[serde(default)]
+    pub heating: Option<UniformHeating>,
     /// Thermal boundary conditions; bodies not named are insulated.
     #[serde(default)]
     pub boundary: Boundary,
@@ -229,6 +232,16 @@ pub enum RadialProfile {
     TopHat,
 }
 
+/// Power spread uniformly by volume over every material point.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UniformHeating {
+    /// Total power.
+    pub power_W: f64,
+    /// Heating stops at this time (else it lasts the whole run).
+    pub until_s: Option<f64>,
+}
+
 /// Rectangular pulsing (5.2).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -276,8 +289,10 @@ impl Default for Boundary {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Robin {
-    /// Bodies whose free surface loses heat.
+    /// Bodies whose free surface loses heat (`powder` names every powder particle).
     pub bodies: Vec<String>,
+    /// Face of a box: `"x-" "x+" "y-" "y+" "z-" "z+"`; absent = the whole surface.
+    pub face: Option<String>,
     /// Heat transfer coefficient α.
     pub alpha_W_m2K: f64,
 }

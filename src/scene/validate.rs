@@ -59,6 +59,12 @@ impl Scene {
         if let Some(l) = &self.laser {
             l.validate()?;
         }
+        if let Some(h) = &self.heating {
+            non_negative("heating.power_W", h.power_W, "W")?;
+            if let Some(t) = h.until_s {
+                non_negative("heating.until_s", t, "s")?;
+            }
+        }
         self.boundary.validate(&self.body_names())?;
         if let Some(g) = self.physics.surface_tension_N_m {
             non_negative("physics.surface_tension_N_m", g, "N/m")?;
@@ -275,7 +281,7 @@ impl Boundary {
     fn validate(&self, bodies: &[String]) -> R {
         positive("boundary.ambient_K", self.ambient_K, "K")?;
         let known = |p: String, b: &str| -> R {
-            if bodies.iter().any(|n| n == b) {
+            if bodies.iter().any(|n| n == b || (b == "powder" && n.starts_with("powder"))) {
                 Ok(())
             } else {
                 Err(SceneError::new(p, format!("no body named `{b}` (bodies: {})", bodies.join(", "))))
@@ -283,6 +289,7 @@ impl Boundary {
         };
         for (i, r) in self.robin.iter().enumerate() {
             non_negative(&format!("boundary.robin.{i}.alpha_W_m2K"), r.alpha_W_m2K, "W/(m^2 K)")?;
+            check_face(&format!("boundary.robin.{i}.face"), r.face.as_deref())?;
             for (j, b) in r.bodies.iter().enumerate() {
                 known(format!("boundary.robin.{i}.bodies.{j}"), b)?;
             }
@@ -290,15 +297,16 @@ impl Boundary {
         for (i, f) in self.fixed.iter().enumerate() {
             known(format!("boundary.fixed.{i}.body"), &f.body)?;
             positive(&format!("boundary.fixed.{i}.temperature_K"), f.temperature_K, "K")?;
-            if let Some(face) = &f.face {
-                if !["x-", "x+", "y-", "y+", "z-", "z+"].contains(&face.as_str()) {
-                    return Err(SceneError::new(
-                        format!("boundary.fixed.{i}.face"),
-                        format!("`{face}` is not one of x- x+ y- y+ z- z+"),
-                    ));
-                }
-            }
+            check_face(&format!("boundary.fixed.{i}.face"), f.face.as_deref())?;
         }
         Ok(())
+    }
+}
+
+fn check_face(path: &str, face: Option<&str>) -> R {
+    match face {
+        None => Ok(()),
+        Some(f) if ["x-", "x+", "y-", "y+", "z-", "z+"].contains(&f) => Ok(()),
+        Some(f) => Err(SceneError::new(path, format!("`{f}` is not one of x- x+ y- y+ z- z+"))),
     }
 }

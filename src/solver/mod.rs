@@ -1,2 +1,4 @@
 //! Time steppers and the PETSc-backed solves.
+pub mod driver;
 pub mod stack_test;
+pub mod thermal;

@@ -1,0 +1,102 @@
+//! Quantities of interest of thermal runs (§8.3): max temperature, molten volume, melt depth,
+//! consolidation and equilibrium times, the gap indicator (8.12).
+
+use std::collections::BTreeMap;
+
+/// Running trackers of the thermal QoIs.
+#[derive(Debug, Clone, Default)]
+pub struct ThermalQoi {
+    /// Highest nodal temperature seen.
+    pub max_temperature: f64,
+    /// Largest molten volume seen (Σ v_p with θ_p ≥ T_m).
+    pub molten_volume: f64,
+    /// Deepest melt seen below the initial top surface.
+    pub melt_depth: f64,
+    /// First time after irradiation with every node below T_m (after something melted).
+    pub consolidation_time: Option<f64>,
+    /// First time after irradiation with θ_max − θ_min < 1 K.
+    pub equilibrium_time: Option<f64>,
+    /// Gap indicator (8.12) at the end, when the scene defines its box.
+    pub gap_indicator: Option<f64>,
+    /// Initial top of the part (max node z).
+    pub top_z: f64,
+    /// Melting temperature used.
+    pub melting_temperature: Option<f64>,
+    melted: bool,
+}
+
+impl ThermalQoi {
+    /// Trackers for a part whose highest node is at `top_z`.
+    pub fn new(top_z: f64, melting_temperature: Option<f64>) -> Self {
+        Self { top_z, melting_temperature, max_temperature: f64::NEG_INFINITY, ..Default::default() }
+    }
+
+    /// Update after a step ending at `t` (`heating_over`: sources are off from now on).
+    pub fn update(
+        &mut self,
+        t: f64,
+        theta_nodes: &[f64],
+        theta_p: &[f64],
+        point_z: &[f64],
+        volume: &[f64],
+        heating_over: bool,
+    ) {
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &v in theta_nodes {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        self.max_temperature = self.max_temperature.max(hi);
+        if let Some(tm) = self.melting_temperature {
+            let mut vol = 0.0;
+            let mut zmin = f64::INFINITY;
+            for ((&th, &z), &v) in theta_p.iter().zip(point_z).zip(volume) {
+                if th >= tm {
+                    vol += v;
+                    zmin = zmin.min(z);
+                }
+            }
+            if vol > 0.0 {
+                self.melted = true;
+                self.molten_volume = self.molten_volume.max(vol);
+                self.melt_depth = self.melt_depth.max(self.top_z - zmin);
+            }
+            if heating_over && self.melted && self.consolidation_time.is_none() && hi < tm {
+                self.consolidation_time = Some(t);
+            }
+        }
+        if heating_over && self.equilibrium_time.is_none() && hi - lo < 1.0 {
+            self.equilibrium_time = Some(t);
+        }
+    }
+
+    /// The QoIs for `summary.json` (unit as key suffix); absent ones are left out.
+    pub fn to_map(&self) -> BTreeMap<String, f64> {
+        let mut m = BTreeMap::new();
+        m.insert("max_temperature_K".into(), self.max_temperature);
+        m.insert("molten_volume_m3".into(), self.molten_volume);
+        m.insert("melt_depth_m".into(), self.melt_depth);
+        if let Some(t) = self.consolidation_time {
+            m.insert("consolidation_time_s".into(), t);
+        }
+        if let Some(t) = self.equilibrium_time {
+            m.insert("equilibrium_time_s".into(), t);
+        }
+        if let Some(g) = self.gap_indicator {
+            m.insert("gap_indicator".into(), g);
+        }
+        m
+    }
+}
+
+/// Gap indicator (8.12): one minus the metal volume fraction of the box.
+pub fn gap_indicator(lo: [f64; 3], hi: [f64; 3], positions: &[[f64; 3]], volume: &[f64]) -> f64 {
+    let vbox = (hi[0] - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]);
+    let inside: f64 = positions
+        .iter()
+        .zip(volume)
+        .filter(|(x, _)| (0..3).all(|k| x[k] >= lo[k] && x[k] <= hi[k]))
+        .map(|(_, v)| v)
+        .sum();
+    1.0 - inside / vbox
+}

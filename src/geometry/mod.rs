@@ -1,0 +1,37 @@
+//! Initial geometry of a scene: tetrahedral meshes of boxes (substrate) and spheres (powder
+//! particles) made by TetGen, import of gmsh `.msh` v4 ASCII meshes, and seeded rain-deposition
+//! packings of powder beds. Bodies are meshed separately; the meshfree search connects them.
+
+mod icosphere;
+mod mesh;
+mod msh;
+mod packing;
+pub mod random;
+mod tetgen;
+
+pub use icosphere::icosphere;
+pub use mesh::{tet_signed_volume, TetMesh};
+pub use msh::{parse_msh4, read_msh4};
+pub use packing::{rain_deposition, DiameterDistribution, PackedBed, Particle, RainParams};
+pub use tetgen::{mesh_box, mesh_closed_surface, mesh_sphere};
+
+/// Hard errors of geometry creation (meshing, mesh import, packing input).
+#[derive(Debug, thiserror::Error)]
+pub enum GeometryError {
+    /// TetGen (through `tritet`) refused the input or produced no tetrahedra.
+    #[error("mesher failed for {what}: {reason}")]
+    Mesher { what: String, reason: String },
+    /// A gmsh `.msh` file could not be parsed.
+    #[error("msh parse error at line {line}: {reason}")]
+    MshParse { line: usize, reason: String },
+    /// An input value is outside its valid range.
+    #[error("invalid geometry parameter `{name}`: {reason}")]
+    InvalidParameter { name: &'static str, reason: String },
+    /// Reading a file failed.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+}

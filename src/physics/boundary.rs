@@ -1,0 +1,148 @@
+//! Thermal boundaries on the initial surface triangulation (6.49)–(6.53): nodal surface
+//! increments dA_I, the Robin penalty flux α (θ_I − θ0) dA_I applied once per boundary node,
+//! and fixed-temperature node sets.
+
+use std::collections::HashMap;
+
+use crate::geometry::TetMesh;
+
+/// The boundary triangles of a tetrahedral mesh: faces that belong to exactly one
+/// tetrahedron, oriented outward (vertex indices into the mesh).
+pub fn surface_triangles(mesh: &TetMesh) -> Vec<[u32; 3]> {
+    // Faces of a positively oriented tet (a,b,c,d) with outward normals.
+    const FACES: [[usize; 3]; 4] = [[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]];
+    let mut seen: HashMap<[u32; 3], (u32, [u32; 3])> = HashMap::new();
+    for t in &mesh.tets {
+        for f in FACES {
+            let tri = [t[f[0]], t[f[1]], t[f[2]]];
+            let mut key = tri;
+            key.sort_unstable();
+            seen.entry(key).and_modify(|e| e.0 += 1).or_insert((1, tri));
+        }
+    }
+    let mut out: Vec<[u32; 3]> = seen.into_values().filter(|(n, _)| *n == 1).map(|(_, t)| t).collect();
+    out.sort_unstable();
+    out
+}
+
+/// Area of a triangle (6.50): |(x2 − x1) × (x3 − x1)| / 2.
+pub fn triangle_area(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3]) -> f64 {
+    let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+    let w = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+    0.5 * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt()
+}
+
+/// Which part of a body's surface a condition applies to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SurfaceSelect {
+    /// The whole free surface.
+    All,
+    /// Triangles lying in the plane `x_axis = value` (a box face), within `tol`.
+    Plane {
+        /// 0, 1, 2 for x, y, z.
+        axis: usize,
+        /// Coordinate of the plane.
+        value: f64,
+        /// Tolerance.
+        tol: f64,
+    },
+}
+
+impl SurfaceSelect {
+    /// A box face `"x-" … "z+"` of a mesh (its bounding box), or the whole surface.
+    pub fn from_face(face: Option<&str>, mesh: &TetMesh) -> Self {
+        let Some(face) = face else { return SurfaceSelect::All };
+        let axis = match &face[..1] {
+            "x" => 0,
+            "y" => 1,
+            _ => 2,
+        };
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for v in &mesh.vertices {
+            lo = lo.min(v[axis]);
+            hi = hi.max(v[axis]);
+        }
+        let tol = 1e-9 * (hi - lo).abs().max(f64::MIN_POSITIVE);
+        let value = if face.ends_with('-') { lo } else { hi };
+        SurfaceSelect::Plane { axis, value, tol }
+    }
+
+    fn takes(&self, tri: &[[f64; 3]; 3]) -> bool {
+        match *self {
+            SurfaceSelect::All => true,
+            SurfaceSelect::Plane { axis, value, tol } => tri.iter().all(|p| (p[axis] - value).abs() <= tol),
+        }
+    }
+}
+
+/// Nodal surface increments dA_I (6.51): a third of each selected boundary triangle's area
+/// to each of its vertices. Returns (mesh vertex index, dA) sorted by vertex.
+pub fn nodal_areas(mesh: &TetMesh, select: SurfaceSelect) -> Vec<(u32, f64)> {
+    let mut acc: HashMap<u32, f64> = HashMap::new();
+    for tri in surface_triangles(mesh) {
+        let x = tri.map(|i| mesh.vertices[i as usize]);
+        if select.takes(&x) {
+            let a = triangle_area(&x[0], &x[1], &x[2]) / 3.0;
+            for i in tri {
+                *acc.entry(i).or_insert(0.0) += a;
+            }
+        }
+    }
+    let mut v: Vec<(u32, f64)> = acc.into_iter().collect();
+    v.sort_unstable_by_key(|e| e.0);
+    v
+}
+
+/// Vertices of the selected surface (for fixed temperatures), sorted.
+pub fn surface_vertices(mesh: &TetMesh, select: SurfaceSelect) -> Vec<u32> {
+    nodal_areas(mesh, select).into_iter().map(|(i, _)| i).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit_cube() -> TetMesh {
+        // Kuhn split of the unit cube into 6 tetrahedra.
+        let v: Vec<[f64; 3]> =
+            (0..8).map(|i| [(i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64]).collect();
+        let tets = vec![[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]];
+        TetMesh::new(v, tets).unwrap()
+    }
+
+    #[test]
+    fn cube_surface_has_twelve_triangles_and_area_six() {
+        let m = unit_cube();
+        let tris = surface_triangles(&m);
+        assert_eq!(tris.len(), 12);
+        let total: f64 = nodal_areas(&m, SurfaceSelect::All).iter().map(|e| e.1).sum();
+        assert!((total - 6.0).abs() < 1e-14, "{total}");
+    }
+
+    #[test]
+    fn surface_triangles_point_outward() {
+        let m = unit_cube();
+        for t in surface_triangles(&m) {
+            let x = t.map(|i| m.vertices[i as usize]);
+            let u = [x[1][0] - x[0][0], x[1][1] - x[0][1], x[1][2] - x[0][2]];
+            let v = [x[2][0] - x[0][0], x[2][1] - x[0][1], x[2][2] - x[0][2]];
+            let n = [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]];
+            let c = [
+                (x[0][0] + x[1][0] + x[2][0]) / 3.0 - 0.5,
+                (x[0][1] + x[1][1] + x[2][1]) / 3.0 - 0.5,
+                (x[0][2] + x[1][2] + x[2][2]) / 3.0 - 0.5,
+            ];
+            assert!(n[0] * c[0] + n[1] * c[1] + n[2] * c[2] > 0.0, "inward triangle {t:?}");
+        }
+    }
+
+    #[test]
+    fn a_box_face_selects_its_plane_only() {
+        let m = unit_cube();
+        let bottom = nodal_areas(&m, SurfaceSelect::from_face(Some("z-"), &m));
+        let total: f64 = bottom.iter().map(|e| e.1).sum();
+        assert!((total - 1.0).abs() < 1e-14);
+        assert_eq!(bottom.iter().map(|e| e.0).collect::<Vec<_>>(), vec![0, 1, 2, 3]);
+    }
+}

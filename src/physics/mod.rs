@@ -1,0 +1,3 @@
+//! Physics terms as kernels over slices: one file per term.
+pub mod boundary;
+pub mod thermal;

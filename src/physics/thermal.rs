@@ -1,0 +1,158 @@
+//! Heat conduction kernels (6.3)–(6.9), applied matrix-free per material point.
+//!
+//! Nodal sums are formed deterministically: each point writes its per-support-entry
+//! contributions into a slot of an entry array (parallel over points, no races), then every
+//! node sums the slots of its influence domain in ascending global point id
+//! ([`Influence`]). The result is bitwise independent of the thread count and of how points
+//! are laid out in memory, and — when a rank holds every point that touches its owned nodes —
+//! of the rank count too.
+
+use rayon::prelude::*;
+
+use crate::discretization::ShapeFunctions;
+
+/// Points per parallel work item: fixed, so the split never depends on the thread count.
+const CHUNK: usize = 512;
+
+/// The transpose of the supports: for each node, the support entries (indices into
+/// `ShapeFunctions::n`) of the points whose support holds it, sorted by global point id.
+#[derive(Debug, Clone, Default)]
+pub struct Influence {
+    /// Node `i` owns `entries[offsets[i]..offsets[i + 1]]`.
+    pub offsets: Vec<usize>,
+    /// Entry indices.
+    pub entries: Vec<u32>,
+}
+
+impl Influence {
+    /// Build from shape functions over `n_nodes` local nodes, ordering each node's entries by
+    /// the global id of their point.
+    pub fn build(sf: &ShapeFunctions, point_gid: &[u64], n_nodes: usize) -> Self {
+        let np = sf.n_points();
+        let mut count = vec![0usize; n_nodes + 1];
+        for &i in &sf.supports.nodes {
+            count[i as usize + 1] += 1;
+        }
+        for i in 0..n_nodes {
+            count[i + 1] += count[i];
+        }
+        let offsets = count.clone();
+        // Visit points in ascending gid so each node's entries come out sorted by gid.
+        let mut order: Vec<usize> = (0..np).collect();
+        order.sort_by_key(|&p| point_gid[p]);
+        let mut fill = count;
+        let mut entries = vec![0u32; sf.supports.nodes.len()];
+        for p in order {
+            for e in sf.range(p) {
+                let i = sf.supports.nodes[e] as usize;
+                entries[fill[i]] = e as u32;
+                fill[i] += 1;
+            }
+        }
+        Self { offsets, entries }
+    }
+
+    /// `out[i] = Σ_{e ∈ influence(i)} vals[e]`, summed in ascending point id.
+    pub fn gather(&self, vals: &[f64], out: &mut [f64]) {
+        out.par_iter_mut().enumerate().with_min_len(CHUNK).for_each(|(i, o)| {
+            let mut s = 0.0;
+            for &e in &self.entries[self.offsets[i]..self.offsets[i + 1]] {
+                s += vals[e as usize];
+            }
+            *o = s;
+        });
+    }
+}
+
+/// Lumped nodal values Σ_p N_I(x_p) w_p (6.4): mass with w = m_p, and so on.
+pub fn lump(sf: &ShapeFunctions, infl: &Influence, w: &[f64], scratch: &mut Vec<f64>, out: &mut [f64]) {
+    scratch.resize(sf.n.len(), 0.0);
+    for p in 0..sf.n_points() {
+        for e in sf.range(p) {
+            scratch[e] = sf.n[e] * w[p];
+        }
+    }
+    infl.gather(scratch, out);
+}
+
+/// Point temperatures and gradients: θ_p = Σ_I N_I θ_I, ∇θ_p = Σ_I ∇N_I θ_I.
+pub fn point_fields(sf: &ShapeFunctions, theta: &[f64], theta_p: &mut [f64], grad_p: &mut [[f64; 3]]) {
+    theta_p.par_iter_mut().zip(grad_p.par_iter_mut()).enumerate().with_min_len(CHUNK).for_each(
+        |(p, (t, g))| {
+            let (mut tv, mut gv) = (0.0, [0.0; 3]);
+            for e in sf.range(p) {
+                let th = theta[sf.supports.nodes[e] as usize];
+                tv += sf.n[e] * th;
+                for (k, gk) in gv.iter_mut().enumerate() {
+                    *gk += sf.grad_n[e][k] * th;
+                }
+            }
+            *t = tv;
+            *g = gv;
+        },
+    );
+}
+
+/// Per-entry nodal rates of one step (6.9): conduction −v_p k_p ∇N_I·∇θ_p plus the source
+/// N_I P_p. `k_p` and `power_p` are per point.
+pub fn rate_entries(
+    sf: &ShapeFunctions,
+    volume: &[f64],
+    k_p: &[f64],
+    grad_p: &[[f64; 3]],
+    power_p: &[f64],
+    out: &mut [f64],
+) {
+    let offsets = &sf.supports.offsets;
+    // Split `out` by point so every point writes only its own entries.
+    let np = sf.n_points();
+    let mut rest = &mut out[..];
+    let mut slices: Vec<&mut [f64]> = Vec::with_capacity(np);
+    for p in 0..np {
+        let (a, b) = rest.split_at_mut(offsets[p + 1] - offsets[p]);
+        slices.push(a);
+        rest = b;
+    }
+    slices.into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(p, o)| {
+        let g = grad_p[p];
+        let vk = volume[p] * k_p[p];
+        for (j, e) in sf.range(p).enumerate() {
+            let dn = sf.grad_n[e];
+            o[j] = -vk * (dn[0] * g[0] + dn[1] * g[1] + dn[2] * g[2]) + sf.n[e] * power_p[p];
+        }
+    });
+}
+
+/// Gershgorin bound of the largest eigenvalue of C⁻¹K (K of (6.3) with `k_max`, plus the
+/// Robin diagonal α dA_I), so that forward Euler (6.9) is stable for Δt ≤ 2/λ_max:
+/// λ_max ≤ max_I (Σ_J |K_IJ| + α_I dA_I) / C_I, with C_I = m_I c_min the smallest lumped
+/// capacity the material can have. Costs O(N_sup²) per point: run once per shape-function
+/// update, never per explicit step.
+pub fn gershgorin_lambda_max(
+    sf: &ShapeFunctions,
+    volume: &[f64],
+    k_max: f64,
+    capacity_min: &[f64],
+    robin_diag: &[f64],
+) -> f64 {
+    let n_nodes = capacity_min.len();
+    let mut row = robin_diag.to_vec();
+    for p in 0..sf.n_points() {
+        let r = sf.range(p);
+        let vk = volume[p] * k_max;
+        for a in r.clone() {
+            let ia = sf.supports.nodes[a] as usize;
+            let ga = sf.grad_n[a];
+            for b in r.clone() {
+                let gb = sf.grad_n[b];
+                row[ia] += (vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2])).abs();
+            }
+        }
+    }
+    (0..n_nodes).map(|i| row[i] / capacity_min[i]).fold(0.0, f64::max)
+}
+
+/// (6.10): Δt ≤ C ρ c / k h², h = (mean v_p)^(1/3) — reported beside the Gershgorin bound.
+pub fn fried_rheinboldt_dt(rho: f64, c: f64, k: f64, mean_volume: f64, c_factor: f64) -> f64 {
+    c_factor * rho * c / k * mean_volume.cbrt().powi(2)
+}

@@ -1,0 +1,192 @@
+//! From a scene to the discretized problem: meshes of every body, the clouds, supports and
+//! LME shape functions, the material, and the boundary node sets.
+
+use std::path::Path;
+
+use crate::discretization::{Body, Cloud, DiscretizationError, SearchParams, ShapeFunctions, ShapeParams};
+use crate::geometry::{
+    mesh_box, mesh_sphere, rain_deposition, read_msh4, DiameterDistribution, RainParams, TetMesh,
+};
+use crate::material::{MaterialData, MaterialError, Thermal};
+use crate::physics::boundary::{nodal_areas, surface_vertices, SurfaceSelect};
+use crate::physics::thermal::Influence;
+use crate::scene::Scene;
+use crate::solver::thermal::ThermalBoundary;
+
+/// Why the problem could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// Meshing, search or LME failed beyond recovery.
+    #[error("discretization: {0}")]
+    Discretization(#[from] DiscretizationError),
+    /// Material data unusable.
+    #[error("{0}")]
+    Material(#[from] MaterialError),
+    /// A file named by the scene could not be read.
+    #[error("{path}: {reason}")]
+    File {
+        /// The path.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// A meshed body.
+#[derive(Debug, Clone)]
+pub struct MeshedBody {
+    /// Scene name.
+    pub name: String,
+    /// Its mesh.
+    pub mesh: TetMesh,
+    /// Global id of its first node.
+    pub first_node: u64,
+}
+
+/// The discretized problem (all entities; the decomposition selects per-rank subsets).
+pub struct Problem {
+    /// Bodies in declaration order.
+    pub bodies: Vec<MeshedBody>,
+    /// Nodes and material points.
+    pub cloud: Cloud,
+    /// Supports and shape functions.
+    pub shape: ShapeFunctions,
+    /// Influence domains (transpose of the supports).
+    pub influence: Influence,
+    /// Thermal material.
+    pub material: Thermal,
+    /// Boundary node sets.
+    pub boundary: ThermalBoundary,
+}
+
+/// Load the scene's material.
+pub fn material(scene: &Scene, scene_dir: &Path) -> Result<Thermal, SetupError> {
+    let m = &scene.material;
+    if let Some(c) = &m.constant {
+        return Ok(Thermal::constant(c.density_kg_m3, c.conductivity_W_mK, c.heat_capacity_J_kgK));
+    }
+    let data = if let Some(lib) = &m.library {
+        MaterialData::library(lib)?
+    } else {
+        let f = m.file.as_deref().unwrap_or_default();
+        let p = scene_dir.join(f);
+        let text = std::fs::read_to_string(&p)
+            .map_err(|e| SetupError::File { path: p.display().to_string(), reason: e.to_string() })?;
+        MaterialData::parse(&p.display().to_string(), &text)?
+    };
+    Ok(Thermal::from_data(&data)?)
+}
+
+/// Mesh every body of the scene, in declaration order: boxes, spheres, meshes, powder.
+pub fn mesh_bodies(scene: &Scene, scene_dir: &Path) -> Result<Vec<(String, TetMesh)>, SetupError> {
+    let g = &scene.geometry;
+    let edge = |own: Option<f64>| own.or(g.edge_length_m).unwrap_or(1.0);
+    let mut out = Vec::new();
+    for b in &g.boxes {
+        out.push((
+            b.name.clone(),
+            mesh_box(b.min_m, b.max_m, edge(b.edge_length_m)).map_err(DiscretizationError::from)?,
+        ));
+    }
+    for s in &g.spheres {
+        out.push((
+            s.name.clone(),
+            mesh_sphere(s.center_m, s.radius_m, edge(s.edge_length_m)).map_err(DiscretizationError::from)?,
+        ));
+    }
+    for m in &g.meshes {
+        let p = scene_dir.join(&m.file);
+        let mut mesh = read_msh4(&p).map_err(DiscretizationError::from)?;
+        for v in &mut mesh.vertices {
+            for x in v.iter_mut() {
+                *x *= m.scale_to_m;
+            }
+        }
+        out.push((m.name.clone(), mesh));
+    }
+    if let Some(pb) = &g.powder {
+        let top = g.boxes.iter().map(|b| b.max_m[2]).fold(f64::NEG_INFINITY, f64::max);
+        let bed = rain_deposition(&RainParams {
+            count: pb.count,
+            diameters: DiameterDistribution::Uniform { d_min: pb.diameter_min_m, d_max: pb.diameter_max_m },
+            region_min: pb.region_min_m,
+            region_max: pb.region_max_m,
+            substrate_top: top,
+            seed: pb.seed.unwrap_or(scene.solver.seed),
+        })
+        .map_err(DiscretizationError::from)?;
+        for (i, p) in bed.particles.iter().enumerate() {
+            let mesh =
+                mesh_sphere(p.center, p.radius, edge(pb.edge_length_m)).map_err(DiscretizationError::from)?;
+            out.push((format!("powder.{i}"), mesh));
+        }
+    }
+    Ok(out)
+}
+
+/// Build the whole problem of a scene.
+pub fn build(scene: &Scene, scene_dir: &Path) -> Result<Problem, SetupError> {
+    let material = material(scene, scene_dir)?;
+    let meshes = mesh_bodies(scene, scene_dir)?;
+    let bodies: Vec<Body> = meshes
+        .iter()
+        .map(|(n, m)| Body { name: n.clone(), mesh: m.clone(), density: material.density })
+        .collect();
+    let cloud = Cloud::from_bodies(&bodies)?;
+    let d = &scene.discretization;
+    let params = ShapeParams {
+        search: SearchParams {
+            alpha_ext: d.alpha_ext,
+            c_enla: d.c_enla,
+            max_enlargements: d.max_enlarge,
+            ..SearchParams::default()
+        },
+        lme: crate::discretization::LmeParams { gamma: d.gamma_lme, ..Default::default() },
+    };
+    let shape = cloud.initial_shape_functions(&params)?;
+    let influence = Influence::build(&shape, &cloud.point_gid, cloud.n_nodes());
+    let mut first = 0u64;
+    let mut mb = Vec::new();
+    for (name, mesh) in meshes {
+        let n = mesh.vertices.len() as u64;
+        mb.push(MeshedBody { name, mesh, first_node: first });
+        first += n;
+    }
+    let boundary = boundary(scene, &mb);
+    Ok(Problem { bodies: mb, cloud, shape, influence, material, boundary })
+}
+
+/// Bodies a scene name refers to: a body, or `powder` for every powder particle.
+fn named<'a>(bodies: &'a [MeshedBody], name: &'a str) -> impl Iterator<Item = &'a MeshedBody> + 'a {
+    bodies.iter().filter(move |b| b.name == name || (name == "powder" && b.name.starts_with("powder.")))
+}
+
+/// Robin and fixed node sets (global node index = local index on one rank).
+pub fn boundary(scene: &Scene, bodies: &[MeshedBody]) -> ThermalBoundary {
+    use std::collections::BTreeMap;
+    let mut robin: BTreeMap<u32, f64> = BTreeMap::new();
+    for r in &scene.boundary.robin {
+        for name in &r.bodies {
+            for b in named(bodies, name) {
+                let sel = SurfaceSelect::from_face(r.face.as_deref(), &b.mesh);
+                for (v, a) in nodal_areas(&b.mesh, sel) {
+                    *robin.entry((b.first_node + v as u64) as u32).or_insert(0.0) += r.alpha_W_m2K * a;
+                }
+            }
+        }
+    }
+    let mut fixed: BTreeMap<u32, f64> = BTreeMap::new();
+    for f in &scene.boundary.fixed {
+        for b in named(bodies, &f.body) {
+            let sel = SurfaceSelect::from_face(f.face.as_deref(), &b.mesh);
+            for v in surface_vertices(&b.mesh, sel) {
+                fixed.insert((b.first_node + v as u64) as u32, f.temperature_K);
+            }
+        }
+    }
+    ThermalBoundary {
+        robin: robin.into_iter().collect(),
+        ambient: scene.boundary.ambient_K,
+        fixed: fixed.into_iter().collect(),
+    }
+}

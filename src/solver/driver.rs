@@ -1,0 +1,308 @@
+//! The thermal run: one orchestrator per time step, as in fig. 6.3 (without mechanics):
+//! sources → nodal rates → update (explicit substeps or implicit Newton) → energy audit →
+//! quantities of interest.
+
+use crate::diagnostics::qoi::{gap_indicator, ThermalQoi};
+use crate::diagnostics::stages::Stages;
+use crate::petsc::Petsc;
+use crate::physics::thermal::{fried_rheinboldt_dt, gershgorin_lambda_max, point_fields};
+use crate::scene::{OverLimit, Scene, Scheme};
+use crate::setup::Problem;
+use crate::solver::thermal::{StepOutcome, ThermalSystem};
+
+/// Why a run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The explicit step exceeds the stability bound and the scene says refuse.
+    #[error("time.dt_s: {dt:e} s exceeds the explicit stability bound {bound:e} s (Gershgorin of C⁻¹K; (6.10) gives {fr:e} s); set time.over_limit = \"substep\" or a smaller dt")]
+    Unstable {
+        /// Requested step.
+        dt: f64,
+        /// Gershgorin bound 2/λ_max.
+        bound: f64,
+        /// (6.10) with C = 1.
+        fr: f64,
+    },
+    /// Newton failed even after halving the step repeatedly.
+    #[error("implicit step at t = {t:e} s failed after {halvings} halvings of dt: {reason}")]
+    Diverged {
+        /// Time of the failing step.
+        t: f64,
+        /// Halvings tried.
+        halvings: u32,
+        /// Last reason.
+        reason: String,
+    },
+    /// A PETSc call failed.
+    #[error("petsc: {0}")]
+    Petsc(#[from] crate::petsc::PetscError),
+    /// A NaN or Inf appeared.
+    #[error("temperature became {value} at node {node} at t = {t:e} s")]
+    NotFinite {
+        /// Node.
+        node: usize,
+        /// Value.
+        value: f64,
+        /// Time.
+        t: f64,
+    },
+}
+
+/// Energy totals of a run [J].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct EnergyTotals {
+    /// Σ input.
+    pub input: f64,
+    /// Σ boundary loss.
+    pub boundary_loss: f64,
+    /// Stored enthalpy at the start.
+    pub stored_start: f64,
+    /// Stored enthalpy now.
+    pub stored: f64,
+}
+
+impl EnergyTotals {
+    /// |ΔH − input + loss| / max(|input|, |ΔH|, |loss|).
+    pub fn relative_error(&self) -> f64 {
+        let dh = self.stored - self.stored_start;
+        let scale = self.input.abs().max(dh.abs()).max(self.boundary_loss.abs()).max(f64::MIN_POSITIVE);
+        (dh - self.input + self.boundary_loss).abs() / scale
+    }
+}
+
+/// Stability data of the explicit scheme.
+#[derive(Debug, Clone, Copy)]
+pub struct StabilityInfo {
+    /// Gershgorin bound 2/λ_max(C⁻¹K).
+    pub gershgorin_dt: f64,
+    /// (6.10) with C = 1.
+    pub fried_rheinboldt_dt: f64,
+    /// Substeps per step.
+    pub substeps: u64,
+}
+
+/// A thermal run over a problem.
+pub struct ThermalRun<'a> {
+    scene: &'a Scene,
+    problem: &'a Problem,
+    system: ThermalSystem<'a>,
+    /// Nodal temperatures.
+    pub theta: Vec<f64>,
+    /// Simulated time.
+    pub time: f64,
+    /// Steps done.
+    pub step: u64,
+    /// Energy totals.
+    pub energy: EnergyTotals,
+    /// QoI trackers.
+    pub qoi: ThermalQoi,
+    /// Explicit stability.
+    pub stability: StabilityInfo,
+    /// Newton iterations, Krylov iterations, dt halvings (implicit).
+    pub newton_iterations: u64,
+    /// Krylov iterations in all.
+    pub ksp_iterations: u64,
+    /// Automatic dt halvings after Newton failures (logged).
+    pub halvings: u64,
+    power: Vec<f64>,
+    theta_p: Vec<f64>,
+    grad_p: Vec<[f64; 3]>,
+    point_z: Vec<f64>,
+}
+
+impl<'a> ThermalRun<'a> {
+    /// Set up: initial temperature, fixed nodes, stability bound.
+    pub fn new(scene: &'a Scene, problem: &'a Problem) -> Result<Self, RunError> {
+        let system = ThermalSystem::new(
+            &problem.shape,
+            &problem.influence,
+            &problem.cloud.point_volume,
+            &problem.cloud.point_mass,
+            &problem.material,
+            problem.boundary.clone(),
+        );
+        let n = system.n_nodes();
+        let mut theta = vec![scene.material.initial_temperature_K; n];
+        system.apply_fixed(&mut theta);
+        let m = &problem.material;
+        let probe: Vec<f64> = (0..=100).map(|i| 50.0 * i as f64).collect();
+        let k_max = probe.iter().map(|&t| m.conductivity(t)).fold(0.0, f64::max);
+        let c_min = probe.iter().map(|&t| m.heat_capacity(t)).fold(f64::INFINITY, f64::min);
+        let cap: Vec<f64> =
+            system.mass.iter().map(|&mi| if mi > 0.0 { mi * c_min } else { f64::INFINITY }).collect();
+        let mut robin_diag = vec![0.0; n];
+        for &(i, a) in &problem.boundary.robin {
+            robin_diag[i as usize] += a;
+        }
+        let lam =
+            gershgorin_lambda_max(&problem.shape, &problem.cloud.point_volume, k_max, &cap, &robin_diag);
+        let gershgorin_dt = if lam > 0.0 { 2.0 / lam } else { f64::INFINITY };
+        let np = problem.cloud.n_points();
+        let mean_v = problem.cloud.point_volume.iter().sum::<f64>() / np.max(1) as f64;
+        let fr = fried_rheinboldt_dt(m.density, m.heat_capacity(300.0), m.conductivity(300.0), mean_v, 1.0);
+        let dt = scene.time.dt_s;
+        let mut substeps = 1;
+        if scene.time.scheme == Scheme::Explicit && dt > 0.95 * gershgorin_dt {
+            if scene.time.over_limit == OverLimit::Refuse {
+                return Err(RunError::Unstable { dt, bound: gershgorin_dt, fr });
+            }
+            substeps = (dt / (0.95 * gershgorin_dt)).ceil() as u64;
+        }
+        let stored = system.stored_energy(&theta);
+        let top_z = problem.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
+        let qoi = ThermalQoi::new(top_z, m.melting_temperature());
+        Ok(Self {
+            scene,
+            problem,
+            system,
+            theta,
+            time: 0.0,
+            step: 0,
+            energy: EnergyTotals { stored_start: stored, stored, ..Default::default() },
+            qoi,
+            stability: StabilityInfo { gershgorin_dt, fried_rheinboldt_dt: fr, substeps },
+            newton_iterations: 0,
+            ksp_iterations: 0,
+            halvings: 0,
+            power: vec![0.0; np],
+            theta_p: vec![0.0; np],
+            grad_p: vec![[0.0; 3]; np],
+            point_z: problem.cloud.point_position.iter().map(|x| x[2]).collect(),
+        })
+    }
+
+    /// Steps to the end time.
+    pub fn total_steps(&self) -> u64 {
+        (self.scene.time.end_s / self.scene.time.dt_s - 1e-9).ceil().max(1.0) as u64
+    }
+
+    /// Whether every source is off from `t` on.
+    fn heating_over(&self, t: f64) -> bool {
+        let h =
+            self.scene.heating.as_ref().is_none_or(|h| h.until_s.is_some_and(|u| t >= u) || h.power_W == 0.0);
+        let l = self
+            .scene
+            .laser
+            .as_ref()
+            .is_none_or(|l| l.off_after_s.is_some_and(|u| t >= u) || l.power_W == 0.0);
+        h && l
+    }
+
+    /// Point powers averaged over [t0, t1]: P_p = (∫P dt) I_p v_p / (t1 − t0) (6.7).
+    fn sources(&mut self, t0: f64, t1: f64) {
+        self.power.iter_mut().for_each(|p| *p = 0.0);
+        let c = &self.problem.cloud;
+        if let Some(h) = &self.scene.heating {
+            let end = h.until_s.unwrap_or(f64::INFINITY);
+            let on = (t1.min(end) - t0).max(0.0);
+            let vtot: f64 = c.point_volume.iter().sum();
+            let p_avg = h.power_W * on / (t1 - t0);
+            for (p, &v) in self.power.iter_mut().zip(&c.point_volume) {
+                *p += p_avg * v / vtot;
+            }
+        }
+    }
+
+    /// One time step of length `dt` (explicit substeps or implicit with automatic halving).
+    pub fn step<C>(&mut self, petsc: &Petsc, comm: &C, stages: &mut Stages) -> Result<(), RunError>
+    where
+        C: mpi::traits::Communicator + mpi::traits::AsRaw<Raw = mpi::ffi::MPI_Comm>,
+    {
+        let dt = self.scene.time.dt_s.min(self.scene.time.end_s - self.time).max(0.0);
+        if dt <= 0.0 {
+            return Ok(());
+        }
+        let t0 = self.time;
+        match self.scene.time.scheme {
+            Scheme::Explicit => {
+                let n = self.stability.substeps;
+                let h = dt / n as f64;
+                for s in 0..n {
+                    let a = t0 + dt * s as f64 / n as f64;
+                    let b = t0 + dt * (s + 1) as f64 / n as f64;
+                    stages.time("sources", || ());
+                    self.sources(a, b);
+                    let form = self.scene.physics.capacity;
+                    let e = stages.time("explicit_update", || {
+                        self.system.explicit_step(&mut self.theta, h, &self.power, form)
+                    });
+                    self.energy.input += e.input;
+                    self.energy.boundary_loss += e.boundary_loss;
+                }
+            }
+            Scheme::Implicit => {
+                let mut done = 0.0;
+                let mut h = dt;
+                let mut halvings = 0u32;
+                while done < dt * (1.0 - 1e-12) {
+                    let h_now = h.min(dt - done);
+                    self.sources(t0 + done, t0 + done + h_now);
+                    let power = std::mem::take(&mut self.power);
+                    let r = stages.time("ksp", || {
+                        self.system.implicit_step(petsc, comm, &mut self.theta, h_now, &power, 1e-13, 30)
+                    });
+                    self.power = power;
+                    let (outcome, e) = r?;
+                    match outcome {
+                        StepOutcome::Converged { newton, ksp, .. } => {
+                            self.newton_iterations += newton as u64;
+                            self.ksp_iterations += ksp as u64;
+                            self.energy.input += e.input;
+                            self.energy.boundary_loss += e.boundary_loss;
+                            done += h_now;
+                        }
+                        StepOutcome::Diverged { reason } => {
+                            halvings += 1;
+                            self.halvings += 1;
+                            if halvings > 12 {
+                                return Err(RunError::Diverged { t: t0 + done, halvings, reason });
+                            }
+                            eprintln!(
+                                "warning: implicit step at t = {:e} s: {reason}; retrying with dt = {:e} s",
+                                t0 + done,
+                                h_now / 2.0
+                            );
+                            h = h_now / 2.0;
+                        }
+                    }
+                }
+            }
+        }
+        self.time = t0 + dt;
+        self.step += 1;
+        if let Some((i, v)) = self.theta.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(RunError::NotFinite { node: i, value: *v, t: self.time });
+        }
+        self.energy.stored = self.system.stored_energy(&self.theta);
+        point_fields(&self.problem.shape, &self.theta, &mut self.theta_p, &mut self.grad_p);
+        let over = self.heating_over(self.time);
+        self.qoi.update(
+            self.time,
+            &self.theta,
+            &self.theta_p,
+            &self.point_z,
+            &self.problem.cloud.point_volume,
+            over,
+        );
+        Ok(())
+    }
+
+    /// Finish: the gap indicator when the scene defines its box.
+    pub fn finish(&mut self) {
+        let d = &self.scene.diagnostics;
+        if let (Some(lo), Some(hi)) = (d.gap_box_min_m, d.gap_box_max_m) {
+            let c = &self.problem.cloud;
+            self.qoi.gap_indicator = Some(gap_indicator(lo, hi, &c.point_position, &c.point_volume));
+        }
+    }
+
+    /// Point temperatures of the last step.
+    pub fn point_temperatures(&self) -> &[f64] {
+        &self.theta_p
+    }
+
+    /// Orphan nodes (in no support).
+    pub fn orphan_nodes(&self) -> usize {
+        self.system.orphan_nodes()
+    }
+}
