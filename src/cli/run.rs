@@ -85,6 +85,12 @@ where
     };
 
     let rows = stages.reduce(world);
+    let mut peak = 0u64;
+    world.all_reduce_into(
+        &crate::diagnostics::summary::peak_rss_bytes(),
+        &mut peak,
+        mpi::collective::SystemOperation::max(),
+    );
     let wall_s = t0.elapsed().as_secs_f64();
     let unused = petsc.report_unused_options()?;
     qoi.insert("petsc_unused_options".to_owned(), unused as f64);
@@ -113,6 +119,7 @@ where
             qoi,
             energy,
             mode,
+            peak_rss_bytes: peak,
         };
         summary.write(out).map_err(|e| CliError::Output(format!("{}: {e}", out.display())))?;
         println!("{}", format_table(&rows, wall_s, world.size()));
@@ -237,6 +244,9 @@ fn thermal_rank0(
     run.finish();
     qoi.extend(run.qoi.to_map());
     qoi.insert("absorbed_energy_J".into(), run.energy.input);
+    if sc.laser.is_some() {
+        qoi.insert("emitted_energy_J".into(), run.emitted_energy());
+    }
     let e = run.energy;
     *energy = Energy {
         input_J: e.input,

@@ -82,6 +82,21 @@ pub struct Summary {
     pub energy: Energy,
     /// What the run was (e.g. "stack-test", "thermal").
     pub mode: String,
+    /// Peak resident memory of the largest rank [bytes] (VmHWM).
+    pub peak_rss_bytes: u64,
+}
+
+/// This process's peak resident set size (VmHWM of /proc/self/status) in bytes; 0 if unknown.
+pub fn peak_rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
+        .map(|kb| kb * 1024)
+        .unwrap_or(0)
 }
 
 impl Summary {

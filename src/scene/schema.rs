@@ -205,6 +205,70 @@ pub struct Laser {
     pub spot_m: Option<[f64; 2]>,
     /// Laser switched off after this time (e.g. 0.1 ms irradiation in §7.4).
     pub off_after_s: Option<f64>,
+    /// Overlap correction of §7.4 as the discrete renormalization Σ_p P_p = ζP.
+    #[serde(default)]
+    pub overlap_correction: bool,
+    /// Where depth is measured from: the plane through the part's top (6.8), or the top of
+    /// each material column.
+    #[serde(default)]
+    pub depth_from: DepthFrom,
+    /// Thickness of the layer the Gaussian surface source heats (default: the edge length).
+    pub layer_thickness_m: Option<f64>,
+    /// Beer–Lambert parameters (5.13).
+    pub beer_lambert: Option<BeerLambertScene>,
+    /// Gusarov parameters (5.10)–(5.11); defaults from table 8.2.
+    pub gusarov: Option<GusarovScene>,
+}
+
+/// Where the depth of a volumetric source is measured from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DepthFrom {
+    /// z = x3_top − x3 with x3_top the highest node of all bodies (6.8).
+    #[default]
+    Plane,
+    /// z below the top of the material column at the point's (x1, x2).
+    Column,
+}
+
+/// Beer–Lambert (5.13) parameters.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BeerLambertScene {
+    /// Extinction coefficient β [1/m] (default λ/L = 2/40 µm).
+    #[serde(default = "default_extinction")]
+    pub extinction_per_m: f64,
+    /// Penetration depth L [m] (default 40 µm).
+    #[serde(default = "default_bed_depth")]
+    pub depth_m: f64,
+}
+
+/// Gusarov (5.10)–(5.11) parameters (table 8.2).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GusarovScene {
+    /// Optical thickness λ.
+    #[serde(default = "default_lambda")]
+    pub optical_thickness: f64,
+    /// Hemispherical reflectivity ρ_h.
+    #[serde(default = "default_rho_h")]
+    pub hemispherical_reflectivity: f64,
+    /// Bed depth L [m].
+    #[serde(default = "default_bed_depth")]
+    pub bed_depth_m: f64,
+}
+
+fn default_extinction() -> f64 {
+    2.0 / 40e-6
+}
+fn default_bed_depth() -> f64 {
+    40e-6
+}
+fn default_lambda() -> f64 {
+    2.0
+}
+fn default_rho_h() -> f64 {
+    0.7
 }
 
 /// Heat source models of chapter 5 and 7.

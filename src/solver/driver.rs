@@ -36,6 +36,9 @@ pub enum RunError {
     /// A PETSc call failed.
     #[error("petsc: {0}")]
     Petsc(#[from] crate::petsc::PetscError),
+    /// The heat source could not be evaluated.
+    #[error("laser: {0}")]
+    Source(String),
     /// A NaN or Inf appeared.
     #[error("temperature became {value} at node {node} at t = {t:e} s")]
     NotFinite {
@@ -105,6 +108,8 @@ pub struct ThermalRun<'a> {
     /// Automatic dt halvings after Newton failures (logged).
     pub halvings: u64,
     power: Vec<f64>,
+    scratch: Vec<f64>,
+    source: crate::solver::sources::Sources,
     theta_p: Vec<f64>,
     grad_p: Vec<[f64; 3]>,
     point_z: Vec<f64>,
@@ -165,6 +170,14 @@ impl<'a> ThermalRun<'a> {
             ksp_iterations: 0,
             halvings: 0,
             power: vec![0.0; np],
+            scratch: Vec::new(),
+            source: crate::solver::sources::Sources::new(
+                scene,
+                &problem.cloud.point_position,
+                &problem.cloud.point_volume,
+                top_z,
+            )
+            .map_err(|e| RunError::Source(e.to_string()))?,
             theta_p: vec![0.0; np],
             grad_p: vec![[0.0; 3]; np],
             point_z: problem.cloud.point_position.iter().map(|x| x[2]).collect(),
@@ -188,19 +201,12 @@ impl<'a> ThermalRun<'a> {
         h && l
     }
 
-    /// Point powers averaged over [t0, t1]: P_p = (∫P dt) I_p v_p / (t1 − t0) (6.7).
-    fn sources(&mut self, t0: f64, t1: f64) {
-        self.power.iter_mut().for_each(|p| *p = 0.0);
+    /// Point powers averaged over [t0, t1] (6.7).
+    fn sources(&mut self, t0: f64, t1: f64) -> Result<(), RunError> {
         let c = &self.problem.cloud;
-        if let Some(h) = &self.scene.heating {
-            let end = h.until_s.unwrap_or(f64::INFINITY);
-            let on = (t1.min(end) - t0).max(0.0);
-            let vtot: f64 = c.point_volume.iter().sum();
-            let p_avg = h.power_W * on / (t1 - t0);
-            for (p, &v) in self.power.iter_mut().zip(&c.point_volume) {
-                *p += p_avg * v / vtot;
-            }
-        }
+        self.source
+            .point_powers(t0, t1, &c.point_position, &c.point_volume, &mut self.power, &mut self.scratch)
+            .map_err(|e| RunError::Source(e.to_string()))
     }
 
     /// One time step of length `dt` (explicit substeps or implicit with automatic halving).
@@ -220,8 +226,9 @@ impl<'a> ThermalRun<'a> {
                 for s in 0..n {
                     let a = t0 + dt * s as f64 / n as f64;
                     let b = t0 + dt * (s + 1) as f64 / n as f64;
-                    stages.time("sources", || ());
-                    self.sources(a, b);
+                    let t = std::time::Instant::now();
+                    self.sources(a, b)?;
+                    stages.add("sources", t.elapsed());
                     let form = self.scene.physics.capacity;
                     let e = stages.time("explicit_update", || {
                         self.system.explicit_step(&mut self.theta, h, &self.power, form)
@@ -236,7 +243,7 @@ impl<'a> ThermalRun<'a> {
                 let mut halvings = 0u32;
                 while done < dt * (1.0 - 1e-12) {
                     let h_now = h.min(dt - done);
-                    self.sources(t0 + done, t0 + done + h_now);
+                    self.sources(t0 + done, t0 + done + h_now)?;
                     let power = std::mem::take(&mut self.power);
                     let r = stages.time("ksp", || {
                         self.system.implicit_step(petsc, comm, &mut self.theta, h_now, &power, 1e-13, 30)
@@ -294,6 +301,11 @@ impl<'a> ThermalRun<'a> {
             let c = &self.problem.cloud;
             self.qoi.gap_indicator = Some(gap_indicator(lo, hi, &c.point_position, &c.point_volume));
         }
+    }
+
+    /// Laser energy emitted so far [J].
+    pub fn emitted_energy(&self) -> f64 {
+        self.source.emitted
     }
 
     /// Point temperatures of the last step.

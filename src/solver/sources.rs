@@ -1,0 +1,154 @@
+//! Heat sources of a step: the scene's laser (chapter 5) and uniform heating, as point powers
+//! P_p (6.7) averaged over the step, so that Σ_p P_p Δt is the step's exact absorbed energy.
+
+use crate::laser::{
+    column_top_depths, depths_below_plane, point_powers, BeerLambertParams, GusarovParams, Laser, LaserError,
+    LaserParams, PowerParams, PulseParams, RadialKind, ScanPathParams, SourceParams, SurfaceLayerParams,
+    TrackParams,
+};
+use crate::scene::{DepthFrom, RadialProfile, Scene, SourceModel};
+
+/// The sources of a scene over a fixed cloud.
+pub struct Sources {
+    laser: Option<Laser>,
+    depths: Vec<f64>,
+    uniform: Option<(f64, f64)>,
+    /// Emitted laser energy so far [J] (before absorptance).
+    pub emitted: f64,
+}
+
+/// The laser of the scene in the laser module's terms.
+pub fn laser_params(scene: &Scene) -> Option<LaserParams> {
+    let l = scene.laser.as_ref()?;
+    let radial = match l.profile {
+        RadialProfile::Gaussian => RadialKind::Gaussian,
+        RadialProfile::TopHat => RadialKind::TopHat,
+    };
+    let source = match l.source {
+        SourceModel::Gaussian => SourceParams::SurfaceLayer(SurfaceLayerParams {
+            radial,
+            radius_m: l.radius_m,
+            layer_thickness_m: l
+                .layer_thickness_m
+                .or(scene.geometry.edge_length_m)
+                .unwrap_or(l.radius_m * 0.1),
+            absorptivity: l.absorptivity.unwrap_or(1.0),
+        }),
+        SourceModel::BeerLambert => {
+            let b = l
+                .beer_lambert
+                .clone()
+                .unwrap_or(crate::scene::BeerLambertScene { extinction_per_m: 2.0 / 40e-6, depth_m: 40e-6 });
+            SourceParams::BeerLambert(BeerLambertParams {
+                radial,
+                radius_m: l.radius_m,
+                extinction_per_m: b.extinction_per_m,
+                depth_m: b.depth_m,
+                absorptivity: l.absorptivity.unwrap_or(1.0),
+            })
+        }
+        SourceModel::Gusarov | SourceModel::Rays => {
+            let mut g = GusarovParams::table_8_2(l.radius_m);
+            if let Some(s) = &l.gusarov {
+                g.optical_thickness = s.optical_thickness;
+                g.hemispherical_reflectivity = s.hemispherical_reflectivity;
+                g.bed_depth_m = s.bed_depth_m;
+            }
+            SourceParams::Gusarov(g)
+        }
+    };
+    Some(LaserParams {
+        power: PowerParams {
+            power_w: l.power_W,
+            pulse: l.pulse.as_ref().map(|p| PulseParams { period_s: p.period_s, duty: p.duty }),
+            off_after_s: l.off_after_s,
+        },
+        path: ScanPathParams {
+            fixed_spot_xy: if l.tracks.is_empty() { l.spot_m } else { None },
+            tracks: l
+                .tracks
+                .iter()
+                .map(|t| TrackParams {
+                    from_xy: t.from_m,
+                    to_xy: t.to_m,
+                    speed_m_s: t.speed_m_s,
+                    idle_before_s: 0.0,
+                })
+                .collect(),
+            start_s: 0.0,
+        },
+        source,
+        renormalize: l.overlap_correction,
+    })
+}
+
+impl Sources {
+    /// Build for points at `positions` with `volumes` (depths are computed once: the cloud does
+    /// not move in a thermal-only run).
+    pub fn new(
+        scene: &Scene,
+        positions: &[[f64; 3]],
+        volumes: &[f64],
+        top_z: f64,
+    ) -> Result<Self, LaserError> {
+        let laser = match laser_params(scene) {
+            Some(p) if scene.laser.as_ref().is_some_and(|l| l.source != SourceModel::Rays) => {
+                Some(Laser::new(&p)?)
+            }
+            _ => None,
+        };
+        let mut depths = vec![0.0; positions.len()];
+        if laser.is_some() {
+            match scene.laser.as_ref().map(|l| l.depth_from).unwrap_or_default() {
+                DepthFrom::Plane => depths_below_plane(positions, top_z, &mut depths)?,
+                DepthFrom::Column => {
+                    let h = volumes.iter().map(|v| v.cbrt()).sum::<f64>() / volumes.len().max(1) as f64;
+                    column_top_depths(positions, volumes, h, &mut depths)?
+                }
+            }
+        }
+        let uniform = scene.heating.as_ref().map(|h| (h.power_W, h.until_s.unwrap_or(f64::INFINITY)));
+        Ok(Self { laser, depths, uniform, emitted: 0.0 })
+    }
+
+    /// Point powers averaged over [t0, t1] into `out` (overwritten).
+    pub fn point_powers(
+        &mut self,
+        t0: f64,
+        t1: f64,
+        positions: &[[f64; 3]],
+        volumes: &[f64],
+        out: &mut [f64],
+        scratch: &mut Vec<f64>,
+    ) -> Result<(), LaserError> {
+        out.iter_mut().for_each(|p| *p = 0.0);
+        if let Some((power, until)) = self.uniform {
+            let on = (t1.min(until) - t0).max(0.0);
+            let vtot: f64 = volumes.iter().sum();
+            let p_avg = power * on / (t1 - t0);
+            for (p, &v) in out.iter_mut().zip(volumes) {
+                *p += p_avg * v / vtot;
+            }
+        }
+        if let Some(laser) = &self.laser {
+            scratch.resize(out.len(), 0.0);
+            for d in laser.deposits(t0, t1) {
+                self.emitted += d.energy_j;
+                point_powers(
+                    &laser.source,
+                    d.step_power_w,
+                    d.spot_xy,
+                    positions,
+                    &self.depths,
+                    volumes,
+                    laser.renormalize,
+                    scratch,
+                )?;
+                for (o, s) in out.iter_mut().zip(scratch.iter()) {
+                    *o += s;
+                }
+            }
+        }
+        Ok(())
+    }
+}
