@@ -11,9 +11,11 @@ pub mod material;
 pub mod model;
 pub mod petsc;
 pub mod physics;
+pub mod rays;
 pub mod scene;
 pub mod setup;
 pub mod solver;
+pub mod study;
 
 /// The HDF5 library version loaded at run time (`H5get_libversion`), and whether it is parallel.
 pub fn hdf5_version() -> String {

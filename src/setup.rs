@@ -5,7 +5,8 @@ use std::path::Path;
 
 use crate::discretization::{Body, Cloud, DiscretizationError, SearchParams, ShapeFunctions, ShapeParams};
 use crate::geometry::{
-    mesh_box, mesh_sphere, rain_deposition, read_msh4, DiameterDistribution, RainParams, TetMesh,
+    mesh_box, mesh_box_structured, mesh_sphere, rain_deposition, read_msh4, DiameterDistribution, RainParams,
+    TetMesh,
 };
 use crate::material::{MaterialData, MaterialError, Thermal};
 use crate::physics::boundary::{nodal_areas, surface_vertices, SurfaceSelect};
@@ -83,10 +84,17 @@ pub fn mesh_bodies(scene: &Scene, scene_dir: &Path) -> Result<Vec<(String, TetMe
     let edge = |own: Option<f64>| own.or(g.edge_length_m).unwrap_or(1.0);
     let mut out = Vec::new();
     for b in &g.boxes {
-        out.push((
-            b.name.clone(),
-            mesh_box(b.min_m, b.max_m, edge(b.edge_length_m)).map_err(DiscretizationError::from)?,
-        ));
+        let h = edge(b.edge_length_m);
+        let mesh = if b.structured {
+            mesh_box_structured(b.min_m, b.max_m, h)
+        } else {
+            mesh_box(b.min_m, b.max_m, h)
+        };
+        let mut mesh = mesh.map_err(DiscretizationError::from)?;
+        if b.jitter > 0.0 {
+            jitter_interior(&mut mesh, b.min_m, b.max_m, b.jitter * h, scene.solver.seed);
+        }
+        out.push((b.name.clone(), mesh));
     }
     for s in &g.spheres {
         out.push((
@@ -122,6 +130,20 @@ pub fn mesh_bodies(scene: &Scene, scene_dir: &Path) -> Result<Vec<(String, TetMe
         }
     }
     Ok(out)
+}
+
+/// Displace the vertices strictly inside the box by uniform amounts in [−a, a] per component
+/// (counter-based, keyed by vertex index), keeping the faces plane for boundary conditions.
+fn jitter_interior(mesh: &mut TetMesh, lo: [f64; 3], hi: [f64; 3], a: f64, seed: u64) {
+    use crate::geometry::random::{streams, uniform};
+    let tol = 1e-9 * (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+    for (i, v) in mesh.vertices.iter_mut().enumerate() {
+        if (0..3).all(|k| v[k] > lo[k] + tol && v[k] < hi[k] - tol) {
+            for (k, x) in v.iter_mut().enumerate() {
+                *x += a * (2.0 * uniform(seed, streams::NODE_JITTER, 3 * i as u64 + k as u64) - 1.0);
+            }
+        }
+    }
 }
 
 /// Build the whole problem of a scene.

@@ -93,3 +93,29 @@ fn bad_scene_under_mpirun_n2_exits_2_without_hanging() {
     let n = err.lines().filter(|l| l.starts_with("error: stack_test.unknowns: must be >= 2")).count();
     assert_eq!(n, 1, "one error line from rank 0 expected:\n{err}");
 }
+
+#[test]
+fn binary_links_one_mpi_petsc_real_and_parallel_hdf5() {
+    let o = std::process::Command::new("ldd").arg(bin()).output().expect("ldd");
+    let out = String::from_utf8_lossy(&o.stdout);
+    let count = |pat: &str| out.lines().filter(|l| l.trim_start().starts_with(pat)).count();
+    assert_eq!(count("libmpi.so"), 1, "{out}");
+    assert_eq!(count("libpetsc_real.so"), 1, "{out}");
+    assert!(out.lines().any(|l| l.contains("libhdf5_openmpi.so")), "{out}");
+    assert!(!out.lines().any(|l| l.contains("libhdf5_serial")), "{out}");
+}
+
+#[test]
+fn cmake_deps_configures_with_no_variables() {
+    let dir = scratch("cmake-deps");
+    let mut c = std::process::Command::new("cmake");
+    c.arg("-S").arg(root().join("cmake-deps")).arg("-B").arg(&dir);
+    for v in ["PETSC_DIR", "PETSC_ARCH", "HDF5_DIR"] {
+        c.env_remove(v);
+    }
+    let o = run_limited(c, Duration::from_secs(120));
+    assert!(o.status.success(), "{:?}", text(&o));
+    let deps = std::fs::read_to_string(dir.join("meltpoint-deps.txt")).unwrap();
+    assert!(deps.contains("PETSC_LIBRARIES=petsc_real"), "{deps}");
+    assert!(deps.contains("HDF5_INCLUDE_DIRS=") && deps.contains("openmpi"), "{deps}");
+}

@@ -73,6 +73,8 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+    /// Sweep speed/accuracy knobs: run every case, write study.csv, study.json and plots.
+    Study(crate::study::StudyArgs),
 }
 
 /// `meltpoint --version`: version, git hash, and the native libraries built against.
@@ -138,6 +140,10 @@ pub fn main() -> i32 {
             return code;
         }
     };
+    // A study only launches `meltpoint run` subprocesses: it must not be an MPI process itself.
+    if let Command::Study(args) = &cli.command {
+        return crate::study::main(args, &petsc_args);
+    }
     let Some(universe) = mpi::initialize_with_threading(mpi::Threading::Funneled).map(|(u, _)| u) else {
         eprintln!("error: MPI could not be initialized");
         return EXIT_FAILURE;
@@ -148,6 +154,7 @@ pub fn main() -> i32 {
     let result = match cli.command {
         Command::Check { scene, set } => check::run(&world, &scene, &set),
         Command::Run { scene, out, set } => run::run(&world, &scene, &out, &set, &petsc_args),
+        Command::Study(_) => unreachable!("dispatched before MPI initialization"),
     };
     let code = match result {
         Ok(()) => 0,

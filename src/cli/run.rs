@@ -190,7 +190,15 @@ fn thermal_rank0(
     let st = problem.shape.stats();
     println!("  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
     println!("  supports/LME  : {st}");
-    let mut run = ThermalRun::new(sc, &problem).map_err(|e| CliError::Failed(e.to_string()))?;
+    let mut run = ThermalRun::new(sc, &problem).map_err(|e| match e {
+        crate::solver::driver::RunError::Unstable { .. }
+        | crate::solver::driver::RunError::TooManySubsteps { .. } => {
+            let msg = e.to_string();
+            let reason = msg.strip_prefix("time.dt_s: ").unwrap_or(&msg).to_owned();
+            CliError::Scene(crate::scene::SceneError::new("time.dt_s", reason))
+        }
+        e => CliError::Failed(e.to_string()),
+    })?;
     let s = run.stability;
     println!(
         "  explicit dt   : Gershgorin bound 2/λmax(C⁻¹K) = {:.3e} s, (6.10) with C=1: {:.3e} s{}",
@@ -224,7 +232,7 @@ fn thermal_rank0(
     let mut table = meltpoint_io::QoiTable::create(true, &csv_path, &csv_cols)
         .map_err(|e| CliError::Output(e.to_string()))?;
     while run.step < total {
-        run.step(petsc, &self_comm, stages).map_err(|e| CliError::Failed(e.to_string()))?;
+        run.step(Some((petsc, &self_comm)), stages).map_err(|e| CliError::Failed(e.to_string()))?;
         if run.step % sc.output.qoi_every_steps.max(1) == 0 || run.step == total {
             let e = run.energy;
             table
@@ -255,6 +263,16 @@ fn thermal_rank0(
         relative_error: e.relative_error(),
         extra: Default::default(),
     };
+    if let Some(a) = run.ray_audit() {
+        let x = &mut energy.extra;
+        x.insert("rays_emitted_J".into(), a.emitted_j);
+        x.insert("rays_absorbed_J".into(), a.absorbed_j);
+        x.insert("rays_escaped_J".into(), a.escaped_j);
+        x.insert("rays_terminated_J".into(), a.terminated_j);
+        x.insert("rays_in_flight_J".into(), a.in_flight_j);
+        x.insert("rays_residual_J".into(), a.residual_j);
+        qoi.insert("absorbed_fraction".into(), a.absorbed_j / a.emitted_j.max(f64::MIN_POSITIVE));
+    }
     counts.nodes = problem.cloud.n_nodes() as u64;
     counts.points = problem.cloud.n_points() as u64;
     let x = &mut counts.extra;

@@ -7,12 +7,14 @@ mod mesh;
 mod msh;
 mod packing;
 pub mod random;
+mod structured;
 mod tetgen;
 
 pub use icosphere::icosphere;
 pub use mesh::{tet_signed_volume, TetMesh};
 pub use msh::{parse_msh4, read_msh4};
 pub use packing::{rain_deposition, DiameterDistribution, PackedBed, Particle, RainParams};
+pub use structured::mesh_box_structured;
 pub use tetgen::{mesh_box, mesh_closed_surface, mesh_sphere};
 
 /// Hard errors of geometry creation (meshing, mesh import, packing input).

@@ -76,6 +76,12 @@ pub struct BoxBody {
     pub max_m: [f64; 3],
     /// Target edge length (else `geometry.edge_length_m`).
     pub edge_length_m: Option<f64>,
+    /// A regular Kuhn-split grid instead of a TetGen mesh (verification on regular clouds).
+    #[serde(default)]
+    pub structured: bool,
+    /// Random node jitter as a fraction of the edge length (irregular clouds), 0 = none.
+    #[serde(default)]
+    pub jitter: f64,
 }
 
 /// A sphere.
@@ -218,6 +224,8 @@ pub struct Laser {
     pub beer_lambert: Option<BeerLambertScene>,
     /// Gusarov parameters (5.10)–(5.11); defaults from table 8.2.
     pub gusarov: Option<GusarovScene>,
+    /// Ray tracing parameters (chapter 7); required with `source = "rays"`.
+    pub rays: Option<crate::rays::RayParams>,
 }
 
 /// Where the depth of a volumetric source is measured from.

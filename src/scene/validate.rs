@@ -151,6 +151,7 @@ impl Geometry {
                 }
             }
             self.edge(&p, b.edge_length_m)?;
+            in_range(&format!("{p}.jitter"), b.jitter, 0.0, 0.45, "(fraction of the edge length)")?;
         }
         for (i, s) in self.spheres.iter().enumerate() {
             let p = format!("geometry.sphere.{i}");
@@ -248,6 +249,19 @@ impl Laser {
                 ))
             }
             (_, Some(a)) => in_range("laser.absorptivity", a, 0.0, 1.0, "(fraction)")?,
+            _ => {}
+        }
+        match (&self.rays, self.source) {
+            (None, SourceModel::Rays) => {
+                return Err(SceneError::new(
+                    "laser.rays",
+                    "missing: `source = \"rays\"` needs [laser.rays] with r_abs_m",
+                ))
+            }
+            (Some(_), s) if s != SourceModel::Rays => {
+                return Err(SceneError::new("laser.rays", "only used with source = \"rays\": remove it"))
+            }
+            (Some(r), _) => r.validate().map_err(|e| SceneError::new("laser.rays", e.to_string()))?,
             _ => {}
         }
         if let Some(p) = &self.pulse {

@@ -23,6 +23,16 @@ pub enum RunError {
         /// (6.10) with C = 1.
         fr: f64,
     },
+    /// The stable step is so short that substepping would not finish (nearly coincident nodes).
+    #[error("time.dt_s: {dt:e} s would need {substeps:e} explicit substeps (stability bound {bound:e} s, Gershgorin of C⁻¹K; at most {max} allowed): the cloud has nearly coincident nodes or a tiny support — coarsen or merge nodes, or use time.scheme = \"implicit\"", max = MAX_SUBSTEPS)]
+    TooManySubsteps {
+        /// Requested step.
+        dt: f64,
+        /// Gershgorin bound.
+        bound: f64,
+        /// Substeps it would take.
+        substeps: f64,
+    },
     /// Newton failed even after halving the step repeatedly.
     #[error("implicit step at t = {t:e} s failed after {halvings} halvings of dt: {reason}")]
     Diverged {
@@ -50,6 +60,9 @@ pub enum RunError {
         t: f64,
     },
 }
+
+/// Most explicit substeps per step before a run is refused.
+pub const MAX_SUBSTEPS: u64 = 10_000;
 
 /// Energy totals of a run [J].
 #[derive(Debug, Clone, Copy, Default)]
@@ -151,7 +164,11 @@ impl<'a> ThermalRun<'a> {
             if scene.time.over_limit == OverLimit::Refuse {
                 return Err(RunError::Unstable { dt, bound: gershgorin_dt, fr });
             }
-            substeps = (dt / (0.95 * gershgorin_dt)).ceil() as u64;
+            let n = (dt / (0.95 * gershgorin_dt)).ceil();
+            if !(n <= MAX_SUBSTEPS as f64) {
+                return Err(RunError::TooManySubsteps { dt, bound: gershgorin_dt, substeps: n });
+            }
+            substeps = n as u64;
         }
         let stored = system.stored_energy(&theta);
         let top_z = problem.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
@@ -171,13 +188,7 @@ impl<'a> ThermalRun<'a> {
             halvings: 0,
             power: vec![0.0; np],
             scratch: Vec::new(),
-            source: crate::solver::sources::Sources::new(
-                scene,
-                &problem.cloud.point_position,
-                &problem.cloud.point_volume,
-                top_z,
-            )
-            .map_err(|e| RunError::Source(e.to_string()))?,
+            source: crate::solver::sources::Sources::new(scene, problem, top_z).map_err(RunError::Source)?,
             theta_p: vec![0.0; np],
             grad_p: vec![[0.0; 3]; np],
             point_z: problem.cloud.point_position.iter().map(|x| x[2]).collect(),
@@ -206,11 +217,13 @@ impl<'a> ThermalRun<'a> {
         let c = &self.problem.cloud;
         self.source
             .point_powers(t0, t1, &c.point_position, &c.point_volume, &mut self.power, &mut self.scratch)
-            .map_err(|e| RunError::Source(e.to_string()))
+            .map_err(RunError::Source)
     }
 
     /// One time step of length `dt` (explicit substeps or implicit with automatic halving).
-    pub fn step<C>(&mut self, petsc: &Petsc, comm: &C, stages: &mut Stages) -> Result<(), RunError>
+    /// `implicit` carries PETSc and the communicator of the linear solves; it may be `None`
+    /// for explicit scenes.
+    pub fn step<C>(&mut self, implicit: Option<(&Petsc, &C)>, stages: &mut Stages) -> Result<(), RunError>
     where
         C: mpi::traits::Communicator + mpi::traits::AsRaw<Raw = mpi::ffi::MPI_Comm>,
     {
@@ -238,6 +251,9 @@ impl<'a> ThermalRun<'a> {
                 }
             }
             Scheme::Implicit => {
+                let Some((petsc, comm)) = implicit else {
+                    return Err(RunError::Source("an implicit step needs PETSc".into()));
+                };
                 let mut done = 0.0;
                 let mut h = dt;
                 let mut halvings = 0u32;
@@ -294,6 +310,17 @@ impl<'a> ThermalRun<'a> {
         Ok(())
     }
 
+    /// Replace the nodal temperatures (verification: initial profiles), resetting the energy
+    /// audit to start from them.
+    pub fn set_temperature(&mut self, f: impl Fn([f64; 3]) -> f64) {
+        for (t, x) in self.theta.iter_mut().zip(&self.problem.cloud.node_position) {
+            *t = f(*x);
+        }
+        self.system.apply_fixed(&mut self.theta);
+        self.energy.stored_start = self.system.stored_energy(&self.theta);
+        self.energy.stored = self.energy.stored_start;
+    }
+
     /// Finish: the gap indicator when the scene defines its box.
     pub fn finish(&mut self) {
         let d = &self.scene.diagnostics;
@@ -301,6 +328,11 @@ impl<'a> ThermalRun<'a> {
             let c = &self.problem.cloud;
             self.qoi.gap_indicator = Some(gap_indicator(lo, hi, &c.point_position, &c.point_volume));
         }
+    }
+
+    /// The ray energy audit, when rays are on.
+    pub fn ray_audit(&self) -> Option<crate::rays::RayAudit> {
+        self.source.rays.as_ref().map(|r| r.tracer.audit())
     }
 
     /// Laser energy emitted so far [J].

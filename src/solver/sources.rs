@@ -8,9 +8,18 @@ use crate::laser::{
 };
 use crate::scene::{DepthFrom, RadialProfile, Scene, SourceModel};
 
+/// Ray tracing state of a scene with `source = "rays"`.
+pub struct Rays {
+    /// The tracer.
+    pub tracer: crate::rays::RayTracer,
+    targets: crate::rays::RayTargets,
+}
+
 /// The sources of a scene over a fixed cloud.
 pub struct Sources {
     laser: Option<Laser>,
+    /// Ray tracing, when the scene uses it.
+    pub rays: Option<Rays>,
     depths: Vec<f64>,
     uniform: Option<(f64, f64)>,
     /// Emitted laser energy so far [J] (before absorptance).
@@ -85,7 +94,38 @@ pub fn laser_params(scene: &Scene) -> Option<LaserParams> {
 impl Sources {
     /// Build for points at `positions` with `volumes` (depths are computed once: the cloud does
     /// not move in a thermal-only run).
-    pub fn new(
+    pub fn new(scene: &Scene, problem: &crate::setup::Problem, top_z: f64) -> Result<Self, String> {
+        let positions = &problem.cloud.point_position;
+        let volumes = &problem.cloud.point_volume;
+        let mut rays = None;
+        if let (Some(l), Some(p)) = (scene.laser.as_ref(), laser_params(scene)) {
+            if let (SourceModel::Rays, Some(rp)) = (l.source, l.rays.as_ref()) {
+                let radial = crate::laser::Radial::new(&crate::laser::RadialParams {
+                    kind: match l.profile {
+                        RadialProfile::Gaussian => RadialKind::Gaussian,
+                        RadialProfile::TopHat => RadialKind::TopHat,
+                    },
+                    radius_m: l.radius_m,
+                })
+                .map_err(|e| e.to_string())?;
+                let beam = crate::rays::Beam {
+                    power: crate::laser::PowerSchedule::new(&p.power).map_err(|e| e.to_string())?,
+                    path: crate::laser::ScanPath::new(&p.path).map_err(|e| e.to_string())?,
+                    radial,
+                };
+                let targets = crate::rays::RayTargets::from_cloud(&problem.cloud, &problem.shape, rp)
+                    .map_err(|e| e.to_string())?;
+                let tracer = crate::rays::RayTracer::new(rp, beam, &targets, scene.time.dt_s)
+                    .map_err(|e| e.to_string())?;
+                rays = Some(Rays { tracer, targets });
+            }
+        }
+        let mut s = Self::volumetric(scene, positions, volumes, top_z).map_err(|e| e.to_string())?;
+        s.rays = rays;
+        Ok(s)
+    }
+
+    fn volumetric(
         scene: &Scene,
         positions: &[[f64; 3]],
         volumes: &[f64],
@@ -108,7 +148,7 @@ impl Sources {
             }
         }
         let uniform = scene.heating.as_ref().map(|h| (h.power_W, h.until_s.unwrap_or(f64::INFINITY)));
-        Ok(Self { laser, depths, uniform, emitted: 0.0 })
+        Ok(Self { laser, rays: None, depths, uniform, emitted: 0.0 })
     }
 
     /// Point powers averaged over [t0, t1] into `out` (overwritten).
@@ -120,7 +160,7 @@ impl Sources {
         volumes: &[f64],
         out: &mut [f64],
         scratch: &mut Vec<f64>,
-    ) -> Result<(), LaserError> {
+    ) -> Result<(), String> {
         out.iter_mut().for_each(|p| *p = 0.0);
         if let Some((power, until)) = self.uniform {
             let on = (t1.min(until) - t0).max(0.0);
@@ -143,11 +183,20 @@ impl Sources {
                     volumes,
                     laser.renormalize,
                     scratch,
-                )?;
+                )
+                .map_err(|e| e.to_string())?;
                 for (o, s) in out.iter_mut().zip(scratch.iter()) {
                     *o += s;
                 }
             }
+        }
+        if let Some(r) = &mut self.rays {
+            scratch.resize(out.len(), 0.0);
+            r.tracer.step(t0, t1, &r.targets, scratch).map_err(|e| e.to_string())?;
+            for (o, s) in out.iter_mut().zip(scratch.iter()) {
+                *o += s;
+            }
+            self.emitted = r.tracer.audit().emitted_j;
         }
         Ok(())
     }

@@ -1,0 +1,127 @@
+//! Material point normals from the color gradient (6.17)–(6.18), used by the reflection
+//! normal (7.8).
+//!
+//! The nodal color gradient is the nodal gradient of the point masses (6.17),
+//! `c_I = Σ_{p ∈ inf(I)} ∇N_I(x_p) m_p`, interpolated to the points (6.18),
+//! `c_p = Σ_{I ∈ sup(p)} N_I(x_p) c_I`, and normalized, `n_p = c_p / |c_p|` (7.8). Since
+//! `Σ_p ∇N_I m_p ≈ ρ ∫ ∇N_I dv = ρ ∮ N_I n da`, `c_I` vanishes in the interior and points along
+//! the *outward* normal at the free surface; an incident ray therefore has `n_r · n_refl < 0`
+//! (fig. 7.4(b)).
+//!
+//! In the interior `c_p` is round-off and discretization noise, whose direction is meaningless
+//! once normalized; points with `|c_p| <= threshold · max_q |c_q|` get a zero normal (the seed's
+//! ch. 9 uses the same kind of cut-off on the color gradient). With `threshold = 0` only exactly
+//! vanishing gradients are zeroed, as in (7.8).
+//!
+//! This is the single-rank form: on several ranks `c_I` needs the reverse-add of the ghost
+//! contributions before (6.18) (the halo exchange of the decomposition crate).
+
+use rayon::prelude::*;
+
+use crate::discretization::ShapeFunctions;
+
+use super::error::{in_range, RayError, Result};
+
+/// Points per parallel work item (fixed, so the split never depends on the thread count).
+const CHUNK: usize = 512;
+
+/// Nodal color gradients `c_I` (6.17) of `n_nodes` nodes from the shape functions and the
+/// point colors (masses `m_p`, or volumes `v_p` as in ch. 9). Sequential scatter in point
+/// order, so the result is deterministic.
+pub fn nodal_color_gradient(shape: &ShapeFunctions, color: &[f64], n_nodes: usize) -> Result<Vec<[f64; 3]>> {
+    check(shape, color, n_nodes)?;
+    let mut c = vec![[0.0; 3]; n_nodes];
+    for p in 0..shape.n_points() {
+        let m = color[p];
+        for e in shape.range(p) {
+            let i = shape.supports.nodes[e] as usize;
+            let g = shape.grad_n[e];
+            for k in 0..3 {
+                c[i][k] += g[k] * m;
+            }
+        }
+    }
+    Ok(c)
+}
+
+/// Point color gradients `c_p = Σ_I N_I(x_p) c_I` (6.18).
+pub fn point_color_gradient(shape: &ShapeFunctions, nodal: &[[f64; 3]]) -> Result<Vec<[f64; 3]>> {
+    if let Some(&bad) = shape.supports.nodes.iter().find(|&&i| i as usize >= nodal.len()) {
+        return Err(RayError::Normals(format!("support node {bad} beyond {} nodal gradients", nodal.len())));
+    }
+    let np = shape.n_points();
+    let out: Vec<Vec<[f64; 3]>> = (0..np.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            (c * CHUNK..((c + 1) * CHUNK).min(np))
+                .map(|p| {
+                    let mut g = [0.0; 3];
+                    for e in shape.range(p) {
+                        let ci = nodal[shape.supports.nodes[e] as usize];
+                        for k in 0..3 {
+                            g[k] += shape.n[e] * ci[k];
+                        }
+                    }
+                    g
+                })
+                .collect()
+        })
+        .collect();
+    Ok(out.concat())
+}
+
+/// Unit point normals `n_p = c_p / |c_p|` (7.8) from the color gradient (6.17)–(6.18), zero
+/// where `|c_p| <= threshold · max_q |c_q|` (see the module documentation).
+pub fn point_normals(
+    shape: &ShapeFunctions,
+    color: &[f64],
+    n_nodes: usize,
+    threshold: f64,
+) -> Result<Vec<[f64; 3]>> {
+    in_range("normal_threshold", threshold, 0.0, 1.0, false, true, "[0, 1)")?;
+    let nodal = nodal_color_gradient(shape, color, n_nodes)?;
+    let cp = point_color_gradient(shape, &nodal)?;
+    let max = cp.iter().map(|g| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt()).fold(0.0, f64::max);
+    let cut = threshold * max;
+    Ok(cp
+        .iter()
+        .map(|g| {
+            let l = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+            if l > cut && l > 0.0 && l.is_finite() {
+                [g[0] / l, g[1] / l, g[2] / l]
+            } else {
+                [0.0; 3]
+            }
+        })
+        .collect())
+}
+
+fn check(shape: &ShapeFunctions, color: &[f64], n_nodes: usize) -> Result<()> {
+    let np = shape.n_points();
+    if color.len() != np {
+        return Err(RayError::LengthMismatch { what: "color", expected: np, got: color.len() });
+    }
+    let ne = shape.supports.nodes.len();
+    if shape.n.len() != ne || shape.grad_n.len() != ne {
+        return Err(RayError::Normals(format!(
+            "shape functions: {} support entries but {} N and {} ∇N",
+            ne,
+            shape.n.len(),
+            shape.grad_n.len()
+        )));
+    }
+    let off = &shape.supports.offsets;
+    if off.first().copied().unwrap_or(0) != 0 || off.windows(2).any(|w| w[0] > w[1]) {
+        return Err(RayError::Normals("support offsets are not ascending from 0".into()));
+    }
+    if off.last().copied().unwrap_or(0) != ne {
+        return Err(RayError::Normals("support offsets do not end at the entry count".into()));
+    }
+    if let Some(&bad) = shape.supports.nodes.iter().find(|&&i| i as usize >= n_nodes) {
+        return Err(RayError::Normals(format!("support node {bad} beyond {n_nodes} nodes")));
+    }
+    if let Some(i) = color.iter().position(|c| !c.is_finite()) {
+        return Err(RayError::BadPoint { what: "color", index: i, reason: "not finite".into() });
+    }
+    Ok(())
+}

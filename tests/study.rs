@@ -1,0 +1,204 @@
+//! `meltpoint study`: the CI time-step study end to end (CSV rows, statuses, PNGs, the observed
+//! Euler order), failed cases recorded without failing the study, bad study files rejected
+//! with exit 2, and Richardson on a synthetic set of summaries through the library API.
+
+mod common;
+use common::*;
+use std::path::Path;
+use std::time::Duration;
+
+fn study_cmd(study: &Path, out: &Path) -> std::process::Command {
+    let mut c = std::process::Command::new(bin());
+    c.arg("study").arg(study).arg("--out").arg(out).current_dir(root());
+    c.env("OMPI_ALLOW_RUN_AS_ROOT", "1").env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1");
+    c
+}
+
+fn csv_rows(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines.next().unwrap().split(',').map(str::to_owned).collect();
+    // The fields tested here hold no commas; the message column (last) may, so split only up
+    // to the header's width.
+    let rows = lines.map(|l| l.splitn(header.len(), ',').map(str::to_owned).collect()).collect();
+    (header, rows)
+}
+
+fn col(header: &[String], name: &str) -> usize {
+    header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+}
+
+fn assert_png(path: &Path) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{} is not a PNG", path.display());
+    assert!(bytes.len() > 10_000, "{} is only {} bytes", path.display(), bytes.len());
+}
+
+#[test]
+fn cube_dt_ci_study_recovers_euler_order() {
+    let out = scratch("study-cube-dt");
+    let o =
+        run_limited(study_cmd(&root().join("jobs/studies/cube-dt-ci.toml"), &out), Duration::from_secs(120));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    assert!(so.contains("case 4/4: time.dt_s=2.5e-8 ... ok"), "{so}");
+
+    let (h, rows) = csv_rows(&out.join("study.csv"));
+    assert_eq!(rows.len(), 4, "one row per case");
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r[col(&h, "case")], (i + 1).to_string());
+        assert_eq!(r[col(&h, "status")], "ok", "{r:?}");
+        let t: f64 = r[col(&h, "max_temperature_K")].parse().unwrap();
+        assert!(t > 400.0 && t < 420.0, "{t}");
+        assert!(r[col(&h, "wall_s")].parse::<f64>().unwrap() > 0.0);
+        assert!(r[col(&h, "peak_rss_bytes")].parse::<u64>().unwrap() > 0);
+    }
+    let steps: Vec<u64> = rows.iter().map(|r| r[col(&h, "steps")].parse().unwrap()).collect();
+    assert_eq!(steps, vec![500, 1000, 2000, 4000]);
+
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+    let row = json["richardson"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["qoi"] == "max_temperature_K")
+        .expect("a Richardson row for max_temperature_K");
+    let p = row["finest"]["order"].as_f64().unwrap();
+    assert!((p - 1.0).abs() < 0.3, "forward Euler should show order 1, got {p}");
+    assert_eq!(row["finest"]["convergence"], "monotone");
+    assert_eq!(json["cases"][0]["qoi"]["max_temperature_K"]["reference_kind"], "richardson");
+
+    for f in [
+        "max_temperature_K-vs-time-dt_s.png",
+        "max_temperature_K-error-vs-time-dt_s.png",
+        "max_temperature_K-error-vs-wall.png",
+        "energy-boundary_loss_J-error-vs-wall.png",
+    ] {
+        assert_png(&out.join("plots").join(f));
+    }
+    for i in 1..=4 {
+        assert!(out.join(format!("cases/0{i}/summary.json")).is_file());
+    }
+}
+
+#[test]
+fn failed_cases_are_recorded_not_fatal() {
+    let dir = scratch("study-failures");
+    let base = root().join("jobs/scenes/cube-uniform-ci.toml");
+    // Case 1 runs; case 2 validates but the run refuses an unstable step (exit 2); case 3 has
+    // a negative time step, which the scene rejects (recorded as invalid, never run).
+    let study = format!(
+        "base = {:?}\nqoi = [\"max_temperature_K\"]\nset = [\"time.end_s=2e-6\", \"time.over_limit=refuse\"]\n\
+         [[knob]]\nkey = \"time.dt_s\"\nvalues = [1e-8, 1e-6, -1e-8]\n",
+        base.display().to_string()
+    );
+    let p = dir.join("study.toml");
+    std::fs::write(&p, study).unwrap();
+    let out = dir.join("out");
+    let o = run_limited(study_cmd(&p, &out), Duration::from_secs(120));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    let (h, rows) = csv_rows(&out.join("study.csv"));
+    assert_eq!(rows.len(), 3);
+    let status: Vec<&str> = rows.iter().map(|r| r[col(&h, "status")].as_str()).collect();
+    assert_eq!(status, vec!["ok", "failed", "invalid"]);
+    assert!(rows[1][col(&h, "message")].contains("stability"), "{:?}", rows[1]);
+    assert!(rows[2][col(&h, "message")].contains("time.dt_s"), "{:?}", rows[2]);
+    assert!(rows[1][col(&h, "max_temperature_K")].is_empty());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+    let tail = json["cases"][1]["stderr_tail"].as_str().unwrap();
+    assert!(tail.contains("error: "), "{tail}");
+    // The scene refuses an unstable explicit step as bad input.
+    assert_eq!(json["cases"][1]["exit_code"], 2);
+    assert!(rows[1][col(&h, "message")].contains("bad input (exit 2)"), "{:?}", rows[1]);
+}
+
+#[test]
+fn bad_study_files_exit_2_with_the_key() {
+    let dir = scratch("study-bad");
+    let base = root().join("jobs/scenes/cube-uniform-ci.toml").display().to_string();
+    let cases = [
+        (format!("base = {base:?}\nqoi = [\"max_temperature_K\"]\n[[knob]]\nkey = \"time.dt_s\"\nvalus = [1e-8]\n"), "error: knob.0.valus: unknown key"),
+        (format!("base = {base:?}\nqoi = [\"max_temperature_K\"]\nranks = 0\n[[knob]]\nkey = \"time.dt_s\"\nvalues = [1e-8]\n"), "error: ranks: "),
+        (format!("base = {base:?}\nqoi = [\"max_temperature_K\"]\n[[knob]]\nkey = \"time.dt_s\"\nvalues = [-1e-8, -2e-8]\n"), "error: <scene>: no case loads: time.dt_s"),
+        (
+            format!("base = {base:?}\nqoi = [\"max_temprature_K\"]\nset = [\"time.end_s=1e-7\"]\n[[knob]]\nkey = \"time.dt_s\"\nvalues = [1e-8]\n"),
+            "error: qoi.0: `max_temprature_K` is neither",
+        ),
+    ];
+    for (i, (text_, want)) in cases.iter().enumerate() {
+        let p = dir.join(format!("s{i}.toml"));
+        std::fs::write(&p, text_).unwrap();
+        let o = run_limited(study_cmd(&p, &dir.join(format!("out{i}"))), Duration::from_secs(60));
+        let (so, se) = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{want}\n{so}\n{se}");
+        let lines: Vec<&str> = se.lines().filter(|l| l.starts_with("error: ")).collect();
+        assert_eq!(lines.len(), 1, "{se}");
+        assert!(lines[0].starts_with(want), "expected `{want}`, got {se}");
+        assert!(!se.contains("panicked"), "{se}");
+    }
+}
+
+#[test]
+fn two_rank_cases_run_under_mpirun() {
+    let dir = scratch("study-mpi");
+    let base = root().join("jobs/scenes/cube-uniform-ci.toml").display().to_string();
+    let study = format!(
+        "base = {base:?}\nranks = 2\nqoi = [\"max_temperature_K\", \"ranks\"]\nset = [\"time.end_s=2e-7\"]\n\
+         [[knob]]\nkey = \"time.dt_s\"\nvalues = [2e-8]\n"
+    );
+    let p = dir.join("study.toml");
+    std::fs::write(&p, study).unwrap();
+    let out = dir.join("out");
+    let o = run_limited(study_cmd(&p, &out), Duration::from_secs(120));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    let (h, rows) = csv_rows(&out.join("study.csv"));
+    assert_eq!(rows[0][col(&h, "status")], "ok", "{so}");
+    assert_eq!(rows[0][col(&h, "ranks")], "2.0");
+}
+
+/// Richardson through the library on summaries made up to follow q = q* + b·dt^p exactly.
+#[test]
+fn richardson_on_synthetic_summaries() {
+    use meltpoint::study::{analysis, runner, spec};
+    let dir = scratch("study-synthetic");
+    let base = root().join("jobs/scenes/cube-uniform-ci.toml").display().to_string();
+    let text_ = format!(
+        "base = {base:?}\nqoi = [\"max_temperature_K\", \"melt_depth_m\"]\n\
+         [[knob]]\nkey = \"time.dt_s\"\nvalues = [8e-8, 4e-8, 2e-8, 1e-8]\nrefinement = true\nsize = \"dt\"\nexpected_order = 1\n"
+    );
+    let study = spec::parse(&text_, &dir.join("s.toml")).unwrap();
+    let cases = spec::cases(&study);
+    let results: Vec<runner::CaseResult> = cases
+        .iter()
+        .map(|c| {
+            let dt = spec::as_f64(&c.values[0]).unwrap();
+            let summary = serde_json::json!({
+                "wall_s": 1e-8 / dt,
+                "qoi": {"max_temperature_K": 1700.0 - 2.0e9 * dt, "melt_depth_m": 3e-5 + 4e10 * dt * dt},
+            });
+            runner::CaseResult {
+                status: runner::Status::Ok,
+                message: String::new(),
+                exit_code: Some(0),
+                elapsed_s: 0.0,
+                summary: Some(summary),
+                stderr_tail: String::new(),
+                dir: dir.clone(),
+            }
+        })
+        .collect();
+    let an = analysis::analyse(&study, &cases, &results);
+    let t = an.richardson.iter().find(|r| r.qoi == "max_temperature_K").unwrap();
+    assert!((t.order().unwrap() - 1.0).abs() < 1e-6);
+    assert!((t.extrapolated().unwrap() - 1700.0).abs() < 1e-6);
+    assert_eq!(t.sequence.triples.len(), 2);
+    let d = an.richardson.iter().find(|r| r.qoi == "melt_depth_m").unwrap();
+    assert!((d.order().unwrap() - 2.0).abs() < 1e-6);
+    assert!((d.extrapolated().unwrap() - 3e-5).abs() < 1e-15);
+    // The coarsest case is off by b·dt = 160 K from the extrapolation.
+    assert!((an.error[0][0].unwrap() - 160.0).abs() < 1e-6);
+}

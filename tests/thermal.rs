@@ -1,0 +1,239 @@
+//! Heat conduction on meshfree clouds against analytic solutions (library level, explicit).
+//! Tables print with `--nocapture`; the figures are quoted in the issue notes.
+
+use meltpoint::diagnostics::stages::Stages;
+use meltpoint::scene::parse;
+use meltpoint::setup::build;
+use meltpoint::solver::driver::ThermalRun;
+use mpi::topology::SimpleCommunicator;
+
+#[allow(clippy::too_many_arguments)]
+fn bar_scene(
+    lx: f64,
+    lz: f64,
+    h: f64,
+    structured: bool,
+    jitter: f64,
+    fixed: &str,
+    dt: f64,
+    end: f64,
+) -> String {
+    format!(
+        r#"
+[geometry]
+edge_length_m = {h:e}
+[[geometry.box]]
+name = "bar"
+min_m = [0.0, 0.0, 0.0]
+max_m = [{lx:e}, {lx:e}, {lz:e}]
+structured = {structured}
+jitter = {jitter}
+[material]
+initial_temperature_K = 300.0
+[material.constant]
+density_kg_m3 = 8000.0
+conductivity_W_mK = 20.0
+heat_capacity_J_kgK = 500.0
+{fixed}
+[time]
+end_s = {end:e}
+dt_s = {dt:e}
+[solver]
+seed = 7
+"#
+    )
+}
+
+const KAPPA: f64 = 20.0 / (8000.0 * 500.0);
+
+/// Run a scene to its end explicitly; returns node positions, node temperatures, point
+/// positions, point temperatures, point volumes, the explicit bound and the energy error.
+#[allow(clippy::type_complexity)]
+fn run(
+    text: &str,
+    init: Option<&dyn Fn([f64; 3]) -> f64>,
+) -> (Vec<[f64; 3]>, Vec<f64>, Vec<[f64; 3]>, Vec<f64>, Vec<f64>, f64, f64) {
+    let sc = parse(text, &[]).expect("scene").scene;
+    let p = build(&sc, std::path::Path::new(".")).expect("build");
+    let mut r = ThermalRun::new(&sc, &p).expect("run");
+    if let Some(f) = init {
+        r.set_temperature(f);
+    }
+    let mut st = Stages::new();
+    while r.step < r.total_steps() {
+        r.step::<SimpleCommunicator>(None, &mut st).expect("step");
+    }
+    (
+        p.cloud.node_position.clone(),
+        r.theta.clone(),
+        p.cloud.point_position.clone(),
+        r.point_temperatures().to_vec(),
+        p.cloud.point_volume.clone(),
+        r.stability.gershgorin_dt,
+        r.energy.relative_error(),
+    )
+}
+
+fn erf(x: f64) -> f64 {
+    // Abramowitz–Stegun 7.1.26 is too coarse for convergence tests: use the series/continued
+    // fraction split, accurate to ~1e-15.
+    if x < 0.0 {
+        return -erf(-x);
+    }
+    if x < 2.5 {
+        let mut sum = x;
+        let mut term = x;
+        let mut n = 0.0;
+        loop {
+            n += 1.0;
+            term *= -x * x / n;
+            let add = term / (2.0 * n + 1.0);
+            sum += add;
+            if add.abs() <= 1e-17 * sum.abs() || n > 300.0 {
+                break;
+            }
+        }
+        2.0 / std::f64::consts::PI.sqrt() * sum
+    } else {
+        // erfc continued fraction (Lentz)
+        let mut f = x;
+        let mut c = x;
+        let mut d = 0.0;
+        for k in 1..200 {
+            let a = k as f64 / 2.0;
+            d = x + a * d;
+            d = 1.0 / d;
+            c = x + a / c;
+            let delta = c * d;
+            f *= delta;
+            if (delta - 1.0).abs() < 1e-16 {
+                break;
+            }
+        }
+        1.0 - (-x * x).exp() / (f * std::f64::consts::PI.sqrt())
+    }
+}
+
+#[test]
+fn erf_is_accurate() {
+    assert!((erf(0.5) - 0.520_499_877_813_046_5).abs() < 1e-15);
+    assert!((erf(1.5) - 0.966_105_146_475_310_7).abs() < 1e-15);
+    assert!((erf(3.0) - 0.999_977_909_503_001_4).abs() < 1e-15);
+}
+
+/// Semi-infinite body with a fixed surface temperature: θ = θs + (θ0 − θs) erf(d / 2√(κt)).
+fn erf_error(h: f64, dt: Option<f64>, end: f64) -> (f64, f64, f64) {
+    let lz = 100e-6;
+    let fixed = "[[boundary.fixed]]\nbody = \"bar\"\nface = \"z+\"\ntemperature_K = 1300.0\n";
+    // Probe the explicit bound first (with a tiny end time), then run at 0.5 of it.
+    let probe = bar_scene(4.0 * h, lz, h, true, 0.0, fixed, 1e-12, 1e-12);
+    let bound = run(&probe, None).5;
+    let dt = dt.unwrap_or(0.5 * bound);
+    let steps = (end / dt).ceil();
+    let dt = end / steps;
+    let text = bar_scene(4.0 * h, lz, h, true, 0.0, fixed, dt, end);
+    let (x, th, _, _, _, _, eerr) = run(&text, None);
+    let s = 2.0 * (KAPPA * end).sqrt();
+    let (mut num, mut den) = (0.0, 0.0);
+    for (xi, t) in x.iter().zip(&th) {
+        let exact = 1300.0 + (300.0 - 1300.0) * erf((lz - xi[2]) / s);
+        num += (t - exact).powi(2);
+        den += (300.0f64 - 1300.0).powi(2);
+    }
+    ((num / den).sqrt(), dt, eerr)
+}
+
+#[test]
+fn transient_conduction_converges_to_the_erf_solution_in_h() {
+    let end = 2e-5;
+    println!("erf bar (regular Kuhn cloud, explicit at half the Gershgorin bound), t = {end:e} s");
+    println!("{:>10} {:>12} {:>12} {:>8}", "h [m]", "dt [s]", "rel L2 err", "order");
+    let mut prev: Option<(f64, f64)> = None;
+    let mut orders = Vec::new();
+    for h in [5e-6, 2.5e-6, 1.25e-6] {
+        let (e, dt, _) = erf_error(h, None, end);
+        let order = prev.map(|(h0, e0)| (e0 / e).ln() / (h0 / h).ln());
+        println!(
+            "{h:>10.3e} {dt:>12.3e} {e:>12.4e} {:>8}",
+            order.map(|o| format!("{o:.2}")).unwrap_or_default()
+        );
+        if let Some(o) = order {
+            orders.push(o);
+        }
+        prev = Some((h, e));
+    }
+    assert!(prev.unwrap().1 < 0.02, "finest error too large");
+    assert!(orders.iter().all(|&o| o > 0.8), "spatial order below 0.8: {orders:?}");
+}
+
+#[test]
+fn transient_conduction_is_first_order_in_dt() {
+    // Fixed h; the time error is measured against a run with a 16 times shorter step.
+    let h = 2.5e-6;
+    let end = 1e-5;
+    let lz = 100e-6;
+    let fixed = "[[boundary.fixed]]\nbody = \"bar\"\nface = \"z+\"\ntemperature_K = 1300.0\n";
+    let bound = run(&bar_scene(4.0 * h, lz, h, true, 0.0, fixed, 1e-12, 1e-12), None).5;
+    let base = end / (end / (0.8 * bound)).ceil();
+    let sol = |dt: f64| run(&bar_scene(4.0 * h, lz, h, true, 0.0, fixed, dt, end), None).1;
+    let reference = sol(base / 16.0);
+    // Richardson-style: differences of successive halvings, e_k = ‖θ(dt/2^k) − θ(dt/2^(k+1))‖,
+    // shrink by 2^p; the dt/16 run is also reported as the reference error.
+    let sols: Vec<Vec<f64>> = [1.0, 2.0, 4.0, 8.0].iter().map(|k| sol(base / k)).collect();
+    println!("erf bar, h = {h:e} m, forward Euler: successive-halving differences");
+    println!("{:>12} {:>14} {:>14} {:>8}", "dt [s]", "max|θ-θ_ref|", "max|θ_k-θ_k+1|", "order");
+    let diff = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    let mut orders = Vec::new();
+    for k in 0..3 {
+        let d = diff(&sols[k], &sols[k + 1]);
+        let o = (k < 2).then(|| (d / diff(&sols[k + 1], &sols[k + 2])).ln() / 2f64.ln());
+        let dt = base / 2f64.powi(k as i32);
+        println!(
+            "{dt:>12.3e} {:>14.4e} {d:>14.4e} {:>8}",
+            diff(&sols[k], &reference),
+            o.map(|o| format!("{o:.3}")).unwrap_or_default()
+        );
+        if let Some(o) = o {
+            orders.push(o);
+        }
+    }
+    assert!(orders.iter().all(|&o| (o - 1.0).abs() < 0.3), "forward Euler order not 1 ± 0.3: {orders:?}");
+}
+
+/// §9.3: a linear profile between two fixed faces is the exact steady state; the relative
+/// error (9.14) after one diffusion time shows OTM's violation of the integration constraint.
+fn constant_gradient_error(h: f64, jitter: f64) -> f64 {
+    let lz = 50e-6;
+    let fixed = "[[boundary.fixed]]\nbody = \"bar\"\nface = \"z-\"\ntemperature_K = 2000.0\n\
+                 [[boundary.fixed]]\nbody = \"bar\"\nface = \"z+\"\ntemperature_K = 300.0\n";
+    let bound = run(&bar_scene(4.0 * h, lz, h, true, jitter, fixed, 1e-13, 1e-13), None).5;
+    let end = 0.2 * lz * lz / KAPPA;
+    let dt = end / (end / (0.9 * bound)).ceil();
+    let lin = move |x: [f64; 3]| 2000.0 + (300.0 - 2000.0) * x[2] / lz;
+    let (_, _, xp, thp, vp, _, _) = run(&bar_scene(4.0 * h, lz, h, true, jitter, fixed, dt, end), Some(&lin));
+    let (mut num, mut den) = (0.0, 0.0);
+    for ((x, t), v) in xp.iter().zip(&thp).zip(&vp) {
+        num += (t - lin(*x)).powi(2) * v;
+        den += lin(*x).powi(2) * v;
+    }
+    (num / den).sqrt()
+}
+
+#[test]
+fn constant_gradient_error_9_14_on_regular_and_irregular_bars() {
+    println!("constant gradient (§9.3, fig. 9.6): relative error (9.14) after 0.2 L²/κ");
+    println!("{:>10} {:>14} {:>14}", "h [m]", "regular", "irregular 30%");
+    let mut reg = Vec::new();
+    let mut irr = Vec::new();
+    for h in [10e-6, 5e-6, 2.5e-6] {
+        let r = constant_gradient_error(h, 0.0);
+        let i = constant_gradient_error(h, 0.3);
+        println!("{h:>10.3e} {r:>14.4e} {i:>14.4e}");
+        reg.push(r);
+        irr.push(i);
+    }
+    // Both stay small; the irregular error is larger and falls with refinement (fig. 9.6).
+    assert!(reg.iter().all(|&e| e < 5e-3), "{reg:?}");
+    assert!(irr.iter().all(|&e| e < 5e-2), "{irr:?}");
+    assert!(irr[2] < irr[0], "irregular error does not fall with refinement: {irr:?}");
+}

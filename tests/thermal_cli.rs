@@ -1,0 +1,185 @@
+//! Thermal scenes through the real binary: energy audits, stability refusal and substepping,
+//! the §7.4 sphere against table 7.1. Figures print with `--nocapture`.
+
+mod common;
+use common::*;
+use std::time::Duration;
+
+fn run_scene(name: &str, scene: &str, args: &[&str]) -> (i32, serde_json::Value, String, String) {
+    let out = scratch(name);
+    let mut c = std::process::Command::new(bin());
+    c.arg("run").arg(root().join(scene)).arg("--out").arg(&out).args(args);
+    let o = run_limited(c, Duration::from_secs(600));
+    let (so, se) = text(&o);
+    let s = std::fs::read_to_string(out.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    (o.status.code().unwrap_or(-1), s, so, se)
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+#[test]
+fn cube_uniform_explicit_enthalpy_form_conserves_energy_through_vaporization() {
+    let (code, s, _, se) = run_scene("cu-explicit", "jobs/scenes/cube-uniform-ci.toml", &[]);
+    assert_eq!(code, 0, "{se}");
+    let e = f(&s["energy"]["relative_error"]);
+    println!("cube-uniform explicit enthalpy: relative energy error {e:.3e}");
+    assert!(e <= 1e-10, "{e}");
+    assert!(f(&s["qoi"]["max_temperature_K"]) > 3230.0, "did not pass T_dew: {}", s["qoi"]);
+    assert!((f(&s["energy"]["input_J"]) - 4.5e-3).abs() < 1e-15);
+}
+
+#[test]
+fn cube_uniform_implicit_enthalpy_form_conserves_energy_with_a_direct_solve() {
+    let (code, s, _, se) = run_scene(
+        "cu-implicit",
+        "jobs/scenes/cube-uniform-ci.toml",
+        &[
+            "--set",
+            "time.scheme=implicit",
+            "--set",
+            "time.dt_s=1e-7",
+            "-thermal_ksp_type",
+            "preonly",
+            "-thermal_pc_type",
+            "lu",
+        ],
+    );
+    assert_eq!(code, 0, "{se}");
+    let e = f(&s["energy"]["relative_error"]);
+    println!(
+        "cube-uniform implicit enthalpy (LU): relative energy error {e:.3e}, Newton {}",
+        s["counts"]["newton_iterations"]
+    );
+    assert!(e <= 1e-10, "{e}");
+    assert!(f(&s["qoi"]["max_temperature_K"]) > 3230.0);
+}
+
+#[test]
+fn seed_capacity_form_loses_latent_heat_and_the_enthalpy_form_does_not() {
+    println!("cube-uniform, seed's apparent-capacity form (6.4): energy error vs dt");
+    println!("{:>10} {:>14} {:>14}", "dt [s]", "seed form", "enthalpy form");
+    let mut worst_seed: f64 = 0.0;
+    for dt in ["1e-8", "2e-8", "5e-8"] {
+        let set = format!("time.dt_s={dt}");
+        let (c1, s1, _, e1) = run_scene(
+            &format!("seed-{dt}"),
+            "jobs/scenes/cube-uniform-ci.toml",
+            &["--set", "physics.capacity=seed", "--set", &set],
+        );
+        let (c2, s2, _, e2) =
+            run_scene(&format!("enth-{dt}"), "jobs/scenes/cube-uniform-ci.toml", &["--set", &set]);
+        assert_eq!((c1, c2), (0, 0), "{e1}{e2}");
+        let (a, b) = (f(&s1["energy"]["relative_error"]), f(&s2["energy"]["relative_error"]));
+        println!("{dt:>10} {a:>14.4e} {b:>14.4e}");
+        worst_seed = worst_seed.max(a);
+        assert!(b <= 1e-10, "{b}");
+    }
+    assert!(worst_seed > 1e-3, "the seed's form should show its latent-heat error: {worst_seed}");
+}
+
+#[test]
+fn explicit_dt_above_the_bound_is_refused_or_substepped_never_silent() {
+    let big = ["--set", "time.dt_s=1e-6", "--set", "time.end_s=1e-5"];
+    let (code, _, _, se) = run_scene(
+        "refuse",
+        "jobs/scenes/cube-uniform-ci.toml",
+        &[&big[..], &["--set", "time.over_limit=refuse"]].concat(),
+    );
+    assert_eq!(code, 2, "{se}");
+    assert!(se.contains("error: time.dt_s: 1e-6 s exceeds the explicit stability bound"), "{se}");
+    let (code, s, so, se) = run_scene("substep", "jobs/scenes/cube-uniform-ci.toml", &big);
+    assert_eq!(code, 0, "{se}");
+    assert!(so.contains("stable substeps per step"), "{so}");
+    assert!(s["counts"]["explicit_substeps"].as_u64().unwrap() > 1);
+    assert!(f(&s["qoi"]["max_temperature_K"]).is_finite());
+    assert!(f(&s["energy"]["relative_error"]) <= 1e-10);
+}
+
+#[test]
+fn nearly_coincident_nodes_stay_stable_above_the_bound() {
+    let (code, s, so, se) = run_scene(
+        "near-coincident",
+        "tests/scenes/near-coincident.toml",
+        &["--set", "time.dt_s=1e-5", "--set", "time.end_s=1e-4"],
+    );
+    assert_eq!(code, 0, "{se}");
+    assert!(so.contains("stable substeps per step"), "{so}");
+    assert!(
+        f(&s["qoi"]["max_temperature_K"]).is_finite() && f(&s["energy"]["relative_error"]) <= 1e-10,
+        "{}",
+        s
+    );
+}
+
+#[test]
+fn a_collapsed_stability_bound_is_refused_with_the_cause() {
+    // 30% interior jitter of a regular 2.5 µm bar: badly shaped supports, bound ~1e-8 s.
+    let (code, _, _, se) = run_scene(
+        "collapsed",
+        "jobs/scenes/cube-uniform-ci.toml",
+        &[
+            "--set",
+            "geometry.box.0.structured=true",
+            "--set",
+            "geometry.box.0.jitter=0.3",
+            "--set",
+            "geometry.edge_length_m=2.5e-6",
+            "--set",
+            "time.dt_s=1e-3",
+            "--set",
+            "time.end_s=1e-3",
+        ],
+    );
+    assert_eq!(code, 2, "{se}");
+    assert!(se.contains("error: time.dt_s:") && se.contains("substeps"), "{se}");
+}
+
+#[test]
+fn sphere_beer_lambert_matches_table_7_1() {
+    let (c1, plain, _, e1) = run_scene("sbl-plain", "jobs/scenes/sphere-beer-lambert-ci.toml", &[]);
+    let (c2, corr, _, e2) = run_scene(
+        "sbl-corr",
+        "jobs/scenes/sphere-beer-lambert-ci.toml",
+        &["--set", "laser.overlap_correction=true"],
+    );
+    assert_eq!((c1, c2), (0, 0), "{e1}{e2}");
+    let (ep, ec) = (f(&plain["qoi"]["absorbed_energy_J"]), f(&corr["qoi"]["absorbed_energy_J"]));
+    let (tp, tc) = (f(&plain["qoi"]["max_temperature_K"]), f(&corr["qoi"]["max_temperature_K"]));
+    println!(
+        "sphere-beer-lambert (CI size): plain {:.4} mJ (table 7.1: 0.152), corrected {:.4} mJ (0.206)",
+        ep * 1e3,
+        ec * 1e3
+    );
+    println!("  max temperature: plain {tp:.1} K, corrected {tc:.1} K");
+    assert!((ep / 0.152e-3 - 1.0).abs() < 0.03, "{ep}");
+    assert!((ec / 0.206e-3 - 1.0).abs() < 0.03, "{ec}");
+    assert!(tc > tp, "corrected source must heat more");
+    for s in [&plain, &corr] {
+        assert!(f(&s["energy"]["relative_error"]) <= 1e-10);
+    }
+}
+
+#[test]
+fn sphere_rays_absorbs_the_fresnel_fraction_and_audits_every_joule() {
+    let (code, s, _, se) = run_scene("sphere-rays", "jobs/scenes/sphere-rays-ci.toml", &[]);
+    assert_eq!(code, 0, "{se}");
+    let frac = f(&s["qoi"]["absorbed_fraction"]);
+    let e = &s["energy"];
+    println!(
+        "sphere-rays (CI size): absorbed fraction {frac:.4} (appendix C.2: 0.813), ray residual {:e} J",
+        f(&e["rays_residual_J"])
+    );
+    assert!((frac - 0.813).abs() < 0.015, "{frac}");
+    let sum = f(&e["rays_absorbed_J"])
+        + f(&e["rays_escaped_J"])
+        + f(&e["rays_terminated_J"])
+        + f(&e["rays_in_flight_J"]);
+    assert!((sum - f(&e["rays_emitted_J"])).abs() <= 1e-12 * f(&e["rays_emitted_J"]));
+    assert!((f(&e["rays_emitted_J"]) - 2.5e-4).abs() < 1e-15, "emitted must be ∫P dt = 0.25 mJ");
+    assert!(f(&e["relative_error"]) <= 1e-10);
+}
