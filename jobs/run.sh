@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash jobs/setup-debian.sh
-SCENE=${1:-jobs/scenes/stack-test.toml}
+SCENE=${1:-jobs/scenes/two-particles-ci.toml}
 shift || true
 if [ "$(id -u)" -eq 0 ]; then
   export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1

@@ -42,12 +42,14 @@ fn assert_summary_fields(s: &serde_json::Value, n: usize) {
     }
     let st = &s["stages"]["stack_test"];
     assert!(st["seconds_min"].as_f64().unwrap() <= st["seconds_max"].as_f64().unwrap());
-    assert_eq!(st["calls"], 1);
     assert_eq!(s["scene"]["stack_test"]["unknowns"], 20000);
     let q = &s["qoi"];
     assert!(q["stack_relative_error"].as_f64().unwrap() < 1e-6, "{q}");
     assert_eq!(q["stack_hdf5_max_error"].as_f64().unwrap(), 0.0);
     assert_eq!(q["stack_assembly_mallocs"].as_f64().unwrap(), 0.0);
+    assert!(q["stack_baij_relative_error"].as_f64().unwrap() < 1e-6, "{q}");
+    assert_eq!(q["stack_baij_assembly_mallocs"].as_f64().unwrap(), 0.0);
+    assert_eq!(st["calls"], 2, "AIJ and BAIJ solves");
 }
 
 #[test]

@@ -202,3 +202,21 @@ fn richardson_on_synthetic_summaries() {
     // The coarsest case is off by b·dt = 160 K from the extrapolation.
     assert!((an.error[0][0].unwrap() - 160.0).abs() < 1e-6);
 }
+
+#[test]
+fn analytic_conduction_study_recovers_the_euler_time_order() {
+    let out = scratch("study-erf-dt");
+    let o = run_limited(
+        study_cmd(&root().join("jobs/studies/conduction-erf-dt-ci.toml"), &out),
+        Duration::from_secs(120),
+    );
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+    let row = &json["richardson"][0];
+    assert_eq!(row["qoi"], "energy.stored_J");
+    let p = row["finest"]["order"].as_f64().unwrap();
+    println!("conduction-erf dt study: observed order {p:.4}");
+    assert!((p - 1.0).abs() < 0.3, "Richardson order {p} not within 0.3 of 1");
+}

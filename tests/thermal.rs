@@ -237,3 +237,113 @@ fn constant_gradient_error_9_14_on_regular_and_irregular_bars() {
     assert!(irr.iter().all(|&e| e < 5e-2), "{irr:?}");
     assert!(irr[2] < irr[0], "irregular error does not fall with refinement: {irr:?}");
 }
+
+/// Steady conduction through two separately meshed cubes stacked in z (the meshfree search
+/// couples them): the temperature jump at the interface and the bulk gradient give the
+/// effective contact conductance h_c = k·g / Δθ_c the discretization creates.
+fn contact_conductance(h: f64, alpha_ext: f64) -> (f64, f64, f64, f64, usize) {
+    let l: f64 = 40e-6;
+    let text = format!(
+        r#"
+[geometry]
+edge_length_m = {h:e}
+[[geometry.box]]
+name = "a"
+min_m = [0.0, 0.0, 0.0]
+max_m = [{l:e}, {l:e}, {l:e}]
+[[geometry.box]]
+name = "b"
+min_m = [0.0, 0.0, {l:e}]
+max_m = [{l:e}, {l:e}, {l2:e}]
+[discretization]
+alpha_ext = {alpha_ext}
+[material]
+initial_temperature_K = 300.0
+[material.constant]
+density_kg_m3 = 8000.0
+conductivity_W_mK = 20.0
+heat_capacity_J_kgK = 500.0
+[[boundary.fixed]]
+body = "a"
+face = "z-"
+temperature_K = 300.0
+[[boundary.fixed]]
+body = "b"
+face = "z+"
+temperature_K = 1300.0
+[time]
+end_s = 1e-13
+dt_s = 1e-13
+"#,
+        l2 = 2.0 * l
+    );
+    let sc = parse(&text, &[]).unwrap().scene;
+    let p = build(&sc, std::path::Path::new(".")).unwrap();
+    let bound = ThermalRun::new(&sc, &p).unwrap().stability.gershgorin_dt;
+    // Run for 3 diffusion times of the whole bar at 0.9 of the bound: steady to < 1e-4.
+    let end = 3.0 * (2.0 * l).powi(2) / KAPPA;
+    let dt = end / (end / (0.9 * bound)).ceil();
+    let sc = parse(
+        &text
+            .replace("end_s = 1e-13", &format!("end_s = {end:e}"))
+            .replace("dt_s = 1e-13", &format!("dt_s = {dt:e}")),
+        &[],
+    )
+    .unwrap()
+    .scene;
+    let mut r = ThermalRun::new(&sc, &p).unwrap();
+    let mut st = Stages::new();
+    while r.step < r.total_steps() {
+        r.step::<SimpleCommunicator>(None, &mut st).unwrap();
+    }
+    // Least-squares line θ = a + g z over each body's nodes away from the interface and faces.
+    let fit = |body: u32| {
+        let (mut n, mut sz, mut st_, mut szz, mut szt) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for ((x, t), b) in p.cloud.node_position.iter().zip(&r.theta).zip(&p.cloud.node_body) {
+            let z = x[2] - body as f64 * l;
+            if *b == body && z > 0.15 * l && z < 0.85 * l {
+                n += 1.0;
+                sz += x[2];
+                st_ += t;
+                szz += x[2] * x[2];
+                szt += x[2] * t;
+            }
+        }
+        let g = (n * szt - sz * st_) / (n * szz - sz * sz);
+        ((st_ - g * sz) / n, g)
+    };
+    let (aa, ga) = fit(0);
+    let (ab, gb) = fit(1);
+    let jump = (ab + gb * l) - (aa + ga * l);
+    let g = 0.5 * (ga + gb);
+    let coupled = (0..p.shape.n_points())
+        .filter(|&q| {
+            let body = p.cloud.point_body[q];
+            p.shape.supports.of(q).iter().any(|&i| p.cloud.node_body[i as usize] != body)
+        })
+        .count();
+    (20.0 * g / jump, jump, ga, gb, coupled)
+}
+
+#[test]
+fn contact_conductance_of_separately_meshed_bodies_versus_alpha_ext_and_h() {
+    println!("two separately meshed 40 µm cubes stacked in z, 1000 K across, k = 20 W/(m K): steady state");
+    println!(
+        "{:>9} {:>9} {:>12} {:>12} {:>10} {:>14} {:>8}",
+        "h [m]", "alpha_ext", "g_a [K/m]", "g_b [K/m]", "jump [K]", "h_c [W/m²K]", "coupled"
+    );
+    let mut all = Vec::new();
+    for h in [8e-6, 5e-6] {
+        for a in [1.5, 2.0, 3.0] {
+            let (hc, jump, ga, gb, coupled) = contact_conductance(h, a);
+            println!("{h:>9.1e} {a:>9.2} {ga:>12.4e} {gb:>12.4e} {jump:>10.2} {hc:>14.3e} {coupled:>8}");
+            all.push((ga, gb, coupled));
+        }
+    }
+    // Heat crosses the contact: both bodies carry a gradient of the same sign and similar size
+    // (flux continuity), and points of one body have nodes of the other in their supports.
+    for &(ga, gb, c) in &all {
+        assert!(ga > 0.0 && gb > 0.0 && c > 0, "{all:?}");
+        assert!((ga / gb - 1.0).abs() < 0.25, "flux not continuous across the contact: {all:?}");
+    }
+}

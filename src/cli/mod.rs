@@ -17,6 +17,8 @@ use crate::scene::SceneError;
 pub const EXIT_BAD_INPUT: i32 = 2;
 /// Exit code of a failure during the run.
 pub const EXIT_FAILURE: i32 = 1;
+/// Exit code of a run stopped by SIGUSR1 or SIGTERM after writing a checkpoint.
+pub const EXIT_STOPPED: i32 = 3;
 
 /// Everything that ends a command early.
 #[derive(Debug, thiserror::Error)]
@@ -33,13 +35,20 @@ pub enum CliError {
     /// A check the run performs on itself failed.
     #[error("{0}")]
     Failed(String),
+    /// A restart was refused (bad checkpoint, other discretization, bad usage).
+    #[error("{0}")]
+    Restart(String),
+    /// The run was stopped by a signal after writing a checkpoint (the message says where).
+    #[error("{0}")]
+    Stopped(String),
 }
 
 impl CliError {
     /// The process exit code for this error.
     pub fn exit_code(&self) -> i32 {
         match self {
-            CliError::Scene(_) => EXIT_BAD_INPUT,
+            CliError::Scene(_) | CliError::Restart(_) => EXIT_BAD_INPUT,
+            CliError::Stopped(_) => EXIT_STOPPED,
             _ => EXIT_FAILURE,
         }
     }
@@ -62,10 +71,15 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
-    /// Run a scene (under mpirun for several ranks).
+    /// Run a scene (under mpirun for several ranks). SIGUSR1 or SIGTERM stop the run after
+    /// a checkpoint (exit status 3).
     Run {
-        /// Scene file (TOML).
-        scene: PathBuf,
+        /// Scene file (TOML); optional with --restart (the scene comes from the checkpoint).
+        #[arg(required_unless_present = "restart")]
+        scene: Option<PathBuf>,
+        /// Continue from a checkpoint (`DIR/checkpoints/latest.h5` or `chk_NNNNNN.h5`).
+        #[arg(long, value_name = "FILE", conflicts_with = "scene")]
+        restart: Option<PathBuf>,
         /// Output directory (summary.json, fields, checkpoints).
         #[arg(long, default_value = "runs/out")]
         out: PathBuf,
@@ -153,11 +167,24 @@ pub fn main() -> i32 {
     let rank = world.rank();
     let result = match cli.command {
         Command::Check { scene, set } => check::run(&world, &scene, &set),
-        Command::Run { scene, out, set } => run::run(&world, &scene, &out, &set, &petsc_args),
+        Command::Run { scene, restart, out, set } => {
+            let input = match (&restart, &scene) {
+                (Some(r), _) => run::Input::Restart(r),
+                (None, Some(s)) => run::Input::Scene(s),
+                (None, None) => run::Input::Missing,
+            };
+            run::run(&world, input, &out, &set, &petsc_args)
+        }
         Command::Study(_) => unreachable!("dispatched before MPI initialization"),
     };
     let code = match result {
         Ok(()) => 0,
+        Err(CliError::Stopped(msg)) => {
+            if rank == 0 {
+                eprintln!("stopped: {msg}");
+            }
+            EXIT_STOPPED
+        }
         Err(e) => {
             if rank == 0 {
                 eprintln!("error: {e}");

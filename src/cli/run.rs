@@ -1,7 +1,15 @@
-//! `meltpoint run SCENE --out DIR [--set k=v]... [PETSc options]`.
+//! `meltpoint run SCENE --out DIR [--set k=v]... [PETSc options]` and
+//! `meltpoint run --restart DIR/checkpoints/latest.h5 --out DIR [--set k=v]...`.
+//!
+//! Outputs in `DIR`: `summary.json`, `qoi.csv`, `fields/field.xdmf` (+ one HDF5 file per
+//! output step, `output.fields_every_steps`, 0 = the last step only) and
+//! `checkpoints/chk_NNNNNN.h5` with `checkpoints/latest.h5` (`output.checkpoint_every_steps`,
+//! 0 = a final one only; `output.keep_checkpoints` kept). SIGUSR1 or SIGTERM stop the run at
+//! the end of the current step, after a checkpoint, with exit status 3.
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use mpi::traits::*;
@@ -14,6 +22,99 @@ use crate::model::Model;
 use crate::petsc::Petsc;
 use crate::scene::LoadedScene;
 
+use crate::diagnostics::fields;
+
+/// What `run` starts from.
+#[derive(Debug, Clone, Copy)]
+pub enum Input<'a> {
+    /// A scene file.
+    Scene(&'a Path),
+    /// A checkpoint (the scene text comes from it).
+    Restart(&'a Path),
+    /// Neither was given.
+    Missing,
+}
+
+/// Set by SIGUSR1 / SIGTERM.
+static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
+
+#[cfg(unix)]
+extern "C" fn on_stop_signal(_sig: std::os::raw::c_int) {
+    STOP_REQUESTED.store(true, Ordering::SeqCst);
+}
+
+#[cfg(target_os = "linux")]
+const STOP_SIGNALS: [std::os::raw::c_int; 2] = [10 /* SIGUSR1 */, 15 /* SIGTERM */];
+#[cfg(all(unix, not(target_os = "linux")))]
+const STOP_SIGNALS: [std::os::raw::c_int; 2] = [30 /* SIGUSR1 (BSD) */, 15 /* SIGTERM */];
+
+#[cfg(unix)]
+extern "C" {
+    fn signal(signum: std::os::raw::c_int, handler: extern "C" fn(std::os::raw::c_int)) -> usize;
+}
+
+/// Installs the SIGUSR1 / SIGTERM handlers (after MPI and PETSc, so that they win). The
+/// handler only stores an atomic flag, which is async-signal-safe.
+fn install_stop_handlers() {
+    #[cfg(unix)]
+    for s in STOP_SIGNALS {
+        // SAFETY: `on_stop_signal` only performs an atomic store.
+        unsafe {
+            signal(s, on_stop_signal);
+        }
+    }
+}
+
+/// Keys that `--set` may not change on a restart (they change the discretization).
+const FROZEN_ON_RESTART: [&str; 3] = ["geometry", "discretization", "material"];
+
+/// The part of a checkpoint `run` needs before the problem is built, read collectively.
+struct RestartFrom {
+    path: PathBuf,
+    step: u64,
+}
+
+/// Opens `path` on all ranks, verifies every checksum, and returns the scene (with `set`
+/// applied) and the scene directory stored in it.
+fn open_restart<C: Communicator>(
+    world: &C,
+    path: &Path,
+    set: &[String],
+) -> Result<(LoadedScene, PathBuf, RestartFrom), CliError> {
+    for s in set {
+        let key = s.split('=').next().unwrap_or("").trim();
+        let top = key.split('.').next().unwrap_or("");
+        if key == "time.dt_s" {
+            return Err(CliError::Restart(
+                "--set time.dt_s: a restart cannot change the time step (the step count and the explicit \
+                 substeps depend on it)"
+                    .into(),
+            ));
+        }
+        if FROZEN_ON_RESTART.contains(&top) {
+            return Err(CliError::Restart(format!(
+                "--set {key}: a restart cannot change `{top}.*` (it changes the discretization); \
+                 start a new run instead"
+            )));
+        }
+    }
+    let refuse =
+        |e: &dyn std::fmt::Display| CliError::Restart(format!("cannot restart from {}: {e}", path.display()));
+    let required = crate::solver::checkpoint::REQUIRED;
+    let mut reader = meltpoint_io::CheckpointReader::open(world, path, &required).map_err(|e| refuse(&e))?;
+    reader.file().verify_all().map_err(|e| refuse(&e))?;
+    let meta = reader.meta().clone();
+    let stored = reader.file().read_text("state/scene").map_err(|e| refuse(&e))?;
+    let scene_dir = reader.file().attr_str("/", "scene_dir").map_err(|e| refuse(&e))?;
+    reader.close().map_err(|e| refuse(&e))?;
+    if stored != meta.scene {
+        return Err(refuse(&"the scene attribute differs from the checksummed scene text"));
+    }
+    let mut loaded = crate::scene::parse(&stored, set)?;
+    loaded.source = path.display().to_string();
+    Ok((loaded, PathBuf::from(scene_dir), RestartFrom { path: path.to_path_buf(), step: meta.step }))
+}
+
 /// Split a scene's `solver.petsc_options` string into tokens.
 fn tokens(s: &str) -> Vec<String> {
     s.split_whitespace().map(str::to_owned).collect()
@@ -22,7 +123,7 @@ fn tokens(s: &str) -> Vec<String> {
 /// Run a scene. Scene options go to PETSc first, command-line options after (they win).
 pub fn run<C>(
     world: &C,
-    scene: &Path,
+    input: Input<'_>,
     out: &Path,
     set: &[String],
     petsc_cli: &[String],
@@ -32,27 +133,46 @@ where
 {
     let t0 = Instant::now();
     let rank = world.rank();
-    let loaded = crate::scene::load(scene, set)?;
+    let (loaded, scene_dir, restart) = match input {
+        Input::Scene(scene) => {
+            let loaded = crate::scene::load(scene, set)?;
+            let dir = scene.parent().map(Path::to_path_buf).unwrap_or_default();
+            let dir = std::fs::canonicalize(&dir).unwrap_or(dir);
+            (loaded, dir, None)
+        }
+        Input::Restart(path) => {
+            let (l, d, r) = open_restart(world, path, set)?;
+            (l, d, Some(r))
+        }
+        Input::Missing => return Err(CliError::Restart("run needs a SCENE or --restart FILE".into())),
+    };
     let sc = &loaded.scene;
     let model = Model::of(sc);
     let mut opts = tokens(&sc.solver.petsc_options);
     opts.extend(petsc_cli.iter().cloned());
     let petsc = Petsc::init(world, &opts)?;
     let mut stages = Stages::new().with_petsc(&petsc)?;
+    install_stop_handlers();
     if rank == 0 {
         println!("meltpoint {} — {}", super::version_line(), loaded.source);
         print!("{}", model.describe(sc, world.size()));
         println!("  threads/rank  : {}", rayon::current_num_threads());
         println!("  output        : {}", out.display());
+        if let Some(r) = &restart {
+            println!("  restart       : {} (step {})", r.path.display(), r.step);
+        }
     }
     let mut qoi = BTreeMap::new();
     let mut counts = Counts::default();
     let mut energy = Energy::default();
+    if sc.stack_test.is_some() && restart.is_some() {
+        return Err(CliError::Restart("a stack-test scene has no checkpoints to restart from".into()));
+    }
     let (mode, steps, sim_t) = if let Some(st) = &sc.stack_test {
         if rank == 0 {
             println!(
-                "stack test: the thermal core is not built yet, so `run` exercises the stack: a \
-                 distributed KSP solve of {} unknowns and a collective HDF5 round-trip",
+                "stack test: checks the native stack: distributed KSP solves of {} unknowns (AIJ and \
+                 block-size-4 BAIJ) and a collective HDF5 round-trip",
                 st.unknowns
             );
         }
@@ -68,11 +188,28 @@ where
         qoi.insert("stack_ksp_iterations".to_owned(), rep.iterations as f64);
         qoi.insert("stack_relative_error".to_owned(), rep.relative_error);
         qoi.insert("stack_assembly_mallocs".to_owned(), rep.assembly_mallocs as f64);
+        let bj = stages
+            .time("stack_test", || crate::solver::stack_test::run_baij(&petsc, world, st.unknowns / 4))?;
+        if rank == 0 {
+            println!(
+                "stack test: BAIJ bs=4, KSP {} / PC {}: {} iterations, reason {}, relative error {:.3e}, assembly mallocs {}",
+                bj.ksp_type, bj.pc_type, bj.iterations, bj.reason, bj.relative_error, bj.assembly_mallocs
+            );
+        }
+        qoi.insert("stack_baij_relative_error".to_owned(), bj.relative_error);
+        qoi.insert("stack_baij_assembly_mallocs".to_owned(), bj.assembly_mallocs as f64);
         let h5 = stages.time("io", || crate::solver::stack_test::hdf5_roundtrip(world, out, st.hdf5_rows));
         let h5 = h5.map_err(|e| CliError::Output(e.to_string()))?;
         qoi.insert("stack_hdf5_max_error".to_owned(), h5);
         progress.update(2, 0.0, "hdf5 round-trip");
-        if rep.reason <= 0 || rep.relative_error > 1e-6 || rep.assembly_mallocs != 0 || h5 != 0.0 {
+        if rep.reason <= 0
+            || rep.relative_error > 1e-6
+            || rep.assembly_mallocs != 0
+            || bj.reason <= 0
+            || bj.relative_error > 1e-6
+            || bj.assembly_mallocs != 0
+            || h5 != 0.0
+        {
             return Err(CliError::Failed(format!(
                 "stack test failed: KSP reason {}, error {:.3e}, mallocs {}, HDF5 max error {h5}",
                 rep.reason, rep.relative_error, rep.assembly_mallocs
@@ -80,7 +217,8 @@ where
         }
         ("stack-test".to_owned(), 1u64, 0.0)
     } else {
-        let r = thermal_run(&petsc, world, &loaded, out, &mut stages, &mut qoi, &mut counts, &mut energy)?;
+        let ctx = RunContext { loaded: &loaded, scene_dir: &scene_dir, out, restart: restart.as_ref() };
+        let r = thermal_run(&petsc, world, &ctx, &mut stages, &mut qoi, &mut counts, &mut energy)?;
         ("thermal".to_owned(), r.0, r.1)
     };
 
@@ -130,14 +268,40 @@ where
     Ok(())
 }
 
+/// What the thermal run starts from and writes to.
+struct RunContext<'a> {
+    loaded: &'a LoadedScene,
+    scene_dir: &'a Path,
+    out: &'a Path,
+    restart: Option<&'a RestartFrom>,
+}
+
+/// Agreement of all ranks, once per step, on whether to stop (a signal arrived on some rank)
+/// or whether rank 0's loop has ended (`done`), by an MPI all-reduce (max).
+struct StopSync<'c, C> {
+    world: &'c C,
+    ended: bool,
+}
+
+impl<C: Communicator> StopSync<'_, C> {
+    /// Collective. Returns true when some rank asked to stop.
+    fn poll(&mut self, done: bool) -> bool {
+        let local = [i32::from(STOP_REQUESTED.load(Ordering::SeqCst)), i32::from(done)];
+        let mut global = [0i32; 2];
+        self.world.all_reduce_into(&local[..], &mut global[..], mpi::collective::SystemOperation::max());
+        if global[0] != 0 || global[1] != 0 {
+            self.ended = true;
+        }
+        global[0] != 0
+    }
+}
+
 /// The thermal run. Until the decomposition lands, rank 0 does all the work and the other
-/// ranks wait; the output says so.
-#[allow(clippy::too_many_arguments)]
+/// ranks wait; the output says so. All ranks take part in the per-step stop agreement.
 fn thermal_run<C>(
     petsc: &Petsc,
     world: &C,
-    loaded: &LoadedScene,
-    out: &Path,
+    ctx: &RunContext<'_>,
     stages: &mut Stages,
     qoi: &mut BTreeMap<String, f64>,
     counts: &mut Counts,
@@ -147,8 +311,6 @@ where
     C: Communicator + AsRaw<Raw = mpi::ffi::MPI_Comm>,
 {
     let rank = world.rank();
-    let sc = &loaded.scene;
-    let scene_dir = Path::new(&loaded.source).parent().map(Path::to_path_buf).unwrap_or_default();
     if world.size() > 1 && rank == 0 {
         println!(
             "note: the domain decomposition is not built yet: rank 0 computes the whole problem, \
@@ -156,36 +318,130 @@ where
             world.size() - 1
         );
     }
+    let mut sync = StopSync { world, ended: false };
     let mut result = Ok((0u64, 0.0f64));
     if rank == 0 {
-        result = thermal_rank0(petsc, loaded, &scene_dir, out, stages, qoi, counts, energy);
+        result = thermal_rank0(petsc, ctx, &mut sync, stages, qoi, counts, energy);
     }
-    // Every rank learns whether rank 0 succeeded, so none hangs or exits early.
-    let mut ok = i32::from(result.is_ok());
-    world.process_at_rank(0).broadcast_into(&mut ok);
-    if ok == 0 && rank != 0 {
-        return Err(CliError::Failed("rank 0 failed (see its error)".into()));
+    if !sync.ended {
+        // Rank 0 finished (or failed): release the other ranks from the per-step agreement.
+        while !sync.ended {
+            sync.poll(rank == 0);
+        }
     }
-    let _ = sc;
+    // Every rank learns rank 0's outcome (its exit code), so none hangs or exits early.
+    let mut code = match &result {
+        Ok(_) => 0,
+        Err(e) => e.exit_code(),
+    };
+    world.process_at_rank(0).broadcast_into(&mut code);
+    if rank != 0 {
+        return match code {
+            0 => Ok((0, 0.0)),
+            super::EXIT_STOPPED => Err(CliError::Stopped("stopped by a signal (see rank 0)".into())),
+            super::EXIT_BAD_INPUT => {
+                Err(CliError::Restart("rank 0 refused the input (see its error)".into()))
+            }
+            _ => Err(CliError::Failed("rank 0 failed (see its error)".into())),
+        };
+    }
     result
 }
 
+/// Checkpoints and fields written so far.
+#[derive(Default)]
+struct OutputLog {
+    checkpoints: Vec<serde_json::Value>,
+    field_steps: u64,
+    last_checkpoint: Option<(u64, PathBuf)>,
+}
+
+/// Writes a checkpoint of `run` (rank 0, self communicator), timed under `io`.
+fn write_checkpoint(
+    writer: &meltpoint_io::CheckpointWriter,
+    run: &crate::solver::driver::ThermalRun<'_>,
+    ctx: &RunContext<'_>,
+    fingerprint: [u64; 4],
+    stages: &mut Stages,
+    log: &mut OutputLog,
+) -> Result<PathBuf, CliError> {
+    use crate::solver::checkpoint::write_state;
+    if let Some((s, p)) = &log.last_checkpoint {
+        if *s == run.step {
+            return Ok(p.clone());
+        }
+    }
+    let sc = &ctx.loaded.scene;
+    let self_comm = mpi::topology::SimpleCommunicator::self_comm();
+    let meta = meltpoint_io::CheckpointMeta {
+        step: run.step,
+        time: run.time,
+        dt: sc.time.dt_s,
+        seed: sc.laser.as_ref().and_then(|l| l.rays.as_ref()).map(|r| r.seed).unwrap_or(0),
+        scene: ctx.loaded.resolved_toml.clone(),
+        meltpoint_version: format!("{} (git {})", env!("CARGO_PKG_VERSION"), env!("MELTPOINT_GIT_HASH")),
+    };
+    let state = run.save_state();
+    let path = stages
+        .time("io", || -> Result<PathBuf, meltpoint_io::IoError> {
+            let mut p = writer.begin(&self_comm, &meta)?;
+            let dir = ctx.scene_dir.display().to_string();
+            p.file().set_attr("/", "scene_dir", &meltpoint_io::AttrValue::Str(dir))?;
+            write_state(p.file(), &state, sc.time.dt_s, fingerprint, &ctx.loaded.resolved_toml)?;
+            p.commit()
+        })
+        .map_err(|e| CliError::Output(format!("checkpoint at step {}: {e}", run.step)))?;
+    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    log.checkpoints.push(serde_json::json!({"step": run.step, "bytes": bytes}));
+    log.last_checkpoint = Some((run.step, path.clone()));
+    Ok(path)
+}
+
+/// Reads the thermal state of a checkpoint on rank 0 and checks it fits `problem`.
+fn read_restart_state(
+    path: &Path,
+    problem: &crate::setup::Problem,
+    stages: &mut Stages,
+) -> Result<crate::solver::driver::ThermalState, CliError> {
+    use crate::solver::checkpoint::{fingerprint, read_state, REQUIRED};
+    let self_comm = mpi::topology::SimpleCommunicator::self_comm();
+    let refuse =
+        |e: &dyn std::fmt::Display| CliError::Restart(format!("cannot restart from {}: {e}", path.display()));
+    let (state, _dt, fp) = stages.time("io", || -> Result<_, CliError> {
+        let mut reader =
+            meltpoint_io::CheckpointReader::open(&self_comm, path, &REQUIRED).map_err(|e| refuse(&e))?;
+        let r = read_state(reader.file()).map_err(|e| refuse(&e))?;
+        reader.close().map_err(|e| refuse(&e))?;
+        Ok(r)
+    })?;
+    let here = fingerprint(problem);
+    if fp != here {
+        return Err(refuse(&format!(
+            "the scene does not rebuild the checkpointed discretization (fingerprint: stored {} nodes, \
+             {} points, hashes {:016x}/{:016x}; rebuilt {} nodes, {} points, hashes {:016x}/{:016x})",
+            fp[0], fp[1], fp[2], fp[3], here[0], here[1], here[2], here[3]
+        )));
+    }
+    Ok(state)
+}
+
 #[allow(clippy::too_many_arguments)]
-fn thermal_rank0(
+fn thermal_rank0<C: Communicator>(
     petsc: &Petsc,
-    loaded: &LoadedScene,
-    scene_dir: &Path,
-    out: &Path,
+    ctx: &RunContext<'_>,
+    sync: &mut StopSync<'_, C>,
     stages: &mut Stages,
     qoi: &mut BTreeMap<String, f64>,
     counts: &mut Counts,
     energy: &mut Energy,
 ) -> Result<(u64, f64), CliError> {
     use crate::solver::driver::ThermalRun;
+    let loaded = ctx.loaded;
+    let out = ctx.out;
     let sc = &loaded.scene;
     let self_comm = mpi::topology::SimpleCommunicator::self_comm();
     let problem = stages
-        .time("shape_functions", || crate::setup::build(sc, scene_dir))
+        .time("shape_functions", || crate::setup::build(sc, ctx.scene_dir))
         .map_err(|e| CliError::Failed(format!("setup: {e}")))?;
     let st = problem.shape.stats();
     println!("  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
@@ -199,6 +455,21 @@ fn thermal_rank0(
         }
         e => CliError::Failed(e.to_string()),
     })?;
+    let fingerprint = crate::solver::checkpoint::fingerprint(&problem);
+    if let Some(r) = ctx.restart {
+        let state = read_restart_state(&r.path, &problem, stages)?;
+        run.restore_state(state)
+            .map_err(|e| CliError::Restart(format!("cannot restart from {}: {e}", r.path.display())))?;
+        if run.time > sc.time.end_s {
+            return Err(CliError::Restart(format!(
+                "cannot restart from {}: it is at t = {:e} s, past time.end_s = {:e} s",
+                r.path.display(),
+                run.time,
+                sc.time.end_s
+            )));
+        }
+        println!("  restarted     : step {}, t = {:e} s", run.step, run.time);
+    }
     let s = run.stability;
     println!(
         "  explicit dt   : Gershgorin bound 2/λmax(C⁻¹K) = {:.3e} s, (6.10) with C=1: {:.3e} s{}",
@@ -229,8 +500,21 @@ fn thermal_rank0(
     ];
     let csv_path = out.join("qoi.csv");
     std::fs::create_dir_all(out).map_err(|e| CliError::Output(format!("{}: {e}", out.display())))?;
-    let mut table = meltpoint_io::QoiTable::create(true, &csv_path, &csv_cols)
-        .map_err(|e| CliError::Output(e.to_string()))?;
+    let restart_step = ctx.restart.map(|_| run.step);
+    let mut table = match restart_step {
+        Some(s) if csv_path.exists() => {
+            meltpoint_io::QoiTable::append(true, &csv_path, &csv_cols, Some(s as f64))
+        }
+        _ => meltpoint_io::QoiTable::create(true, &csv_path, &csv_cols),
+    }
+    .map_err(|e| CliError::Output(e.to_string()))?;
+    let mut series =
+        fields::series(&out.join("fields"), restart_step).map_err(|e| CliError::Output(e.to_string()))?;
+    let writer =
+        meltpoint_io::CheckpointWriter::new(out.join("checkpoints"), sc.output.keep_checkpoints as usize)
+            .map_err(|e| CliError::Output(e.to_string()))?;
+    let mut log = OutputLog::default();
+    let every = |n: u64, step: u64| n > 0 && step % n == 0;
     while run.step < total {
         run.step(Some((petsc, &self_comm)), stages).map_err(|e| CliError::Failed(e.to_string()))?;
         if run.step % sc.output.qoi_every_steps.max(1) == 0 || run.step == total {
@@ -247,8 +531,63 @@ fn thermal_rank0(
                 ])
                 .map_err(|e| CliError::Output(e.to_string()))?;
         }
+        if every(sc.output.fields_every_steps, run.step) || run.step == total {
+            stages
+                .time("io", || {
+                    fields::write_step(
+                        &mut series,
+                        &self_comm,
+                        run.step,
+                        run.time,
+                        &problem,
+                        &run.theta,
+                        run.point_temperatures(),
+                    )
+                })
+                .map_err(|e| CliError::Output(format!("fields at step {}: {e}", run.step)))?;
+            log.field_steps += 1;
+        }
+        if every(sc.output.checkpoint_every_steps, run.step) || run.step == total {
+            write_checkpoint(&writer, &run, ctx, fingerprint, stages, &mut log)?;
+        }
         progress.update(run.step, run.time, &format!("θmax {:.1} K", run.qoi.max_temperature));
+        if run.step < total && sync.poll(false) {
+            let p = write_checkpoint(&writer, &run, ctx, fingerprint, stages, &mut log)?;
+            println!(
+                "stopped by signal at step {} (t = {:e} s): checkpoint {}",
+                run.step,
+                run.time,
+                p.display()
+            );
+            return Err(CliError::Stopped(format!(
+                "checkpoint at step {} written to {}; continue with `meltpoint run --restart {} --out {}`",
+                run.step,
+                p.display(),
+                p.display(),
+                out.display()
+            )));
+        }
     }
+    if log.field_steps == 0 {
+        // A restart from the final checkpoint: still leave the last step's fields.
+        stages
+            .time("io", || {
+                fields::write_step(
+                    &mut series,
+                    &self_comm,
+                    run.step,
+                    run.time,
+                    &problem,
+                    &run.theta,
+                    run.point_temperatures(),
+                )
+            })
+            .map_err(|e| CliError::Output(format!("fields at step {}: {e}", run.step)))?;
+        log.field_steps += 1;
+    }
+    let final_ckpt = write_checkpoint(&writer, &run, ctx, fingerprint, stages, &mut log)?;
+    println!("checkpoint: {}", final_ckpt.display());
+    println!("fields: {}", series.xdmf_path().display());
     run.finish();
     qoi.extend(run.qoi.to_map());
     qoi.insert("absorbed_energy_J".into(), run.energy.input);
@@ -286,6 +625,11 @@ fn thermal_rank0(
     x.insert("ksp_iterations".into(), serde_json::json!(run.ksp_iterations));
     x.insert("dt_halvings".into(), serde_json::json!(run.halvings));
     x.insert("orphan_nodes".into(), serde_json::json!(run.orphan_nodes()));
+    x.insert("checkpoints".into(), serde_json::Value::Array(log.checkpoints));
+    x.insert("field_steps".into(), serde_json::json!(log.field_steps));
+    if let Some(r) = ctx.restart {
+        x.insert("restarted_from_step".into(), serde_json::json!(r.step));
+    }
     qoi.insert("explicit_dt_bound_s".into(), s.gershgorin_dt);
     qoi.insert("fried_rheinboldt_dt_s".into(), s.fried_rheinboldt_dt);
     println!(

@@ -1,4 +1,5 @@
 //! Quantities of interest, timing stages, run summaries.
+pub mod fields;
 pub mod progress;
 pub mod qoi;
 pub mod stages;

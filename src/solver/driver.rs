@@ -350,3 +350,156 @@ impl<'a> ThermalRun<'a> {
         self.system.orphan_nodes()
     }
 }
+
+/// Everything a checkpoint holds to continue a thermal run exactly (the problem itself is
+/// rebuilt from the scene, which is deterministic).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThermalState {
+    /// Nodal temperatures.
+    pub theta: Vec<f64>,
+    /// Simulated time.
+    pub time: f64,
+    /// Steps done.
+    pub step: u64,
+    /// Energy totals.
+    pub input: f64,
+    /// Σ boundary loss.
+    pub boundary_loss: f64,
+    /// Stored enthalpy at the start.
+    pub stored_start: f64,
+    /// Stored enthalpy now.
+    pub stored: f64,
+    /// QoI trackers: max temperature, molten volume, melt depth.
+    pub max_temperature: f64,
+    /// Largest molten volume seen.
+    pub molten_volume: f64,
+    /// Deepest melt seen.
+    pub melt_depth: f64,
+    /// Consolidation time, if reached.
+    pub consolidation_time: Option<f64>,
+    /// Equilibrium time, if reached.
+    pub equilibrium_time: Option<f64>,
+    /// Newton iterations.
+    pub newton_iterations: u64,
+    /// Krylov iterations.
+    pub ksp_iterations: u64,
+    /// dt halvings.
+    pub halvings: u64,
+    /// Laser energy emitted so far.
+    pub emitted: f64,
+    /// Ray tracer state, when rays are on.
+    pub rays: Option<crate::rays::RayCheckpoint>,
+}
+
+impl ThermalRun<'_> {
+    /// The state to checkpoint.
+    pub fn save_state(&self) -> ThermalState {
+        ThermalState {
+            theta: self.theta.clone(),
+            time: self.time,
+            step: self.step,
+            input: self.energy.input,
+            boundary_loss: self.energy.boundary_loss,
+            stored_start: self.energy.stored_start,
+            stored: self.energy.stored,
+            max_temperature: self.qoi.max_temperature,
+            molten_volume: self.qoi.molten_volume,
+            melt_depth: self.qoi.melt_depth,
+            consolidation_time: self.qoi.consolidation_time,
+            equilibrium_time: self.qoi.equilibrium_time,
+            newton_iterations: self.newton_iterations,
+            ksp_iterations: self.ksp_iterations,
+            halvings: self.halvings,
+            emitted: self.source.emitted,
+            rays: self.source.rays.as_ref().map(|r| r.tracer.checkpoint()),
+        }
+    }
+
+    /// Continue from `s` (taken from a run of the same scene over the same problem).
+    pub fn restore_state(&mut self, s: ThermalState) -> Result<(), RunError> {
+        if s.theta.len() != self.theta.len() {
+            return Err(RunError::Source(format!(
+                "checkpoint holds {} nodal temperatures, the problem has {} nodes",
+                s.theta.len(),
+                self.theta.len()
+            )));
+        }
+        match (&mut self.source.rays, s.rays) {
+            (Some(r), Some(ckpt)) => {
+                let (Some(l), Some(p)) =
+                    (self.scene.laser.as_ref(), crate::solver::sources::laser_params(self.scene))
+                else {
+                    return Err(RunError::Source("rays without a laser".into()));
+                };
+                let Some(rp) = l.rays.as_ref() else {
+                    return Err(RunError::Source("rays without laser.rays".into()));
+                };
+                let radial = crate::laser::Radial::new(&crate::laser::RadialParams {
+                    kind: match l.profile {
+                        crate::scene::RadialProfile::Gaussian => crate::laser::RadialKind::Gaussian,
+                        crate::scene::RadialProfile::TopHat => crate::laser::RadialKind::TopHat,
+                    },
+                    radius_m: l.radius_m,
+                })
+                .map_err(|e| RunError::Source(e.to_string()))?;
+                let beam = crate::rays::Beam {
+                    power: crate::laser::PowerSchedule::new(&p.power)
+                        .map_err(|e| RunError::Source(e.to_string()))?,
+                    path: crate::laser::ScanPath::new(&p.path)
+                        .map_err(|e| RunError::Source(e.to_string()))?,
+                    radial,
+                };
+                let targets =
+                    crate::rays::RayTargets::from_cloud(&self.problem.cloud, &self.problem.shape, rp)
+                        .map_err(|e| RunError::Source(e.to_string()))?;
+                r.tracer = crate::rays::RayTracer::restore(rp, beam, &targets, self.scene.time.dt_s, ckpt)
+                    .map_err(|e| RunError::Source(format!("ray checkpoint: {e}")))?;
+            }
+            (None, None) => {}
+            (Some(_), None) => {
+                return Err(RunError::Source(
+                    "the scene traces rays but the checkpoint has no ray state".into(),
+                ))
+            }
+            (None, Some(_)) => {
+                return Err(RunError::Source(
+                    "the checkpoint has ray state but the scene traces no rays".into(),
+                ))
+            }
+        }
+        self.theta = s.theta;
+        self.time = s.time;
+        self.step = s.step;
+        self.energy = EnergyTotals {
+            input: s.input,
+            boundary_loss: s.boundary_loss,
+            stored_start: s.stored_start,
+            stored: s.stored,
+        };
+        let mut q = ThermalQoi::new(self.qoi.top_z, self.qoi.melting_temperature);
+        if s.molten_volume > 0.0 {
+            // Sets the private "something melted" flag of the trackers (it is set exactly
+            // when the molten volume became positive); the values are overwritten below.
+            if let Some(tm) = q.melting_temperature {
+                q.update(s.time, &[], &[tm], &[q.top_z], &[s.molten_volume], false);
+            }
+        }
+        q.max_temperature = s.max_temperature;
+        q.molten_volume = s.molten_volume;
+        q.melt_depth = s.melt_depth;
+        q.consolidation_time = s.consolidation_time;
+        q.equilibrium_time = s.equilibrium_time;
+        self.qoi = q;
+        self.newton_iterations = s.newton_iterations;
+        self.ksp_iterations = s.ksp_iterations;
+        self.halvings = s.halvings;
+        self.source.emitted = s.emitted;
+        point_fields(&self.problem.shape, &self.theta, &mut self.theta_p, &mut self.grad_p);
+        Ok(())
+    }
+
+    /// The problem this run is over.
+    pub fn problem(&self) -> &Problem {
+        self.problem
+    }
+}

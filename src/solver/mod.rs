@@ -1,4 +1,5 @@
 //! Time steppers and the PETSc-backed solves.
+pub mod checkpoint;
 pub mod driver;
 pub mod sources;
 pub mod stack_test;

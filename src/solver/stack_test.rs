@@ -103,6 +103,72 @@ pub fn run<C: Communicator + AsRaw<Raw = mpi::ffi::MPI_Comm>>(
     })
 }
 
+/// The same check on a block-size-4 BAIJ matrix (the layout of `ux uy uz θ`): block row i
+/// couples to blocks i−1, i, i+1 with the 4×4 blocks 2B and −B, B = I + 0.1·(ones − I)
+/// (symmetric positive definite), b = A x*, solved with KSP.
+pub fn run_baij<C: Communicator + AsRaw<Raw = mpi::ffi::MPI_Comm>>(
+    petsc: &Petsc,
+    comm: &C,
+    n_blocks: usize,
+) -> Result<StackReport, PetscError> {
+    const BS: usize = 4;
+    let (lo, hi) = block_range(n_blocks, comm.rank() as usize, comm.size() as usize);
+    let cols = |i: usize| (i.saturating_sub(1)..(i + 2).min(n_blocks)).collect::<Vec<_>>();
+    let d_nnz: Vec<usize> =
+        (lo..hi).map(|i| cols(i).iter().filter(|&&j| j >= lo && j < hi).count()).collect();
+    let o_nnz: Vec<usize> = (lo..hi).map(|i| cols(i).len()).zip(&d_nnz).map(|(a, d)| a - d).collect();
+    let mut a = Mat::new_square(petsc, comm, MatKind::Baij(BS), hi - lo, &d_nnz, &o_nnz)?;
+    let b_entry = |r: usize, c: usize| if r == c { 1.0 } else { 0.1 };
+    let x_exact = |g: usize| exact(g, BS * n_blocks);
+    let mut b_local = vec![0.0; BS * (hi - lo)];
+    for i in lo..hi {
+        for j in cols(i) {
+            let f = if i == j { 2.0 } else { -1.0 };
+            let rows: Vec<i32> = (0..BS).map(|r| (BS * i + r) as i32).collect();
+            let cs: Vec<i32> = (0..BS).map(|c| (BS * j + c) as i32).collect();
+            let mut vals = Vec::with_capacity(BS * BS);
+            for r in 0..BS {
+                for c in 0..BS {
+                    let v = f * b_entry(r, c);
+                    vals.push(v);
+                    b_local[BS * (i - lo) + r] += v * x_exact(BS * j + c);
+                }
+            }
+            a.add_values(&rows, &cs, &vals)?;
+        }
+    }
+    a.assemble()?;
+    let mallocs = a.assembly_mallocs()?;
+    let mut b = Vector::new(petsc, comm, BS * (hi - lo))?;
+    b.set_local(&b_local)?;
+    let mut x = b.duplicate()?;
+    let mut ksp = Ksp::new(petsc, comm, &a, "baij_")?;
+    ksp.set_tolerances(1e-12, 1e-50, 100_000)?;
+    let outcome = ksp.solve(&b, &mut x)?;
+    let (ksp_type, pc_type) = ksp.types()?;
+    let got = x.to_local()?;
+    let xs: Vec<f64> = (BS * lo..BS * hi).map(x_exact).collect();
+    let mut dv = b.duplicate()?;
+    dv.set_local(&got.iter().zip(&xs).map(|(g, e)| g - e).collect::<Vec<_>>())?;
+    let mut xv = b.duplicate()?;
+    xv.set_local(&xs)?;
+    let relative_error = dv.norm2()? / xv.norm2()?;
+    let (iterations, reason) = match outcome {
+        KspOutcome::Converged { iterations, reason, .. } | KspOutcome::Diverged { iterations, reason } => {
+            (iterations, reason)
+        }
+    };
+    Ok(StackReport {
+        unknowns: BS * n_blocks,
+        ksp_type,
+        pc_type,
+        iterations,
+        relative_error,
+        assembly_mallocs: mallocs,
+        reason,
+    })
+}
+
 /// Write a distributed dataset collectively (row g holds `sqrt(g) + 0.5 g`), read back each
 /// rank's own rows and, on every rank, the whole dataset; return the largest deviation from
 /// the expected values (0 when the round-trip is exact).

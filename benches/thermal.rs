@@ -1,0 +1,77 @@
+//! Explicit thermal throughput: point-updates per second and bytes per point on a ≥ 1e5-point
+//! cloud (a regular Kuhn-split box, SS316L, uniform heating). Prints medians of repeated runs.
+//!
+//! `cargo bench --bench thermal` (MELTPOINT_BENCH_CELLS=n sets n³·6 points; default 26 → 105 456).
+
+use std::time::Instant;
+
+use meltpoint::diagnostics::stages::Stages;
+use meltpoint::scene::parse;
+use meltpoint::setup::build;
+use meltpoint::solver::driver::ThermalRun;
+use mpi::topology::SimpleCommunicator;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    let n: usize = std::env::var("MELTPOINT_BENCH_CELLS").ok().and_then(|s| s.parse().ok()).unwrap_or(26);
+    let h = 2e-6;
+    let l = n as f64 * h;
+    let steps = 20;
+    let text = format!(
+        r#"
+[geometry]
+edge_length_m = {h:e}
+[[geometry.box]]
+name = "box"
+min_m = [0.0, 0.0, 0.0]
+max_m = [{l:e}, {l:e}, {l:e}]
+structured = true
+[material]
+library = "ss316l"
+[heating]
+power_W = 10.0
+[time]
+end_s = 1e-6
+dt_s = 1e-9
+"#
+    );
+    let sc = parse(&text, &[]).expect("scene").scene;
+    let t = Instant::now();
+    let p = build(&sc, std::path::Path::new(".")).expect("build");
+    let setup_s = t.elapsed().as_secs_f64();
+    let np = p.cloud.n_points();
+    let nn = p.cloud.n_nodes();
+    let entries = p.shape.n.len();
+    println!("thermal bench: {nn} nodes, {np} points, {:.2} support entries/point, setup {setup_s:.2} s, rayon threads {}",
+        entries as f64 / np as f64, rayon::current_num_threads());
+    let mut rates = Vec::new();
+    for _ in 0..5 {
+        let mut run = ThermalRun::new(&sc, &p).expect("run");
+        let mut st = Stages::new();
+        let t = Instant::now();
+        for _ in 0..steps {
+            run.step::<SimpleCommunicator>(None, &mut st).expect("step");
+        }
+        rates.push(t.elapsed().as_secs_f64() / steps as f64);
+    }
+    let per_step = median(rates);
+    let updates = np as f64 / per_step;
+    // Bytes touched per step, per point: for each support entry N (8), ∇N (24), the node index
+    // (4), the θ gather (8) and the entry write + nodal gather read (16); per point volume, k, θ_p
+    // and ∇θ_p (48); per node θ, H/m and the rate (24).
+    let bytes_step = entries as f64 * (8.0 + 24.0 + 4.0 + 8.0 + 16.0) + np as f64 * 48.0 + nn as f64 * 24.0;
+    let bytes_per_point_resident = p.shape.total_bytes_per_point() + 48.0 + 24.0 * nn as f64 / np as f64;
+    println!("  explicit step (median of 5 × {steps}): {:.3} ms", per_step * 1e3);
+    println!("  point-updates per second: {updates:.3e}");
+    println!(
+        "  bytes touched per point-update: {:.0} -> effective bandwidth {:.2} GB/s",
+        bytes_step / np as f64,
+        bytes_step / per_step / 1e9
+    );
+    println!("  resident bytes per point (shape functions + thermal state): {bytes_per_point_resident:.0}");
+    println!("  (this machine's STREAM triad: 21-23 GB/s)");
+}
