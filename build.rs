@@ -116,6 +116,12 @@ fn main() {
     }
     println!("cargo:rustc-env=MELTPOINT_PETSC_VERSION_BUILT={}", deps.petsc_version);
     println!("cargo:rustc-env=MELTPOINT_DEPS_ROUTE={}", deps.route);
+    // Rebuild the version string when the checked-out commit changes.
+    for f in [".git/HEAD", ".git/index"] {
+        if Path::new(f).exists() {
+            println!("cargo:rerun-if-changed={f}");
+        }
+    }
     let git = Command::new("git")
         .args(["rev-parse", "--short=12", "HEAD"])
         .output()

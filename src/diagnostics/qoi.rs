@@ -8,6 +8,9 @@ use std::collections::BTreeMap;
 pub struct ThermalQoi {
     /// Highest nodal temperature seen.
     pub max_temperature: f64,
+    /// Lowest nodal temperature seen (undershoots below the initial/ambient temperature reveal
+    /// the non-M-matrix conduction operator of OTM on steep gradients).
+    pub min_temperature: f64,
     /// Largest molten volume seen (Σ v_p with θ_p ≥ T_m).
     pub molten_volume: f64,
     /// Deepest melt seen below the initial top surface.
@@ -28,7 +31,13 @@ pub struct ThermalQoi {
 impl ThermalQoi {
     /// Trackers for a part whose highest node is at `top_z`.
     pub fn new(top_z: f64, melting_temperature: Option<f64>) -> Self {
-        Self { top_z, melting_temperature, max_temperature: f64::NEG_INFINITY, ..Default::default() }
+        Self {
+            top_z,
+            melting_temperature,
+            max_temperature: f64::NEG_INFINITY,
+            min_temperature: f64::INFINITY,
+            ..Default::default()
+        }
     }
 
     /// Update after a step ending at `t` (`heating_over`: sources are off from now on).
@@ -47,6 +56,7 @@ impl ThermalQoi {
             hi = hi.max(v);
         }
         self.max_temperature = self.max_temperature.max(hi);
+        self.min_temperature = self.min_temperature.min(lo);
         if let Some(tm) = self.melting_temperature {
             let mut vol = 0.0;
             let mut zmin = f64::INFINITY;
@@ -74,6 +84,7 @@ impl ThermalQoi {
     pub fn to_map(&self) -> BTreeMap<String, f64> {
         let mut m = BTreeMap::new();
         m.insert("max_temperature_K".into(), self.max_temperature);
+        m.insert("min_temperature_K".into(), self.min_temperature);
         m.insert("molten_volume_m3".into(), self.molten_volume);
         m.insert("melt_depth_m".into(), self.melt_depth);
         if let Some(t) = self.consolidation_time {

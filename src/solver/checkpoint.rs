@@ -28,10 +28,10 @@ use crate::rays::{CompensatedSum, RayCheckpoint, RayState, RayTotals};
 use crate::setup::Problem;
 
 /// Version of this layout (root attribute `state_version`).
-pub const STATE_VERSION: u32 = 1;
+pub const STATE_VERSION: u32 = 2;
 
 /// Names of the entries of `state/scalars`, in order.
-pub const SCALARS: [&str; 12] = [
+pub const SCALARS: [&str; 13] = [
     "time_s",
     "dt_s",
     "input_J",
@@ -44,6 +44,7 @@ pub const SCALARS: [&str; 12] = [
     "consolidation_time_s",
     "equilibrium_time_s",
     "emitted_J",
+    "min_temperature_K",
 ];
 
 /// Names of the entries of `state/counters`, in order.
@@ -129,6 +130,7 @@ pub fn write_state(
         opt(s.consolidation_time),
         opt(s.equilibrium_time),
         s.emitted,
+        s.min_temperature,
     ];
     f.write_column("state/scalars", 1, &scalars)?;
     let counters = [s.step, s.newton_iterations, s.ksp_iterations, s.halvings, u64::from(s.rays.is_some())];
@@ -258,6 +260,7 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         stored_start: sc[4],
         stored: sc[5],
         max_temperature: sc[6],
+        min_temperature: sc[12],
         molten_volume: sc[7],
         melt_depth: sc[8],
         consolidation_time: unopt(sc[9]),

@@ -371,6 +371,8 @@ pub struct ThermalState {
     pub stored: f64,
     /// QoI trackers: max temperature, molten volume, melt depth.
     pub max_temperature: f64,
+    /// Lowest nodal temperature seen.
+    pub min_temperature: f64,
     /// Largest molten volume seen.
     pub molten_volume: f64,
     /// Deepest melt seen.
@@ -403,6 +405,7 @@ impl ThermalRun<'_> {
             stored_start: self.energy.stored_start,
             stored: self.energy.stored,
             max_temperature: self.qoi.max_temperature,
+            min_temperature: self.qoi.min_temperature,
             molten_volume: self.qoi.molten_volume,
             melt_depth: self.qoi.melt_depth,
             consolidation_time: self.qoi.consolidation_time,
@@ -485,6 +488,7 @@ impl ThermalRun<'_> {
             }
         }
         q.max_temperature = s.max_temperature;
+        q.min_temperature = s.min_temperature;
         q.molten_volume = s.molten_volume;
         q.melt_depth = s.melt_depth;
         q.consolidation_time = s.consolidation_time;

@@ -238,6 +238,25 @@ impl<'a> ThermalSystem<'a> {
                 ));
             }
             if fmax <= newton_rtol * scale && it > 1 {
+                // The end pieces of c(θ) extend linearly (SS316L: c < 0 below −1459 K), so
+                // h(θ) turns back up and has a second, unphysical root there. A long step can
+                // converge to it (cube-uniform, dt = 1e-4 s: every node at −9949 K with the
+                // energy audit exact). Reject a root where h is not increasing, so that the
+                // driver halves dt.
+                let bad = |i: usize| {
+                    !self.is_fixed[i] && self.mass[i] > 0.0 && !(self.material.apparent_capacity(th[i]) > 0.0)
+                };
+                if let Some(i) = (0..n).find(|&i| bad(i)) {
+                    return Ok((
+                        StepOutcome::Diverged {
+                            reason: format!(
+                                "Newton converged to an unphysical temperature {:e} K at node {i} (dh/dθ <= 0 there)",
+                                th[i]
+                            ),
+                        },
+                        StepEnergy::default(),
+                    ));
+                }
                 let boundary_loss = dt * self.boundary_power(&th);
                 theta.copy_from_slice(&th);
                 return Ok((
