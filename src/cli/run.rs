@@ -532,22 +532,10 @@ fn thermal_rank0<C: Communicator>(
                 .map_err(|e| CliError::Output(e.to_string()))?;
         }
         if every(sc.output.fields_every_steps, run.step) || run.step == total {
-            stages
-                .time("io", || {
-                    fields::write_step(
-                        &mut series,
-                        &self_comm,
-                        run.step,
-                        run.time,
-                        &problem,
-                        &run.theta,
-                        run.point_temperatures(),
-                    )
-                })
-                .map_err(|e| CliError::Output(format!("fields at step {}: {e}", run.step)))?;
-            log.field_steps += 1;
+            write_fields(&mut series, &self_comm, &run, &problem, stages, &mut log)?;
         }
-        if every(sc.output.checkpoint_every_steps, run.step) || run.step == total {
+        // The last step's checkpoint is the final one, written once after the loop.
+        if every(sc.output.checkpoint_every_steps, run.step) && run.step < total {
             write_checkpoint(&writer, &run, ctx, fingerprint, stages, &mut log)?;
         }
         progress.update(run.step, run.time, &format!("θmax {:.1} K", run.qoi.max_temperature));
@@ -570,20 +558,7 @@ fn thermal_rank0<C: Communicator>(
     }
     if log.field_steps == 0 {
         // A restart from the final checkpoint: still leave the last step's fields.
-        stages
-            .time("io", || {
-                fields::write_step(
-                    &mut series,
-                    &self_comm,
-                    run.step,
-                    run.time,
-                    &problem,
-                    &run.theta,
-                    run.point_temperatures(),
-                )
-            })
-            .map_err(|e| CliError::Output(format!("fields at step {}: {e}", run.step)))?;
-        log.field_steps += 1;
+        write_fields(&mut series, &self_comm, &run, &problem, stages, &mut log)?;
     }
     let final_ckpt = write_checkpoint(&writer, &run, ctx, fingerprint, stages, &mut log)?;
     println!("checkpoint: {}", final_ckpt.display());
@@ -640,4 +615,30 @@ fn thermal_rank0<C: Communicator>(
         e.relative_error()
     );
     Ok((run.step, run.time))
+}
+
+/// Write the current step's node and point fields to the XDMF series (timed under `io`).
+fn write_fields<C: Communicator>(
+    series: &mut meltpoint_io::XdmfSeries,
+    comm: &C,
+    run: &crate::solver::driver::ThermalRun<'_>,
+    problem: &crate::setup::Problem,
+    stages: &mut Stages,
+    log: &mut OutputLog,
+) -> Result<(), CliError> {
+    stages
+        .time("io", || {
+            fields::write_step(
+                series,
+                comm,
+                run.step,
+                run.time,
+                problem,
+                &run.theta,
+                run.point_temperatures(),
+            )
+        })
+        .map_err(|e| CliError::Output(format!("fields at step {}: {e}", run.step)))?;
+    log.field_steps += 1;
+    Ok(())
 }

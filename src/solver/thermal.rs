@@ -265,7 +265,7 @@ impl<'a> ThermalSystem<'a> {
                 ));
             }
             a.zero()?;
-            self.assemble_tangent(&mut a, &th, dt, &pattern)?;
+            self.assemble_tangent(&mut a, &th, dt)?;
             a.assemble()?;
             let rhs: Vec<f64> = f.iter().map(|v| -v).collect();
             b.set_local(&rhs)?;
@@ -319,13 +319,7 @@ impl<'a> ThermalSystem<'a> {
             .collect()
     }
 
-    fn assemble_tangent(
-        &self,
-        a: &mut Mat<'_>,
-        th: &[f64],
-        dt: f64,
-        pattern: &[Vec<u32>],
-    ) -> Result<(), PetscError> {
+    fn assemble_tangent(&self, a: &mut Mat<'_>, th: &[f64], dt: f64) -> Result<(), PetscError> {
         let sf = self.sf;
         let n = th.len();
         // Diagonal: capacity + Robin; rows of fixed/orphan nodes are the identity.
@@ -342,7 +336,6 @@ impl<'a> ThermalSystem<'a> {
                 a.add_values(&[i as i32], &[i as i32], &[dt * al])?;
             }
         }
-        let _ = pattern;
         let mut rows = Vec::new();
         let mut cols = Vec::new();
         let mut vals = Vec::new();
