@@ -64,14 +64,16 @@ pub fn parse(text: &str, overrides: &[String]) -> Result<LoadedScene, SceneError
     let scene: Scene = serde_path_to_error::deserialize(value).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
-        serde_error_to_scene(&path, &inner.to_string())
+        serde_error_to_scene(&path, &inner.to_string(), "missing required section")
     })?;
     scene.validate()?;
     Ok(LoadedScene { scene, resolved_toml, source: String::new() })
 }
 
 /// Turn a serde message into a key path and reason: unknown and missing fields name the key.
-fn serde_error_to_scene(path: &str, msg: &str) -> SceneError {
+/// `missing_top` is the reason for a missing top-level key (scenes call it a section). Shared
+/// by scene and study files.
+pub(crate) fn serde_error_to_scene(path: &str, msg: &str, missing_top: &str) -> SceneError {
     // serde_path_to_error writes `a.b[0].c`; scene paths are `a.b.0.c`, as `--set` takes them.
     let base = if path == "." { String::new() } else { path.replace('[', ".").replace(']', "") };
     let join = |k: &str| if base.is_empty() { k.to_owned() } else { format!("{base}.{k}") };
@@ -86,7 +88,7 @@ fn serde_error_to_scene(path: &str, msg: &str) -> SceneError {
     }
     if let Some(rest) = msg.strip_prefix("missing field") {
         if let Some(k) = quoted(rest) {
-            let what = if base.is_empty() { "missing required section" } else { "missing required key" };
+            let what = if base.is_empty() { missing_top } else { "missing required key" };
             return SceneError::new(join(&k), what);
         }
     }

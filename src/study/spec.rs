@@ -231,24 +231,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Study, StudyError> {
     validate(file, text, path)
 }
 
-/// Turn a serde message into a key path and reason, as scenes do.
+/// Turn a serde message into a key path and reason, exactly as scenes do.
 fn serde_message(path: &str, msg: &str) -> StudyError {
-    let base = if path == "." { String::new() } else { path.replace('[', ".").replace(']', "") };
-    let join = |k: &str| if base.is_empty() { k.to_owned() } else { format!("{base}.{k}") };
-    let quoted = |m: &str| m.split('`').nth(1).map(str::to_owned);
-    if let Some(rest) = msg.strip_prefix("unknown field") {
-        if let Some(k) = quoted(rest) {
-            let expected = rest.split_once(", expected").map(|(_, e)| e.trim()).unwrap_or("");
-            let p = if base.ends_with(&k) { base.clone() } else { join(&k) };
-            return StudyError::input(p, format!("unknown key (expected {expected})"));
-        }
-    }
-    if let Some(rest) = msg.strip_prefix("missing field") {
-        if let Some(k) = quoted(rest) {
-            return StudyError::input(join(&k), "missing required key");
-        }
-    }
-    StudyError::input(if base.is_empty() { "<file>".into() } else { base }, msg.to_owned())
+    let e = crate::scene::serde_error_to_scene(path, msg, "missing required key");
+    StudyError::input(e.path, e.reason)
 }
 
 fn validate(f: StudyFile, text: &str, path: &Path) -> Result<Study, StudyError> {
