@@ -15,7 +15,6 @@ use meltpoint::scene::parse;
 use meltpoint::setup::build;
 use meltpoint::solver::driver::ThermalRun;
 use meltpoint::solver::sources::laser_params;
-use mpi::topology::SimpleCommunicator;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -165,12 +164,12 @@ fn main() {
             let mut run = ThermalRun::new(&sc, &p).expect("run");
             let mut st = Stages::new();
             for _ in 0..warm {
-                run.step::<SimpleCommunicator>(None, &mut st).expect("step");
+                run.step(None, &mut st).expect("step");
             }
             let mut st = Stages::new();
             let t = Instant::now();
             for _ in 0..steps {
-                run.step::<SimpleCommunicator>(None, &mut st).expect("step");
+                run.step(None, &mut st).expect("step");
             }
             let wall = t.elapsed().as_secs_f64();
             let rows = st.reduce(&world);

@@ -9,7 +9,6 @@ use meltpoint::diagnostics::stages::Stages;
 use meltpoint::scene::parse;
 use meltpoint::setup::build;
 use meltpoint::solver::driver::ThermalRun;
-use mpi::topology::SimpleCommunicator;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -54,7 +53,7 @@ dt_s = 1e-9
         let mut st = Stages::new();
         let t = Instant::now();
         for _ in 0..steps {
-            run.step::<SimpleCommunicator>(None, &mut st).expect("step");
+            run.step(None, &mut st).expect("step");
         }
         rates.push(t.elapsed().as_secs_f64() / steps as f64);
     }

@@ -158,27 +158,7 @@ fn ray_traced_restart_with_rays_in_flight_is_bitwise_identical() {
     assert!(summary(&restarted)["energy"]["rays_emitted_J"].as_f64().is_some_and(|e| e > 0.0));
 }
 
-#[test]
-fn restart_on_two_ranks_from_a_one_rank_checkpoint_is_identical() {
-    let straight = scratch("restart-mpi-straight");
-    let (code, _, se) =
-        meltpoint(&[UNIFORM, "--out", s(&straight), "--set", "output.checkpoint_every_steps=500"]);
-    assert_eq!(code, 0, "{se}");
-    let restarted = scratch("restart-mpi-restarted");
-    let mut c = mpirun(2);
-    c.current_dir(root()).arg(bin()).args([
-        "run",
-        "--restart",
-        s(&straight.join("checkpoints/chk_000500.h5")),
-        "--out",
-        s(&restarted),
-    ]);
-    let o = run_limited(c, LIMIT);
-    let (_, se) = text(&o);
-    assert_eq!(o.status.code(), Some(0), "{se}");
-    assert_same_result(&straight, &restarted);
-    assert_same_fields(&straight, &restarted, 1000);
-}
+// Restarts across rank counts (1 → 2, 2 → 1, 2 → 3, thermal and rays) are in tests/parallel.rs.
 
 #[test]
 fn damaged_checkpoints_and_discretization_changes_are_refused_with_exit_2() {

@@ -5,7 +5,6 @@ use meltpoint::diagnostics::stages::Stages;
 use meltpoint::scene::parse;
 use meltpoint::setup::build;
 use meltpoint::solver::driver::ThermalRun;
-use mpi::topology::SimpleCommunicator;
 
 #[allow(clippy::too_many_arguments)]
 fn bar_scene(
@@ -61,7 +60,7 @@ fn run(
     }
     let mut st = Stages::new();
     while r.step < r.total_steps() {
-        r.step::<SimpleCommunicator>(None, &mut st).expect("step");
+        r.step(None, &mut st).expect("step");
     }
     (
         p.cloud.node_position.clone(),
@@ -294,7 +293,7 @@ dt_s = 1e-13
     let mut r = ThermalRun::new(&sc, &p).unwrap();
     let mut st = Stages::new();
     while r.step < r.total_steps() {
-        r.step::<SimpleCommunicator>(None, &mut st).unwrap();
+        r.step(None, &mut st).unwrap();
     }
     // Least-squares line θ = a + g z over each body's nodes away from the interface and faces.
     let fit = |body: u32| {

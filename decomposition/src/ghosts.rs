@@ -239,3 +239,46 @@ fn assemble(
     let plan = HaloPlan { n_local: layout.len(), neighbours };
     (err.map_or(Ok(layout), Err), plan)
 }
+
+/// Collective: the halo plan of a layout whose ghosts (and their owners) are already known,
+/// e.g. when every rank derived its layout from the same replicated data. Each rank asks the
+/// owner of each of its ghosts for it; the owners build their send lists from the requests.
+/// Fails on every rank if some rank asks for an entry its owner does not own.
+pub fn plan_for_layout<C: Communicator>(comm: &C, layout: &Layout) -> Result<HaloPlan> {
+    let size = comm.size() as usize;
+    let me = comm.rank() as usize;
+    let mut bad = None;
+    if layout.ghost_owners.len() != layout.n_ghost() {
+        bad = Some(DecompError::LengthMismatch {
+            what: "ghost owners",
+            expected: layout.n_ghost(),
+            got: layout.ghost_owners.len(),
+        });
+    }
+    let mut requests: Vec<Vec<u64>> = vec![Vec::new(); size];
+    if bad.is_none() {
+        for (&g, &q) in layout.ghosts().iter().zip(&layout.ghost_owners) {
+            if q >= size || q == me {
+                bad = Some(DecompError::NotLocal { gid: g });
+                break;
+            }
+            requests[q].push(g);
+        }
+    }
+    agree(comm, bad.map_or(Ok(()), Err))?;
+    // Ghost gids are ascending, so every request list is ascending too.
+    let requested = exchange(comm, &requests)?;
+    let (l, plan) = assemble(me, "ghosts of a layout", layout.owned(), &requested, &requests);
+    let l = agree(comm, l)?;
+    let same = if l.global_ids == layout.global_ids {
+        Ok(())
+    } else {
+        Err(DecompError::LengthMismatch {
+            what: "ghost layout rebuilt from requests",
+            expected: layout.len(),
+            got: l.len(),
+        })
+    };
+    agree(comm, same)?;
+    Ok(plan)
+}

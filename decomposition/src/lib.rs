@@ -32,7 +32,7 @@ pub mod partition;
 pub mod stats;
 
 pub use error::{DecompError, Result};
-pub use ghosts::{build_ghosts, Ghosts, Owned};
+pub use ghosts::{build_ghosts, plan_for_layout, Ghosts, Owned};
 pub use halo::{forward, forward_serialized, reverse_add, GhostsAfter, HaloPlan, Neighbour};
 pub use layout::Layout;
 pub use migrate::{

@@ -56,6 +56,19 @@ impl DofNumbering {
         })
     }
 
+    /// The numbering of one rank owning nodes with gids `0..n` (rows = gids), built without
+    /// any communication.
+    pub fn serial(n: usize) -> Self {
+        Self {
+            first_row: 0,
+            n_owned: n,
+            n_global: n as u64,
+            rows: (0..n as u64).collect(),
+            gids: (0..n as u64).collect(),
+            n_owned_gids: n,
+        }
+    }
+
     /// Global row of node `gid` if it is owned or a ghost here.
     pub fn row_of(&self, gid: u64) -> Option<u64> {
         let (owned, ghosts) = self.gids.split_at(self.n_owned_gids);

@@ -276,28 +276,18 @@ struct RunContext<'a> {
     restart: Option<&'a RestartFrom>,
 }
 
-/// Agreement of all ranks, once per step, on whether to stop (a signal arrived on some rank)
-/// or whether rank 0's loop has ended (`done`), by an MPI all-reduce (max).
-struct StopSync<'c, C> {
-    world: &'c C,
-    ended: bool,
+/// Agreement of all ranks, once per step, on whether to stop (a signal arrived on some rank),
+/// by an MPI all-reduce (max).
+fn stop_requested<C: Communicator>(world: &C) -> bool {
+    let local = i32::from(STOP_REQUESTED.load(Ordering::SeqCst));
+    let mut global = 0i32;
+    world.all_reduce_into(&local, &mut global, mpi::collective::SystemOperation::max());
+    global != 0
 }
 
-impl<C: Communicator> StopSync<'_, C> {
-    /// Collective. Returns true when some rank asked to stop.
-    fn poll(&mut self, done: bool) -> bool {
-        let local = [i32::from(STOP_REQUESTED.load(Ordering::SeqCst)), i32::from(done)];
-        let mut global = [0i32; 2];
-        self.world.all_reduce_into(&local[..], &mut global[..], mpi::collective::SystemOperation::max());
-        if global[0] != 0 || global[1] != 0 {
-            self.ended = true;
-        }
-        global[0] != 0
-    }
-}
-
-/// The thermal run. Until the decomposition lands, rank 0 does all the work and the other
-/// ranks wait; the output says so. All ranks take part in the per-step stop agreement.
+/// The thermal run on every rank: each rank builds the (deterministic) global problem, keeps
+/// its part of the decomposition and steps it; outputs are collective. All ranks end with the
+/// same outcome (the most severe exit code of any rank).
 fn thermal_run<C>(
     petsc: &Petsc,
     world: &C,
@@ -310,42 +300,22 @@ fn thermal_run<C>(
 where
     C: Communicator + AsRaw<Raw = mpi::ffi::MPI_Comm>,
 {
-    let rank = world.rank();
-    if world.size() > 1 && rank == 0 {
-        println!(
-            "note: the domain decomposition is not built yet: rank 0 computes the whole problem, \
-             the other {} rank(s) wait",
-            world.size() - 1
-        );
-    }
-    let mut sync = StopSync { world, ended: false };
-    let mut result = Ok((0u64, 0.0f64));
-    if rank == 0 {
-        result = thermal_rank0(petsc, ctx, &mut sync, stages, qoi, counts, energy);
-    }
-    if !sync.ended {
-        // Rank 0 finished (or failed): release the other ranks from the per-step agreement.
-        while !sync.ended {
-            sync.poll(rank == 0);
-        }
-    }
-    // Every rank learns rank 0's outcome (its exit code), so none hangs or exits early.
-    let mut code = match &result {
+    let result = thermal_ranks(petsc, world, ctx, stages, qoi, counts, energy);
+    let code = match &result {
         Ok(_) => 0,
         Err(e) => e.exit_code(),
     };
-    world.process_at_rank(0).broadcast_into(&mut code);
-    if rank != 0 {
-        return match code {
-            0 => Ok((0, 0.0)),
-            super::EXIT_STOPPED => Err(CliError::Stopped("stopped by a signal (see rank 0)".into())),
-            super::EXIT_BAD_INPUT => {
-                Err(CliError::Restart("rank 0 refused the input (see its error)".into()))
-            }
-            _ => Err(CliError::Failed("rank 0 failed (see its error)".into())),
-        };
+    let mut worst = 0i32;
+    world.all_reduce_into(&code, &mut worst, mpi::collective::SystemOperation::max());
+    match (result, worst) {
+        (Err(e), _) => Err(e),
+        (Ok(r), 0) => Ok(r),
+        (Ok(_), super::EXIT_STOPPED) => Err(CliError::Stopped("stopped by a signal (see rank 0)".into())),
+        (Ok(_), super::EXIT_BAD_INPUT) => {
+            Err(CliError::Restart("another rank refused the input (see its error)".into()))
+        }
+        (Ok(_), _) => Err(CliError::Failed("another rank failed (see its error)".into())),
     }
-    result
 }
 
 /// Checkpoints and fields written so far.
@@ -356,8 +326,9 @@ struct OutputLog {
     last_checkpoint: Option<(u64, PathBuf)>,
 }
 
-/// Writes a checkpoint of `run` (rank 0, self communicator), timed under `io`.
-fn write_checkpoint(
+/// Writes a checkpoint of `run` (collective over `world`), timed under `io`.
+fn write_checkpoint<C: Communicator>(
+    world: &C,
     writer: &meltpoint_io::CheckpointWriter,
     run: &crate::solver::driver::ThermalRun<'_>,
     ctx: &RunContext<'_>,
@@ -372,7 +343,6 @@ fn write_checkpoint(
         }
     }
     let sc = &ctx.loaded.scene;
-    let self_comm = mpi::topology::SimpleCommunicator::self_comm();
     let meta = meltpoint_io::CheckpointMeta {
         step: run.step,
         time: run.time,
@@ -382,12 +352,13 @@ fn write_checkpoint(
         meltpoint_version: format!("{} (git {})", env!("CARGO_PKG_VERSION"), env!("MELTPOINT_GIT_HASH")),
     };
     let state = run.save_state();
+    let root = world.rank() == 0;
     let path = stages
         .time("io", || -> Result<PathBuf, meltpoint_io::IoError> {
-            let mut p = writer.begin(&self_comm, &meta)?;
+            let mut p = writer.begin(world, &meta)?;
             let dir = ctx.scene_dir.display().to_string();
             p.file().set_attr("/", "scene_dir", &meltpoint_io::AttrValue::Str(dir))?;
-            write_state(p.file(), &state, sc.time.dt_s, fingerprint, &ctx.loaded.resolved_toml)?;
+            write_state(p.file(), &state, sc.time.dt_s, fingerprint, &ctx.loaded.resolved_toml, root)?;
             p.commit()
         })
         .map_err(|e| CliError::Output(format!("checkpoint at step {}: {e}", run.step)))?;
@@ -397,19 +368,20 @@ fn write_checkpoint(
     Ok(path)
 }
 
-/// Reads the thermal state of a checkpoint on rank 0 and checks it fits `problem`.
-fn read_restart_state(
+/// Reads the thermal state of a checkpoint (collective; every rank reads every node) and
+/// checks it fits `problem`.
+fn read_restart_state<C: Communicator>(
+    world: &C,
     path: &Path,
     problem: &crate::setup::Problem,
     stages: &mut Stages,
 ) -> Result<crate::solver::driver::ThermalState, CliError> {
     use crate::solver::checkpoint::{fingerprint, read_state, REQUIRED};
-    let self_comm = mpi::topology::SimpleCommunicator::self_comm();
     let refuse =
         |e: &dyn std::fmt::Display| CliError::Restart(format!("cannot restart from {}: {e}", path.display()));
     let (state, _dt, fp) = stages.time("io", || -> Result<_, CliError> {
         let mut reader =
-            meltpoint_io::CheckpointReader::open(&self_comm, path, &REQUIRED).map_err(|e| refuse(&e))?;
+            meltpoint_io::CheckpointReader::open(world, path, &REQUIRED).map_err(|e| refuse(&e))?;
         let r = read_state(reader.file()).map_err(|e| refuse(&e))?;
         reader.close().map_err(|e| refuse(&e))?;
         Ok(r)
@@ -426,27 +398,45 @@ fn read_restart_state(
 }
 
 #[allow(clippy::too_many_arguments)]
-fn thermal_rank0<C: Communicator>(
+fn thermal_ranks<C>(
     petsc: &Petsc,
+    world: &C,
     ctx: &RunContext<'_>,
-    sync: &mut StopSync<'_, C>,
     stages: &mut Stages,
     qoi: &mut BTreeMap<String, f64>,
     counts: &mut Counts,
     energy: &mut Energy,
-) -> Result<(u64, f64), CliError> {
+) -> Result<(u64, f64), CliError>
+where
+    C: Communicator + AsRaw<Raw = mpi::ffi::MPI_Comm>,
+{
     use crate::solver::driver::ThermalRun;
     let loaded = ctx.loaded;
     let out = ctx.out;
     let sc = &loaded.scene;
-    let self_comm = mpi::topology::SimpleCommunicator::self_comm();
+    let rank = world.rank();
+    let root = rank == 0;
     let problem = stages
         .time("shape_functions", || crate::setup::build(sc, ctx.scene_dir))
         .map_err(|e| CliError::Failed(format!("setup: {e}")))?;
     let st = problem.shape.stats();
-    println!("  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
-    println!("  supports/LME  : {st}");
-    let mut run = ThermalRun::new(sc, &problem).map_err(|e| match e {
+    if root {
+        println!("  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
+        println!("  supports/LME  : {st}");
+    }
+    let (local, dist) = stages
+        .time("decomposition", || crate::parallel::decompose(world, &problem))
+        .map_err(|e| CliError::Failed(e.to_string()))?;
+    let per_rank = dist.rank_counts();
+    if root && world.size() > 1 {
+        for (r, c) in per_rank.iter().enumerate() {
+            println!(
+                "  rank {r:<4}     : {} nodes + {} ghosts, {} points + {} ghosts",
+                c[0], c[1], c[2], c[3]
+            );
+        }
+    }
+    let mut run = ThermalRun::distributed(sc, &problem, &local, dist).map_err(|e| match e {
         crate::solver::driver::RunError::Unstable { .. }
         | crate::solver::driver::RunError::TooManySubsteps { .. } => {
             let msg = e.to_string();
@@ -457,7 +447,7 @@ fn thermal_rank0<C: Communicator>(
     })?;
     let fingerprint = crate::solver::checkpoint::fingerprint(&problem);
     if let Some(r) = ctx.restart {
-        let state = read_restart_state(&r.path, &problem, stages)?;
+        let state = read_restart_state(world, &r.path, &problem, stages)?;
         run.restore_state(state)
             .map_err(|e| CliError::Restart(format!("cannot restart from {}: {e}", r.path.display())))?;
         if run.time > sc.time.end_s {
@@ -468,27 +458,29 @@ fn thermal_rank0<C: Communicator>(
                 sc.time.end_s
             )));
         }
-        println!("  restarted     : step {}, t = {:e} s", run.step, run.time);
+        if root {
+            println!("  restarted     : step {}, t = {:e} s", run.step, run.time);
+        }
     }
     let s = run.stability;
-    println!(
-        "  explicit dt   : Gershgorin bound 2/λmax(C⁻¹K) = {:.3e} s, (6.10) with C=1: {:.3e} s{}",
-        s.gershgorin_dt,
-        s.fried_rheinboldt_dt,
-        if s.substeps > 1 && sc.time.scheme == crate::scene::Scheme::Explicit {
-            format!(" — dt = {:e} s is above it: {} stable substeps per step", sc.time.dt_s, s.substeps)
-        } else {
-            String::new()
-        }
-    );
-    if run.orphan_nodes() > 0 {
-        eprintln!(
-            "warning: {} nodes lie in no support and carry no capacity; they are held",
-            run.orphan_nodes()
+    if root {
+        println!(
+            "  explicit dt   : Gershgorin bound 2/λmax(C⁻¹K) = {:.3e} s, (6.10) with C=1: {:.3e} s{}",
+            s.gershgorin_dt,
+            s.fried_rheinboldt_dt,
+            if s.substeps > 1 && sc.time.scheme == crate::scene::Scheme::Explicit {
+                format!(" — dt = {:e} s is above it: {} stable substeps per step", sc.time.dt_s, s.substeps)
+            } else {
+                String::new()
+            }
         );
     }
+    let orphans = run.orphan_nodes();
+    if root && orphans > 0 {
+        eprintln!("warning: {orphans} nodes lie in no support and carry no capacity; they are held");
+    }
     let total = run.total_steps();
-    let mut progress = Progress::new(total, sc.output.progress_every_s, 0);
+    let mut progress = Progress::new(total, sc.output.progress_every_s, rank);
     let csv_cols = [
         "step",
         "time_s",
@@ -499,13 +491,16 @@ fn thermal_rank0<C: Communicator>(
         "energy_relative_error",
     ];
     let csv_path = out.join("qoi.csv");
-    std::fs::create_dir_all(out).map_err(|e| CliError::Output(format!("{}: {e}", out.display())))?;
+    if root {
+        std::fs::create_dir_all(out).map_err(|e| CliError::Output(format!("{}: {e}", out.display())))?;
+    }
+    world.barrier();
     let restart_step = ctx.restart.map(|_| run.step);
     let mut table = match restart_step {
         Some(s) if csv_path.exists() => {
-            meltpoint_io::QoiTable::append(true, &csv_path, &csv_cols, Some(s as f64))
+            meltpoint_io::QoiTable::append(root, &csv_path, &csv_cols, Some(s as f64))
         }
-        _ => meltpoint_io::QoiTable::create(true, &csv_path, &csv_cols),
+        _ => meltpoint_io::QoiTable::create(root, &csv_path, &csv_cols),
     }
     .map_err(|e| CliError::Output(e.to_string()))?;
     let mut series =
@@ -516,7 +511,7 @@ fn thermal_rank0<C: Communicator>(
     let mut log = OutputLog::default();
     let every = |n: u64, step: u64| n > 0 && step % n == 0;
     while run.step < total {
-        run.step(Some((petsc, &self_comm)), stages).map_err(|e| CliError::Failed(e.to_string()))?;
+        run.step(Some(petsc), stages).map_err(|e| CliError::Failed(e.to_string()))?;
         if run.step % sc.output.qoi_every_steps.max(1) == 0 || run.step == total {
             let e = run.energy;
             table
@@ -532,21 +527,23 @@ fn thermal_rank0<C: Communicator>(
                 .map_err(|e| CliError::Output(e.to_string()))?;
         }
         if every(sc.output.fields_every_steps, run.step) || run.step == total {
-            write_fields(&mut series, &self_comm, &run, &problem, stages, &mut log)?;
+            write_fields(&mut series, world, &run, stages, &mut log)?;
         }
         // The last step's checkpoint is the final one, written once after the loop.
         if every(sc.output.checkpoint_every_steps, run.step) && run.step < total {
-            write_checkpoint(&writer, &run, ctx, fingerprint, stages, &mut log)?;
+            write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
         }
         progress.update(run.step, run.time, &format!("θmax {:.1} K", run.qoi.max_temperature));
-        if run.step < total && sync.poll(false) {
-            let p = write_checkpoint(&writer, &run, ctx, fingerprint, stages, &mut log)?;
-            println!(
-                "stopped by signal at step {} (t = {:e} s): checkpoint {}",
-                run.step,
-                run.time,
-                p.display()
-            );
+        if run.step < total && stop_requested(world) {
+            let p = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
+            if root {
+                println!(
+                    "stopped by signal at step {} (t = {:e} s): checkpoint {}",
+                    run.step,
+                    run.time,
+                    p.display()
+                );
+            }
             return Err(CliError::Stopped(format!(
                 "checkpoint at step {} written to {}; continue with `meltpoint run --restart {} --out {}`",
                 run.step,
@@ -558,11 +555,13 @@ fn thermal_rank0<C: Communicator>(
     }
     if log.field_steps == 0 {
         // A restart from the final checkpoint: still leave the last step's fields.
-        write_fields(&mut series, &self_comm, &run, &problem, stages, &mut log)?;
+        write_fields(&mut series, world, &run, stages, &mut log)?;
     }
-    let final_ckpt = write_checkpoint(&writer, &run, ctx, fingerprint, stages, &mut log)?;
-    println!("checkpoint: {}", final_ckpt.display());
-    println!("fields: {}", series.xdmf_path().display());
+    let final_ckpt = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
+    if root {
+        println!("checkpoint: {}", final_ckpt.display());
+        println!("fields: {}", series.xdmf_path().display());
+    }
     run.finish();
     qoi.extend(run.qoi.to_map());
     qoi.insert("absorbed_energy_J".into(), run.energy.input);
@@ -599,44 +598,74 @@ fn thermal_rank0<C: Communicator>(
     x.insert("newton_iterations".into(), serde_json::json!(run.newton_iterations));
     x.insert("ksp_iterations".into(), serde_json::json!(run.ksp_iterations));
     x.insert("dt_halvings".into(), serde_json::json!(run.halvings));
-    x.insert("orphan_nodes".into(), serde_json::json!(run.orphan_nodes()));
+    x.insert("orphan_nodes".into(), serde_json::json!(orphans));
     x.insert("checkpoints".into(), serde_json::Value::Array(log.checkpoints));
     x.insert("field_steps".into(), serde_json::json!(log.field_steps));
+    x.insert("decomposition".into(), decomposition_summary(&per_rank, run.decomposition()));
     if let Some(r) = ctx.restart {
         x.insert("restarted_from_step".into(), serde_json::json!(r.step));
     }
     qoi.insert("explicit_dt_bound_s".into(), s.gershgorin_dt);
     qoi.insert("fried_rheinboldt_dt_s".into(), s.fried_rheinboldt_dt);
-    println!(
-        "energy: input {:.6e} J, stored {:.6e} J, boundary loss {:.6e} J, relative error {:.3e}",
-        e.input,
-        e.stored - e.stored_start,
-        e.boundary_loss,
-        e.relative_error()
-    );
+    if root {
+        println!(
+            "energy: input {:.6e} J, stored {:.6e} J, boundary loss {:.6e} J, relative error {:.3e}",
+            e.input,
+            e.stored - e.stored_start,
+            e.boundary_loss,
+            e.relative_error()
+        );
+    }
     Ok((run.step, run.time))
 }
 
-/// Write the current step's node and point fields to the XDMF series (timed under `io`).
+/// Per-rank counts and the imbalance of the point cost (max / mean − 1) for `summary.json`.
+fn decomposition_summary(per_rank: &[[u64; 4]], dist: &crate::parallel::Decomposition) -> serde_json::Value {
+    let ranks: Vec<serde_json::Value> = per_rank
+        .iter()
+        .enumerate()
+        .map(|(r, c)| {
+            serde_json::json!({"rank": r, "owned_nodes": c[0], "ghost_nodes": c[1],
+                               "owned_points": c[2], "ghost_points": c[3]})
+        })
+        .collect();
+    let owned: Vec<f64> = per_rank.iter().map(|c| c[2] as f64).collect();
+    let mean = owned.iter().sum::<f64>() / owned.len().max(1) as f64;
+    let max = owned.iter().copied().fold(0.0, f64::max);
+    let imbalance = if mean > 0.0 { max / mean - 1.0 } else { 0.0 };
+    serde_json::json!({
+        "method": "weighted RCB of material points (weight 1 + support size), nodes by position",
+        "ranks": ranks,
+        "point_imbalance": imbalance,
+        "partition_fingerprint": format!("{:016x}", dist.partition.fingerprint()),
+    })
+}
+
+/// Write the current step's owned node and point fields to the XDMF series (collective,
+/// timed under `io`).
 fn write_fields<C: Communicator>(
     series: &mut meltpoint_io::XdmfSeries,
-    comm: &C,
+    world: &C,
     run: &crate::solver::driver::ThermalRun<'_>,
-    problem: &crate::setup::Problem,
     stages: &mut Stages,
     log: &mut OutputLog,
 ) -> Result<(), CliError> {
+    let d = run.decomposition();
+    let (no, np) = (d.n_owned_nodes(), d.n_owned_points());
+    let c = &run.problem().cloud;
+    let nodes = fields::Owned {
+        gid: &c.node_gid[..no],
+        position: &c.node_position[..no],
+        temperature: &run.theta[..no],
+    };
+    let points = fields::Owned {
+        gid: &c.point_gid[..np],
+        position: &c.point_position[..np],
+        temperature: &run.point_temperatures()[..np],
+    };
     stages
         .time("io", || {
-            fields::write_step(
-                series,
-                comm,
-                run.step,
-                run.time,
-                problem,
-                &run.theta,
-                run.point_temperatures(),
-            )
+            fields::write_step(series, world, run.step, run.time, &run.problem().material, nodes, points)
         })
         .map_err(|e| CliError::Output(format!("fields at step {}: {e}", run.step)))?;
     log.field_steps += 1;

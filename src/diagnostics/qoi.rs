@@ -40,7 +40,8 @@ impl ThermalQoi {
         }
     }
 
-    /// Update after a step ending at `t` (`heating_over`: sources are off from now on).
+    /// Update after a step ending at `t` (`heating_over`: sources are off from now on), from
+    /// all nodes and points (one rank).
     pub fn update(
         &mut self,
         t: f64,
@@ -50,26 +51,21 @@ impl ThermalQoi {
         volume: &[f64],
         heating_over: bool,
     ) {
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for &v in theta_nodes {
-            lo = lo.min(v);
-            hi = hi.max(v);
-        }
+        let p = QoiPartial::of(theta_nodes, theta_p, point_z, volume, self.melting_temperature);
+        self.apply(t, &p, heating_over);
+    }
+
+    /// Update from the extrema and molten volume of all nodes and points (on a distributed
+    /// run, the reduction over the ranks of each rank's [`QoiPartial`]).
+    pub fn apply(&mut self, t: f64, p: &QoiPartial, heating_over: bool) {
+        let (lo, hi) = (p.lo, p.hi);
         self.max_temperature = self.max_temperature.max(hi);
         self.min_temperature = self.min_temperature.min(lo);
         if let Some(tm) = self.melting_temperature {
-            let mut vol = 0.0;
-            let mut zmin = f64::INFINITY;
-            for ((&th, &z), &v) in theta_p.iter().zip(point_z).zip(volume) {
-                if th >= tm {
-                    vol += v;
-                    zmin = zmin.min(z);
-                }
-            }
-            if vol > 0.0 {
+            if p.volume > 0.0 {
                 self.melted = true;
-                self.molten_volume = self.molten_volume.max(vol);
-                self.melt_depth = self.melt_depth.max(self.top_z - zmin);
+                self.molten_volume = self.molten_volume.max(p.volume);
+                self.melt_depth = self.melt_depth.max(self.top_z - p.z_min);
             }
             if heating_over && self.melted && self.consolidation_time.is_none() && hi < tm {
                 self.consolidation_time = Some(t);
@@ -97,6 +93,48 @@ impl ThermalQoi {
             m.insert("gap_indicator".into(), g);
         }
         m
+    }
+}
+
+/// What one rank contributes to the QoIs of a step: nodal extrema, molten volume Σ v_p over
+/// points with θ_p ≥ T_m, and the lowest molten point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QoiPartial {
+    /// Lowest nodal temperature.
+    pub lo: f64,
+    /// Highest nodal temperature.
+    pub hi: f64,
+    /// Molten volume.
+    pub volume: f64,
+    /// Lowest z of a molten point (+∞ when none).
+    pub z_min: f64,
+}
+
+impl QoiPartial {
+    /// The partial of some nodes and points.
+    pub fn of(
+        theta_nodes: &[f64],
+        theta_p: &[f64],
+        point_z: &[f64],
+        volume: &[f64],
+        melting_temperature: Option<f64>,
+    ) -> Self {
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for &v in theta_nodes {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        let mut vol = 0.0;
+        let mut z_min = f64::INFINITY;
+        if let Some(tm) = melting_temperature {
+            for ((&th, &z), &v) in theta_p.iter().zip(point_z).zip(volume) {
+                if th >= tm {
+                    vol += v;
+                    z_min = z_min.min(z);
+                }
+            }
+        }
+        Self { lo, hi, volume: vol, z_min }
     }
 }
 

@@ -12,6 +12,7 @@ pub const STAGES: &[&str] = &[
     "setup",
     "search",
     "shape_functions",
+    "decomposition",
     "assembly",
     "ksp",
     "sources",
@@ -87,6 +88,16 @@ impl Stages {
         let i = Self::index(name);
         self.seconds[i] += d.as_secs_f64();
         self.calls[i] += 1;
+    }
+
+    /// Move `d` of the time measured under `from` to `into` (a part timed inside another
+    /// stage, such as the halo exchanges inside an explicit update).
+    pub fn carve(&mut self, from: &'static str, into: &'static str, d: Duration) {
+        let (i, j) = (Self::index(from), Self::index(into));
+        let d = d.as_secs_f64().min(self.seconds[i]);
+        self.seconds[i] -= d;
+        self.seconds[j] += d;
+        self.calls[j] += 1;
     }
 
     /// Min/max over ranks of every stage that ran somewhere (collective).

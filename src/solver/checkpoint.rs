@@ -5,7 +5,8 @@
 //!
 //! | column | type | content |
 //! | --- | --- | --- |
-//! | `nodes/temperature` | f64 `[n]` | nodal θ |
+//! | `nodes/gid` | u64 `[n]` | global node ids: each rank's owned nodes, ascending, in rank order |
+//! | `nodes/temperature` | f64 `[n]` | nodal θ, aligned with `nodes/gid` |
 //! | `state/scalars` | f64 `[SCALARS.len()]` | time, dt, energy totals, QoI trackers (NaN = none) |
 //! | `state/counters` | u64 `[COUNTERS.len()]` | step, Newton/KSP iterations, halvings, rays on |
 //! | `state/fingerprint` | u64 `[4]` | node count, point count, XXH64 of node / point data |
@@ -19,7 +20,9 @@
 //! The `rays/` group exists when the scene traces rays (`state/counters[4] = 1`). The root
 //! attribute `scene_dir` is the directory relative scene paths are resolved against.
 //!
-//! The root attribute `state_version` is [`STATE_VERSION`].
+//! The root attribute `state_version` is [`STATE_VERSION`]. The writer chunk table of
+//! `nodes/*` (`_meltpoint_io/chunks/nodes/*`: offset, count, hash per rank) is the partition
+//! of the run that wrote the file; a restart on any rank count reads every node by id.
 
 use meltpoint_io::{AttrValue, IoError, ParFile};
 
@@ -28,7 +31,7 @@ use crate::rays::{CompensatedSum, RayCheckpoint, RayState, RayTotals};
 use crate::setup::Problem;
 
 /// Version of this layout (root attribute `state_version`).
-pub const STATE_VERSION: u32 = 2;
+pub const STATE_VERSION: u32 = 3;
 
 /// Names of the entries of `state/scalars`, in order.
 pub const SCALARS: [&str; 13] = [
@@ -51,8 +54,8 @@ pub const SCALARS: [&str; 13] = [
 pub const COUNTERS: [&str; 5] = ["step", "newton_iterations", "ksp_iterations", "dt_halvings", "rays"];
 
 /// Columns every thermal checkpoint holds.
-pub const REQUIRED: [&str; 5] =
-    ["nodes/temperature", "state/scalars", "state/counters", "state/fingerprint", "state/scene"];
+pub const REQUIRED: [&str; 6] =
+    ["nodes/gid", "nodes/temperature", "state/scalars", "state/counters", "state/fingerprint", "state/scene"];
 
 /// Why a checkpoint cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -107,16 +110,21 @@ fn unflat3(v: &[f64]) -> Vec<[f64; 3]> {
     v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
 
-/// Writes the state columns into an open checkpoint (collective over the file's communicator).
+/// Writes the state columns into an open checkpoint (collective over the file's communicator):
+/// every rank its owned nodes, `root` (one rank) the replicated scalars and rays.
 pub fn write_state(
     f: &mut ParFile,
     s: &ThermalState,
     dt: f64,
     fingerprint: [u64; 4],
     scene: &str,
+    root: bool,
 ) -> Result<(), IoError> {
     f.set_attr("/", "state_version", &AttrValue::U32(STATE_VERSION))?;
+    f.write_column("nodes/gid", 1, &s.node_gid)?;
     f.write_column("nodes/temperature", 1, &s.theta)?;
+    let only = |v: &[f64]| if root { v.to_vec() } else { Vec::new() };
+    let only_u = |v: &[u64]| if root { v.to_vec() } else { Vec::new() };
     let scalars = [
         s.time,
         dt,
@@ -132,17 +140,17 @@ pub fn write_state(
         s.emitted,
         s.min_temperature,
     ];
-    f.write_column("state/scalars", 1, &scalars)?;
+    f.write_column("state/scalars", 1, &only(&scalars))?;
     let counters = [s.step, s.newton_iterations, s.ksp_iterations, s.halvings, u64::from(s.rays.is_some())];
-    f.write_column("state/counters", 1, &counters)?;
-    f.write_column("state/fingerprint", 1, &fingerprint)?;
+    f.write_column("state/counters", 1, &only_u(&counters))?;
+    f.write_column("state/fingerprint", 1, &only_u(&fingerprint))?;
     f.write_text("state/scene", scene)?;
     if let Some(r) = &s.rays {
         let st = &r.rays;
         // HDF5 cannot write an empty contiguous dataset collectively: the per-ray columns
         // are written only when rays are in flight (their count is in `rays/counters`).
         if !st.is_empty() {
-            write_rays(f, st)?;
+            write_rays(f, st, root)?;
         }
         let t = &r.totals;
         let sums = [
@@ -157,24 +165,25 @@ pub fn write_state(
             r.speed_m_s,
             r.max_move_m,
         ];
-        f.write_column("rays/scalars", 1, &sums)?;
+        f.write_column("rays/scalars", 1, &only(&sums))?;
         let counts =
             [r.next_level, t.rays_created, t.reflections, t.rays_terminated, t.rays_escaped, st.len() as u64];
-        f.write_column("rays/counters", 1, &counts)?;
+        f.write_column("rays/counters", 1, &only_u(&counts))?;
     }
     Ok(())
 }
 
-fn write_rays(f: &mut ParFile, st: &RayState) -> Result<(), IoError> {
-    f.write_column("rays/position", 3, &flat3(&st.position))?;
-    f.write_column("rays/direction", 3, &flat3(&st.direction))?;
-    f.write_column("rays/energy", 1, &st.energy)?;
-    f.write_column("rays/initial_energy", 1, &st.initial_energy)?;
-    let refl: Vec<u64> = st.reflections.iter().map(|&v| u64::from(v)).collect();
-    f.write_column("rays/reflections", 1, &refl)?;
-    f.write_column("rays/level", 1, &st.level)?;
-    let idx: Vec<u64> = st.index.iter().map(|&v| u64::from(v)).collect();
-    f.write_column("rays/index", 1, &idx)
+/// The rays in flight (replicated on every rank: `root` writes them).
+fn write_rays(f: &mut ParFile, st: &RayState, root: bool) -> Result<(), IoError> {
+    let f64s = |v: Vec<f64>| if root { v } else { Vec::new() };
+    let u64s = |v: Vec<u64>| if root { v } else { Vec::new() };
+    f.write_column("rays/position", 3, &f64s(flat3(&st.position)))?;
+    f.write_column("rays/direction", 3, &f64s(flat3(&st.direction)))?;
+    f.write_column("rays/energy", 1, &f64s(st.energy.clone()))?;
+    f.write_column("rays/initial_energy", 1, &f64s(st.initial_energy.clone()))?;
+    f.write_column("rays/reflections", 1, &u64s(st.reflections.iter().map(|&v| u64::from(v)).collect()))?;
+    f.write_column("rays/level", 1, &u64s(st.level.clone()))?;
+    f.write_column("rays/index", 1, &u64s(st.index.iter().map(|&v| u64::from(v)).collect()))
 }
 
 fn read_rays(f: &mut ParFile, n: usize) -> Result<RayState, CheckpointError> {
@@ -221,7 +230,8 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
             f.path().display()
         )));
     }
-    let theta = f.read_all::<f64>("nodes/temperature")?;
+    let node_gid = f.read_all::<u64>("nodes/gid")?;
+    let theta = exact(f.read_all::<f64>("nodes/temperature")?, node_gid.len(), "nodes/temperature")?;
     let sc = exact(f.read_all::<f64>("state/scalars")?, SCALARS.len(), "state/scalars")?;
     let ct = exact(f.read_all::<u64>("state/counters")?, COUNTERS.len(), "state/counters")?;
     let fp = exact(f.read_all::<u64>("state/fingerprint")?, 4, "state/fingerprint")?;
@@ -252,6 +262,7 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         None
     };
     let state = ThermalState {
+        node_gid,
         theta,
         time: sc[0],
         step: ct[0],

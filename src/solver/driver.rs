@@ -2,13 +2,14 @@
 //! sources → nodal rates → update (explicit substeps or implicit Newton) → energy audit →
 //! quantities of interest.
 
-use crate::diagnostics::qoi::{gap_indicator, ThermalQoi};
+use crate::diagnostics::qoi::{gap_indicator, QoiPartial, ThermalQoi};
 use crate::diagnostics::stages::Stages;
+use crate::parallel::Decomposition;
 use crate::petsc::Petsc;
 use crate::physics::thermal::{fried_rheinboldt_dt, gershgorin_lambda_max, point_fields};
 use crate::scene::{OverLimit, Scene, Scheme};
 use crate::setup::Problem;
-use crate::solver::thermal::{StepOutcome, ThermalSystem};
+use crate::solver::thermal::{StepOutcome, SystemError, ThermalSystem};
 
 /// Why a run stopped.
 #[derive(Debug, thiserror::Error)]
@@ -43,9 +44,9 @@ pub enum RunError {
         /// Last reason.
         reason: String,
     },
-    /// A PETSc call failed.
-    #[error("petsc: {0}")]
-    Petsc(#[from] crate::petsc::PetscError),
+    /// A PETSc call or a halo exchange failed.
+    #[error("{0}")]
+    System(#[from] SystemError),
     /// The heat source could not be evaluated.
     #[error("laser: {0}")]
     Source(String),
@@ -97,12 +98,17 @@ pub struct StabilityInfo {
     pub substeps: u64,
 }
 
-/// A thermal run over a problem.
+/// A thermal run over a problem: on one rank the whole problem, on a rank of a distributed
+/// run its local part (see [`crate::parallel`]).
 pub struct ThermalRun<'a> {
     scene: &'a Scene,
+    /// The whole problem (sources and rays are evaluated on it).
+    global: &'a Problem,
+    /// This rank's part (the whole problem on one rank).
     problem: &'a Problem,
+    dist: Decomposition,
     system: ThermalSystem<'a>,
-    /// Nodal temperatures.
+    /// Nodal temperatures of the local nodes (owned, then ghosts).
     pub theta: Vec<f64>,
     /// Simulated time.
     pub time: f64,
@@ -121,6 +127,7 @@ pub struct ThermalRun<'a> {
     /// Automatic dt halvings after Newton failures (logged).
     pub halvings: u64,
     power: Vec<f64>,
+    global_power: Vec<f64>,
     scratch: Vec<f64>,
     source: crate::solver::sources::Sources,
     theta_p: Vec<f64>,
@@ -129,8 +136,20 @@ pub struct ThermalRun<'a> {
 }
 
 impl<'a> ThermalRun<'a> {
-    /// Set up: initial temperature, fixed nodes, stability bound.
+    /// Set up a one-rank run (no MPI calls unless the scene is implicit).
     pub fn new(scene: &'a Scene, problem: &'a Problem) -> Result<Self, RunError> {
+        Self::distributed(scene, problem, problem, Decomposition::serial(problem))
+    }
+
+    /// Set up one rank's part of a run: `global` is the whole problem, `local` and `dist` come
+    /// from [`crate::parallel::decompose`]. Collective over the decomposition's ranks.
+    pub fn distributed(
+        scene: &'a Scene,
+        global: &'a Problem,
+        problem: &'a Problem,
+        dist: Decomposition,
+    ) -> Result<Self, RunError> {
+        let no = dist.n_owned_nodes();
         let system = ThermalSystem::new(
             &problem.shape,
             &problem.influence,
@@ -138,6 +157,7 @@ impl<'a> ThermalRun<'a> {
             &problem.cloud.point_mass,
             &problem.material,
             problem.boundary.clone(),
+            no,
         );
         let n = system.n_nodes();
         let mut theta = vec![scene.material.initial_temperature_K; n];
@@ -152,11 +172,19 @@ impl<'a> ThermalRun<'a> {
         for &(i, a) in &problem.boundary.robin {
             robin_diag[i as usize] += a;
         }
-        let lam =
-            gershgorin_lambda_max(&problem.shape, &problem.cloud.point_volume, k_max, &cap, &robin_diag);
+        // Rows of owned nodes only: a ghost node's row and capacity are partial.
+        let lam = gershgorin_lambda_max(
+            &problem.shape,
+            &problem.cloud.point_volume,
+            k_max,
+            &cap[..no],
+            &robin_diag,
+        );
+        let lam = dist.max(lam);
         let gershgorin_dt = if lam > 0.0 { 2.0 / lam } else { f64::INFINITY };
         let np = problem.cloud.n_points();
-        let mean_v = problem.cloud.point_volume.iter().sum::<f64>() / np.max(1) as f64;
+        let ng = global.cloud.n_points();
+        let mean_v = global.cloud.point_volume.iter().sum::<f64>() / ng.max(1) as f64;
         let fr = fried_rheinboldt_dt(m.density, m.heat_capacity(300.0), m.conductivity(300.0), mean_v, 1.0);
         let dt = scene.time.dt_s;
         let mut substeps = 1;
@@ -170,12 +198,15 @@ impl<'a> ThermalRun<'a> {
             }
             substeps = n as u64;
         }
-        let stored = system.stored_energy(&theta);
-        let top_z = problem.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
+        let stored = system.stored_energy(&theta, &dist);
+        let top_z = global.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
         let qoi = ThermalQoi::new(top_z, m.melting_temperature());
+        let source = crate::solver::sources::Sources::new(scene, global, top_z).map_err(RunError::Source)?;
         Ok(Self {
             scene,
+            global,
             problem,
+            dist,
             system,
             theta,
             time: 0.0,
@@ -187,8 +218,9 @@ impl<'a> ThermalRun<'a> {
             ksp_iterations: 0,
             halvings: 0,
             power: vec![0.0; np],
+            global_power: vec![0.0; ng],
             scratch: Vec::new(),
-            source: crate::solver::sources::Sources::new(scene, problem, top_z).map_err(RunError::Source)?,
+            source,
             theta_p: vec![0.0; np],
             grad_p: vec![[0.0; 3]; np],
             point_z: problem.cloud.point_position.iter().map(|x| x[2]).collect(),
@@ -212,21 +244,35 @@ impl<'a> ThermalRun<'a> {
         h && l
     }
 
-    /// Point powers averaged over [t0, t1] (6.7).
-    fn sources(&mut self, t0: f64, t1: f64) -> Result<(), RunError> {
-        let c = &self.problem.cloud;
+    /// Point powers averaged over [t0, t1] (6.7) of the local points; returns the total power
+    /// of all points. The sources are evaluated on the whole cloud (identically on every rank)
+    /// and sliced, so every rank count sees the same powers and the same total.
+    fn sources(&mut self, t0: f64, t1: f64) -> Result<f64, RunError> {
+        let c = &self.global.cloud;
         self.source
-            .point_powers(t0, t1, &c.point_position, &c.point_volume, &mut self.power, &mut self.scratch)
-            .map_err(RunError::Source)
+            .point_powers(
+                t0,
+                t1,
+                &c.point_position,
+                &c.point_volume,
+                &mut self.global_power,
+                &mut self.scratch,
+            )
+            .map_err(RunError::Source)?;
+        for (o, &g) in self.power.iter_mut().zip(&self.dist.point_global) {
+            *o = self.global_power[g];
+        }
+        Ok(self.global_power.iter().sum())
+    }
+
+    /// The layout of this rank.
+    pub fn decomposition(&self) -> &Decomposition {
+        &self.dist
     }
 
     /// One time step of length `dt` (explicit substeps or implicit with automatic halving).
-    /// `implicit` carries PETSc and the communicator of the linear solves; it may be `None`
-    /// for explicit scenes.
-    pub fn step<C>(&mut self, implicit: Option<(&Petsc, &C)>, stages: &mut Stages) -> Result<(), RunError>
-    where
-        C: mpi::traits::Communicator + mpi::traits::AsRaw<Raw = mpi::ffi::MPI_Comm>,
-    {
+    /// `petsc` is needed by implicit scenes only. Collective over the decomposition's ranks.
+    pub fn step(&mut self, petsc: Option<&Petsc>, stages: &mut Stages) -> Result<(), RunError> {
         let dt = self.scene.time.dt_s.min(self.scene.time.end_s - self.time).max(0.0);
         if dt <= 0.0 {
             return Ok(());
@@ -240,18 +286,19 @@ impl<'a> ThermalRun<'a> {
                     let a = t0 + dt * s as f64 / n as f64;
                     let b = t0 + dt * (s + 1) as f64 / n as f64;
                     let t = std::time::Instant::now();
-                    self.sources(a, b)?;
+                    let input_w = self.sources(a, b)?;
                     stages.add("sources", t.elapsed());
                     let form = self.scene.physics.capacity;
                     let e = stages.time("explicit_update", || {
-                        self.system.explicit_step(&mut self.theta, h, &self.power, form)
-                    });
+                        self.system.explicit_step(&mut self.theta, h, &self.power, input_w, form, &self.dist)
+                    })?;
                     self.energy.input += e.input;
                     self.energy.boundary_loss += e.boundary_loss;
+                    stages.carve("explicit_update", "halo_exchange", self.dist.take_halo_time());
                 }
             }
             Scheme::Implicit => {
-                let Some((petsc, comm)) = implicit else {
+                let Some(petsc) = petsc else {
                     return Err(RunError::Source("an implicit step needs PETSc".into()));
                 };
                 let mut done = 0.0;
@@ -259,12 +306,22 @@ impl<'a> ThermalRun<'a> {
                 let mut halvings = 0u32;
                 while done < dt * (1.0 - 1e-12) {
                     let h_now = h.min(dt - done);
-                    self.sources(t0 + done, t0 + done + h_now)?;
+                    let input_w = self.sources(t0 + done, t0 + done + h_now)?;
                     let power = std::mem::take(&mut self.power);
                     let r = stages.time("ksp", || {
-                        self.system.implicit_step(petsc, comm, &mut self.theta, h_now, &power, 1e-13, 30)
+                        self.system.implicit_step(
+                            petsc,
+                            &self.dist,
+                            &mut self.theta,
+                            h_now,
+                            &power,
+                            input_w,
+                            1e-13,
+                            30,
+                        )
                     });
                     self.power = power;
+                    stages.carve("ksp", "halo_exchange", self.dist.take_halo_time());
                     let (outcome, e) = r?;
                     match outcome {
                         StepOutcome::Converged { newton, ksp, .. } => {
@@ -293,21 +350,36 @@ impl<'a> ThermalRun<'a> {
         }
         self.time = t0 + dt;
         self.step += 1;
-        if let Some((i, v)) = self.theta.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(RunError::NotFinite { node: i, value: *v, t: self.time });
+        let no = self.dist.n_owned_nodes();
+        let bad = self.theta[..no].iter().enumerate().find(|(_, v)| !v.is_finite());
+        if self.dist.any(bad.is_some()) {
+            let (node, value) = match bad {
+                Some((i, v)) => (self.dist.nodes.global_ids[i] as usize, *v),
+                None => (usize::MAX, f64::NAN),
+            };
+            return Err(RunError::NotFinite { node, value, t: self.time });
         }
-        self.energy.stored = self.system.stored_energy(&self.theta);
+        self.energy.stored = self.system.stored_energy(&self.theta, &self.dist);
         point_fields(&self.problem.shape, &self.theta, &mut self.theta_p, &mut self.grad_p);
         let over = self.heating_over(self.time);
-        self.qoi.update(
-            self.time,
-            &self.theta,
-            &self.theta_p,
-            &self.point_z,
-            &self.problem.cloud.point_volume,
-            over,
-        );
+        self.update_qoi(over);
         Ok(())
+    }
+
+    /// QoI partials of the owned nodes and points, reduced over the ranks.
+    fn update_qoi(&mut self, heating_over: bool) {
+        let (no, np) = (self.dist.n_owned_nodes(), self.dist.n_owned_points());
+        let p = QoiPartial::of(
+            &self.theta[..no],
+            &self.theta_p[..np],
+            &self.point_z[..np],
+            &self.problem.cloud.point_volume[..np],
+            self.qoi.melting_temperature,
+        );
+        let d = &self.dist;
+        let g =
+            QoiPartial { lo: d.min(p.lo), hi: d.max(p.hi), volume: d.sum(p.volume), z_min: d.min(p.z_min) };
+        self.qoi.apply(self.time, &g, heating_over);
     }
 
     /// Replace the nodal temperatures (verification: initial profiles), resetting the energy
@@ -317,7 +389,7 @@ impl<'a> ThermalRun<'a> {
             *t = f(*x);
         }
         self.system.apply_fixed(&mut self.theta);
-        self.energy.stored_start = self.system.stored_energy(&self.theta);
+        self.energy.stored_start = self.system.stored_energy(&self.theta, &self.dist);
         self.energy.stored = self.energy.stored_start;
     }
 
@@ -325,7 +397,7 @@ impl<'a> ThermalRun<'a> {
     pub fn finish(&mut self) {
         let d = &self.scene.diagnostics;
         if let (Some(lo), Some(hi)) = (d.gap_box_min_m, d.gap_box_max_m) {
-            let c = &self.problem.cloud;
+            let c = &self.global.cloud;
             self.qoi.gap_indicator = Some(gap_indicator(lo, hi, &c.point_position, &c.point_volume));
         }
     }
@@ -345,9 +417,9 @@ impl<'a> ThermalRun<'a> {
         &self.theta_p
     }
 
-    /// Orphan nodes (in no support).
+    /// Orphan nodes (in no support), over all ranks.
     pub fn orphan_nodes(&self) -> usize {
-        self.system.orphan_nodes()
+        self.dist.sum_u64(self.system.orphan_nodes() as u64) as usize
     }
 }
 
@@ -355,7 +427,10 @@ impl<'a> ThermalRun<'a> {
 /// rebuilt from the scene, which is deterministic).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ThermalState {
-    /// Nodal temperatures.
+    /// Global ids of the nodes of `theta`: a rank's owned nodes when saved, every node of the
+    /// problem when read back.
+    pub node_gid: Vec<u64>,
+    /// Nodal temperatures, aligned with `node_gid`.
     pub theta: Vec<f64>,
     /// Simulated time.
     pub time: f64,
@@ -394,10 +469,12 @@ pub struct ThermalState {
 }
 
 impl ThermalRun<'_> {
-    /// The state to checkpoint.
+    /// The state to checkpoint: this rank's owned nodes and the (replicated) scalars.
     pub fn save_state(&self) -> ThermalState {
+        let no = self.dist.n_owned_nodes();
         ThermalState {
-            theta: self.theta.clone(),
+            node_gid: self.dist.nodes.owned().to_vec(),
+            theta: self.theta[..no].to_vec(),
             time: self.time,
             step: self.step,
             input: self.energy.input,
@@ -418,14 +495,25 @@ impl ThermalRun<'_> {
         }
     }
 
-    /// Continue from `s` (taken from a run of the same scene over the same problem).
+    /// Continue from `s` (taken from a run of the same scene over the same problem, on any
+    /// rank count): `s` holds every node's temperature by global id.
     pub fn restore_state(&mut self, s: ThermalState) -> Result<(), RunError> {
-        if s.theta.len() != self.theta.len() {
+        if s.theta.len() != self.global.cloud.n_nodes() || s.node_gid.len() != s.theta.len() {
             return Err(RunError::Source(format!(
-                "checkpoint holds {} nodal temperatures, the problem has {} nodes",
+                "checkpoint holds {} nodal temperatures ({} ids), the problem has {} nodes",
                 s.theta.len(),
-                self.theta.len()
+                s.node_gid.len(),
+                self.global.cloud.n_nodes()
             )));
+        }
+        let mut by_gid: Vec<(u64, f64)> = s.node_gid.iter().copied().zip(s.theta.iter().copied()).collect();
+        by_gid.sort_unstable_by_key(|e| e.0);
+        let mut theta = Vec::with_capacity(self.theta.len());
+        for &g in &self.dist.nodes.global_ids {
+            match by_gid.binary_search_by_key(&g, |e| e.0) {
+                Ok(i) => theta.push(by_gid[i].1),
+                Err(_) => return Err(RunError::Source(format!("checkpoint has no temperature of node {g}"))),
+            }
         }
         match (&mut self.source.rays, s.rays) {
             (Some(r), Some(ckpt)) => {
@@ -452,9 +540,8 @@ impl ThermalRun<'_> {
                         .map_err(|e| RunError::Source(e.to_string()))?,
                     radial,
                 };
-                let targets =
-                    crate::rays::RayTargets::from_cloud(&self.problem.cloud, &self.problem.shape, rp)
-                        .map_err(|e| RunError::Source(e.to_string()))?;
+                let targets = crate::rays::RayTargets::from_cloud(&self.global.cloud, &self.global.shape, rp)
+                    .map_err(|e| RunError::Source(e.to_string()))?;
                 r.tracer = crate::rays::RayTracer::restore(rp, beam, &targets, self.scene.time.dt_s, ckpt)
                     .map_err(|e| RunError::Source(format!("ray checkpoint: {e}")))?;
             }
@@ -470,7 +557,7 @@ impl ThermalRun<'_> {
                 ))
             }
         }
-        self.theta = s.theta;
+        self.theta = theta;
         self.time = s.time;
         self.step = s.step;
         self.energy = EnergyTotals {
@@ -483,9 +570,13 @@ impl ThermalRun<'_> {
         if s.molten_volume > 0.0 {
             // Sets the private "something melted" flag of the trackers (it is set exactly
             // when the molten volume became positive); the values are overwritten below.
-            if let Some(tm) = q.melting_temperature {
-                q.update(s.time, &[], &[tm], &[q.top_z], &[s.molten_volume], false);
-            }
+            let p = QoiPartial {
+                lo: f64::INFINITY,
+                hi: f64::NEG_INFINITY,
+                volume: s.molten_volume,
+                z_min: q.top_z,
+            };
+            q.apply(s.time, &p, false);
         }
         q.max_temperature = s.max_temperature;
         q.min_temperature = s.min_temperature;
@@ -502,8 +593,13 @@ impl ThermalRun<'_> {
         Ok(())
     }
 
-    /// The problem this run is over.
+    /// This rank's part of the problem (the whole problem on one rank).
     pub fn problem(&self) -> &Problem {
         self.problem
+    }
+
+    /// The whole problem.
+    pub fn global_problem(&self) -> &Problem {
+        self.global
     }
 }

@@ -7,11 +7,13 @@
 
 use crate::discretization::ShapeFunctions;
 use crate::material::Thermal;
+use crate::parallel::Decomposition;
 use crate::petsc::{Ksp, KspOutcome, Mat, MatKind, Petsc, PetscError, Vector};
 use crate::physics::thermal::{point_fields, rate_entries, Influence};
 use crate::scene::CapacityForm;
 
-/// Boundary data on local nodes.
+/// Boundary data on local nodes (on a rank of a distributed run: Robin entries of owned nodes,
+/// fixed entries of all local nodes).
 #[derive(Debug, Clone, Default)]
 pub struct ThermalBoundary {
     /// (node, α dA_I) of Robin nodes (6.51)–(6.53), one entry per node.
@@ -20,6 +22,17 @@ pub struct ThermalBoundary {
     pub ambient: f64,
     /// (node, θ) of fixed-temperature nodes, sorted by node.
     pub fixed: Vec<(u32, f64)>,
+}
+
+/// A failure of the distributed machinery under a step (not of the numerics).
+#[derive(Debug, thiserror::Error)]
+pub enum SystemError {
+    /// A PETSc call failed.
+    #[error("petsc: {0}")]
+    Petsc(#[from] PetscError),
+    /// A halo exchange failed.
+    #[error("halo exchange: {0}")]
+    Halo(#[from] meltpoint_decomposition::DecompError),
 }
 
 /// Energy bookkeeping of one step [J].
@@ -56,8 +69,9 @@ pub struct ThermalSystem<'a> {
     infl: &'a Influence,
     volume: &'a [f64],
     material: &'a Thermal,
-    /// Lumped nodal mass m_I.
+    /// Lumped nodal mass m_I (complete on owned nodes; partial on ghosts).
     pub mass: Vec<f64>,
+    n_owned: usize,
     boundary: ThermalBoundary,
     is_fixed: Vec<bool>,
     theta_p: Vec<f64>,
@@ -68,7 +82,8 @@ pub struct ThermalSystem<'a> {
 }
 
 impl<'a> ThermalSystem<'a> {
-    /// Build over shape functions, influence domains, point volumes and masses.
+    /// Build over shape functions, influence domains, point volumes and masses; the first
+    /// `n_owned` nodes are owned (all of them on one rank).
     pub fn new(
         sf: &'a ShapeFunctions,
         infl: &'a Influence,
@@ -76,6 +91,7 @@ impl<'a> ThermalSystem<'a> {
         point_mass: &[f64],
         material: &'a Thermal,
         boundary: ThermalBoundary,
+        n_owned: usize,
     ) -> Self {
         let n_nodes = infl.offsets.len() - 1;
         let mut mass = vec![0.0; n_nodes];
@@ -92,6 +108,7 @@ impl<'a> ThermalSystem<'a> {
             volume,
             material,
             mass,
+            n_owned,
             boundary,
             is_fixed,
             theta_p: vec![0.0; np],
@@ -107,9 +124,15 @@ impl<'a> ThermalSystem<'a> {
         self.mass.len()
     }
 
-    /// Nodes that lie in no support (zero lumped mass): they carry no capacity and are held.
+    /// Owned nodes that lie in no support (zero lumped mass): they carry no capacity and are
+    /// held.
     pub fn orphan_nodes(&self) -> usize {
-        self.mass.iter().filter(|&&m| m <= 0.0).count()
+        self.mass[..self.n_owned].iter().filter(|&&m| m <= 0.0).count()
+    }
+
+    /// Owned nodes.
+    pub fn n_owned(&self) -> usize {
+        self.n_owned
     }
 
     /// Apply fixed temperatures to θ.
@@ -126,9 +149,11 @@ impl<'a> ThermalSystem<'a> {
         }
     }
 
-    /// Total stored enthalpy Σ_I m_I h(θ_I), summed in node order.
-    pub fn stored_energy(&self, theta: &[f64]) -> f64 {
-        self.mass.iter().zip(theta).map(|(&m, &t)| m * self.material.enthalpy(t)).sum()
+    /// Total stored enthalpy Σ_I m_I h(θ_I): owned nodes in local order, then over ranks.
+    pub fn stored_energy(&self, theta: &[f64], dist: &Decomposition) -> f64 {
+        let local: f64 =
+            self.mass[..self.n_owned].iter().zip(theta).map(|(&m, &t)| m * self.material.enthalpy(t)).sum();
+        dist.sum(local)
     }
 
     /// Nodal rates R_I(θ) = conduction + source − Robin (6.9), into `self.rate`.
@@ -144,8 +169,9 @@ impl<'a> ThermalSystem<'a> {
         }
     }
 
-    /// Energy lost through the boundary at rates R(θ): Robin flux plus what fixed nodes absorb.
-    fn boundary_power(&self, theta: &[f64]) -> f64 {
+    /// Energy lost through the boundary at rates R(θ): Robin flux plus what fixed nodes absorb
+    /// (owned nodes, summed over ranks).
+    fn boundary_power(&self, theta: &[f64], dist: &Decomposition) -> f64 {
         let robin: f64 = self
             .boundary
             .robin
@@ -153,23 +179,32 @@ impl<'a> ThermalSystem<'a> {
             .filter(|(i, _)| !self.is_fixed[*i as usize])
             .map(|&(i, a)| a * (theta[i as usize] - self.boundary.ambient))
             .sum();
-        let fixed: f64 = self.boundary.fixed.iter().map(|&(i, _)| self.rate[i as usize]).sum();
-        robin + fixed
+        let fixed: f64 = self
+            .boundary
+            .fixed
+            .iter()
+            .filter(|(i, _)| (*i as usize) < self.n_owned)
+            .map(|&(i, _)| self.rate[i as usize])
+            .sum();
+        dist.sum(robin + fixed)
     }
 
     /// One forward Euler step (6.9). In enthalpy form H_I += Δt R_I and θ_I = h⁻¹(H_I/m_I);
-    /// in the seed's form θ_I += Δt R_I / (m_I (c + c_L)(θ_I)).
+    /// in the seed's form θ_I += Δt R_I / (m_I (c + c_L)(θ_I)). Owned nodes are updated, then
+    /// forwarded to their ghost copies. `input_w` is the total source power of all ranks.
     pub fn explicit_step(
         &mut self,
         theta: &mut [f64],
         dt: f64,
         power_p: &[f64],
+        input_w: f64,
         form: CapacityForm,
-    ) -> StepEnergy {
+        dist: &Decomposition,
+    ) -> Result<StepEnergy, SystemError> {
         self.rates(theta, power_p);
-        let input = dt * power_p.iter().sum::<f64>();
-        let boundary_loss = dt * self.boundary_power(theta);
-        for i in 0..theta.len() {
+        let input = dt * input_w;
+        let boundary_loss = dt * self.boundary_power(theta, dist);
+        for i in 0..self.n_owned {
             let m = self.mass[i];
             if self.is_fixed[i] || m <= 0.0 {
                 continue;
@@ -184,44 +219,44 @@ impl<'a> ThermalSystem<'a> {
                 }
             };
         }
-        StepEnergy { input, boundary_loss }
+        dist.forward(theta)?;
+        Ok(StepEnergy { input, boundary_loss })
     }
 
     /// One backward Euler step solved by Newton: F_I(θ) = m_I (h(θ_I) − h(θ_I^n)) − Δt R_I(θ),
     /// tangent m_I (c + c_L)(θ_I) δ_IL − Δt ∂R_I/∂θ_L with ∂R/∂θ including the dk/dθ term;
-    /// linear solves by KSP (options prefix `thermal_`). `theta` holds θ^n on entry and θ^{n+1}
-    /// on a converged exit (unchanged on divergence).
+    /// linear solves by KSP (options prefix `thermal_`) on an MPIAIJ matrix whose owned rows
+    /// each rank assembles completely from its local points (no off-rank entries). `theta`
+    /// holds θ^n on entry and θ^{n+1} on a converged exit (unchanged on divergence); every
+    /// decision uses all-reduced norms, so all ranks take the same branch.
     #[allow(clippy::too_many_arguments)]
-    pub fn implicit_step<C>(
+    pub fn implicit_step(
         &mut self,
         petsc: &Petsc,
-        comm: &C,
+        dist: &Decomposition,
         theta: &mut [f64],
         dt: f64,
         power_p: &[f64],
+        input_w: f64,
         newton_rtol: f64,
         max_newton: usize,
-    ) -> Result<(StepOutcome, StepEnergy), PetscError>
-    where
-        C: mpi::traits::Communicator + mpi::traits::AsRaw<Raw = mpi::ffi::MPI_Comm>,
-    {
-        let n = theta.len();
+    ) -> Result<(StepOutcome, StepEnergy), SystemError> {
+        let no = self.n_owned;
+        let comm = dist.comm();
         let h_old: Vec<f64> = theta.iter().map(|&t| self.material.enthalpy(t)).collect();
         let mut th = theta.to_vec();
         self.apply_fixed(&mut th);
-        let pattern = self.pattern();
-        let d_nnz: Vec<usize> = pattern.iter().map(|r| r.len()).collect();
-        let o_nnz = vec![0usize; n];
-        let mut a = Mat::new_square(petsc, comm, MatKind::Aij, n, &d_nnz, &o_nnz)?;
-        let mut b = Vector::new(petsc, comm, n)?;
+        let pre = &dist.prealloc;
+        let mut a = Mat::new_square(petsc, &comm, MatKind::Aij, no, &pre.d_nnz, &pre.o_nnz)?;
+        let mut b = Vector::new(petsc, &comm, no)?;
         let mut x = b.duplicate()?;
-        let input = dt * power_p.iter().sum::<f64>();
-        let scale =
-            self.mass.iter().zip(&h_old).map(|(m, h)| (m * h).abs()).fold(0.0, f64::max).max(input.abs());
+        let input = dt * input_w;
+        let local_scale = self.mass[..no].iter().zip(&h_old).map(|(m, h)| (m * h).abs()).fold(0.0, f64::max);
+        let scale = dist.max(local_scale).max(input.abs());
         let mut ksp_total = 0;
         for it in 1..=max_newton {
             self.rates(&th, power_p);
-            let f: Vec<f64> = (0..n)
+            let f: Vec<f64> = (0..no)
                 .map(|i| {
                     if self.is_fixed[i] || self.mass[i] <= 0.0 {
                         0.0
@@ -230,7 +265,9 @@ impl<'a> ThermalSystem<'a> {
                     }
                 })
                 .collect();
-            let fmax = f.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let local_max =
+                f.iter().fold(0.0f64, |m, v| if v.is_finite() { m.max(v.abs()) } else { f64::INFINITY });
+            let fmax = dist.max(local_max);
             if !fmax.is_finite() {
                 return Ok((
                     StepOutcome::Diverged { reason: format!("residual not finite at Newton iteration {it}") },
@@ -246,18 +283,22 @@ impl<'a> ThermalSystem<'a> {
                 let bad = |i: usize| {
                     !self.is_fixed[i] && self.mass[i] > 0.0 && !(self.material.apparent_capacity(th[i]) > 0.0)
                 };
-                if let Some(i) = (0..n).find(|&i| bad(i)) {
+                let first_bad = (0..no).find(|&i| bad(i));
+                if dist.any(first_bad.is_some()) {
+                    let what = match first_bad {
+                        Some(i) => format!("{:e} K at node {}", th[i], dist.nodes.global_ids[i]),
+                        None => "on another rank".to_owned(),
+                    };
                     return Ok((
                         StepOutcome::Diverged {
                             reason: format!(
-                                "Newton converged to an unphysical temperature {:e} K at node {i} (dh/dθ <= 0 there)",
-                                th[i]
+                                "Newton converged to an unphysical temperature {what} (dh/dθ <= 0 there)"
                             ),
                         },
                         StepEnergy::default(),
                     ));
                 }
-                let boundary_loss = dt * self.boundary_power(&th);
+                let boundary_loss = dt * self.boundary_power(&th, dist);
                 theta.copy_from_slice(&th);
                 return Ok((
                     StepOutcome::Converged { newton: it - 1, ksp: ksp_total, residual: fmax },
@@ -265,11 +306,11 @@ impl<'a> ThermalSystem<'a> {
                 ));
             }
             a.zero()?;
-            self.assemble_tangent(&mut a, &th, dt)?;
+            self.assemble_tangent(&mut a, &th, dt, &dist.dofs.rows)?;
             a.assemble()?;
             let rhs: Vec<f64> = f.iter().map(|v| -v).collect();
             b.set_local(&rhs)?;
-            let mut ksp = Ksp::new(petsc, comm, &a, "thermal_")?;
+            let mut ksp = Ksp::new(petsc, &comm, &a, "thermal_")?;
             ksp.set_tolerances(1e-13, 1e-300, 10_000)?;
             match ksp.solve(&b, &mut x)? {
                 KspOutcome::Converged { iterations, .. } => ksp_total += iterations,
@@ -281,12 +322,10 @@ impl<'a> ThermalSystem<'a> {
                 }
             }
             let dx = x.to_local()?;
-            for i in 0..n {
+            for i in 0..no {
                 th[i] += dx[i];
             }
-            if fmax <= newton_rtol * scale {
-                // Converged on entry of the first iteration (nothing changes): accept.
-            }
+            dist.forward(&mut th)?;
         }
         Ok((
             StepOutcome::Diverged { reason: format!("Newton did not converge in {max_newton} iterations") },
@@ -294,46 +333,32 @@ impl<'a> ThermalSystem<'a> {
         ))
     }
 
-    /// Column pattern of each node row: the union of the supports of its influence domain.
-    fn pattern(&self) -> Vec<Vec<u32>> {
-        let n = self.n_nodes();
+    /// The tangent's owned rows, in global PETSc numbering `rows_of` (of every local node):
+    /// each local point adds its block to the rows of its owned support nodes only, so every
+    /// owned row gets each point of its influence domain exactly once.
+    fn assemble_tangent(
+        &self,
+        a: &mut Mat<'_>,
+        th: &[f64],
+        dt: f64,
+        rows_of: &[u64],
+    ) -> Result<(), PetscError> {
         let sf = self.sf;
-        // point of each entry
-        let mut point_of = vec![0u32; sf.n.len()];
-        for p in 0..sf.n_points() {
-            for e in sf.range(p) {
-                point_of[e] = p as u32;
-            }
-        }
-        (0..n)
-            .map(|i| {
-                let mut cols: Vec<u32> = vec![i as u32];
-                for &e in &self.infl.entries[self.infl.offsets[i]..self.infl.offsets[i + 1]] {
-                    let p = point_of[e as usize] as usize;
-                    cols.extend(sf.range(p).map(|f| sf.supports.nodes[f]));
-                }
-                cols.sort_unstable();
-                cols.dedup();
-                cols
-            })
-            .collect()
-    }
-
-    fn assemble_tangent(&self, a: &mut Mat<'_>, th: &[f64], dt: f64) -> Result<(), PetscError> {
-        let sf = self.sf;
-        let n = th.len();
+        let no = self.n_owned;
+        let row = |i: usize| rows_of[i] as i32;
         // Diagonal: capacity + Robin; rows of fixed/orphan nodes are the identity.
-        for i in 0..n {
+        for i in 0..no {
             let d = if self.is_fixed[i] || self.mass[i] <= 0.0 {
                 1.0
             } else {
                 self.mass[i] * self.material.apparent_capacity(th[i])
             };
-            a.add_values(&[i as i32], &[i as i32], &[d])?;
+            a.add_values(&[row(i)], &[row(i)], &[d])?;
         }
         for &(i, al) in &self.boundary.robin {
-            if !self.is_fixed[i as usize] && self.mass[i as usize] > 0.0 {
-                a.add_values(&[i as i32], &[i as i32], &[dt * al])?;
+            let i = i as usize;
+            if i < no && !self.is_fixed[i] && self.mass[i] > 0.0 {
+                a.add_values(&[row(i)], &[row(i)], &[dt * al])?;
             }
         }
         let mut rows = Vec::new();
@@ -349,10 +374,13 @@ impl<'a> ThermalSystem<'a> {
             vals.clear();
             for ea in r.clone() {
                 let ia = sf.supports.nodes[ea] as usize;
-                rows.push(if self.is_fixed[ia] || self.mass[ia] <= 0.0 { -1 } else { ia as i32 });
+                rows.push(if ia >= no || self.is_fixed[ia] || self.mass[ia] <= 0.0 { -1 } else { row(ia) });
+            }
+            if rows.iter().all(|&r| r < 0) {
+                continue;
             }
             for eb in r.clone() {
-                cols.push(sf.supports.nodes[eb] as i32);
+                cols.push(row(sf.supports.nodes[eb] as usize));
             }
             for ea in r.clone() {
                 let ga = sf.grad_n[ea];
@@ -365,7 +393,8 @@ impl<'a> ThermalSystem<'a> {
                     );
                 }
             }
-            // Negative row indices are ignored by PETSc (fixed/orphan rows stay identity).
+            // Negative row indices are ignored by PETSc (fixed/orphan rows stay identity; ghost
+            // rows are assembled by their owners).
             a.add_values(&rows, &cols, &vals)?;
         }
         Ok(())

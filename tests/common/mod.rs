@@ -61,3 +61,90 @@ pub fn run_limited(mut cmd: Command, limit: Duration) -> Output {
 pub fn text(o: &Output) -> (String, String) {
     (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
 }
+
+/// Raw little-endian bytes of `dataset` in the HDF5 `file` (via `h5dump -b LE`).
+pub fn h5_bytes(file: &Path, dataset: &str) -> Vec<u8> {
+    let tmp = file.with_extension(format!("{}.bin", dataset.replace('/', "_")));
+    let o = Command::new("h5dump")
+        .arg("-d")
+        .arg(dataset)
+        .args(["-b", "LE", "-o"])
+        .arg(&tmp)
+        .arg(file)
+        .output()
+        .expect("h5dump (hdf5-tools)");
+    assert!(
+        o.status.success(),
+        "h5dump {dataset} {}: {}",
+        file.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let b = std::fs::read(&tmp).expect("h5dump output");
+    let _ = std::fs::remove_file(&tmp);
+    b
+}
+
+/// An f64 dataset.
+pub fn h5_f64(file: &Path, dataset: &str) -> Vec<f64> {
+    h5_bytes(file, dataset).chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect()
+}
+
+/// A u64 dataset.
+pub fn h5_u64(file: &Path, dataset: &str) -> Vec<u64> {
+    h5_bytes(file, dataset).chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect()
+}
+
+/// `values` of `file` keyed by the global ids in `gids` (rank layouts differ in row order).
+pub fn by_gid(file: &Path, gids: &str, values: &str) -> std::collections::BTreeMap<u64, f64> {
+    let g = h5_u64(file, gids);
+    let v = h5_f64(file, values);
+    assert_eq!(g.len(), v.len(), "{gids} vs {values} in {}", file.display());
+    let m: std::collections::BTreeMap<u64, f64> = g.into_iter().zip(v).collect();
+    m
+}
+
+/// The run's summary.json.
+pub fn summary_of(dir: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
+    serde_json::from_str(&t).expect("summary json")
+}
+
+/// Largest relative difference of two id-keyed fields (relative to the largest magnitude);
+/// panics if their id sets differ.
+pub fn field_difference(
+    a: &std::collections::BTreeMap<u64, f64>,
+    b: &std::collections::BTreeMap<u64, f64>,
+) -> f64 {
+    assert!(a.keys().eq(b.keys()), "the runs hold different ids ({} vs {})", a.len(), b.len());
+    let scale = a.values().fold(0.0f64, |m, v| m.max(v.abs())).max(f64::MIN_POSITIVE);
+    a.iter().map(|(k, v)| (v - b[k]).abs()).fold(0.0, f64::max) / scale
+}
+
+/// Largest relative difference of the QoIs and energy totals of two runs (every QoI of `a`
+/// must be in `b`; PETSc bookkeeping entries are skipped).
+pub fn summary_difference(a: &Path, b: &Path) -> (f64, String) {
+    let (sa, sb) = (summary_of(a), summary_of(b));
+    let mut worst = (0.0f64, String::new());
+    let qa = sa["qoi"].as_object().expect("qoi");
+    for (k, v) in qa {
+        if k.starts_with("petsc_") {
+            continue;
+        }
+        let x = v.as_f64().unwrap();
+        let y = sb["qoi"][k].as_f64().unwrap_or_else(|| panic!("qoi {k} missing in {}", b.display()));
+        let d = (x - y).abs() / x.abs().max(f64::MIN_POSITIVE);
+        if d > worst.0 || (x != y && worst.1.is_empty()) {
+            worst = (d, format!("qoi.{k}: {x:e} vs {y:e}"));
+        }
+    }
+    for k in ["input_J", "stored_J", "boundary_loss_J"] {
+        let x = sa["energy"][k].as_f64().unwrap();
+        let y = sb["energy"][k].as_f64().unwrap();
+        let d = (x - y).abs() / x.abs().max(f64::MIN_POSITIVE);
+        if d > worst.0 {
+            worst = (d, format!("energy.{k}: {x:e} vs {y:e}"));
+        }
+    }
+    assert_eq!(sa["steps"], sb["steps"], "step counts differ");
+    worst
+}

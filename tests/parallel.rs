@@ -1,0 +1,222 @@
+//! One answer on any rank count (issue #6): every thermal and ray scene of `jobs/scenes/` (the
+//! CI-sized variants) run on 1, 2 and 3 ranks gives the same nodal temperatures (by global id)
+//! and the same QoIs to ≤ 1e-10 relative; a rank that owns nothing neither hangs nor crashes;
+//! restarts move between rank counts within the same bound.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+/// The cross-rank bound every later issue uses.
+const CROSS_RANK: f64 = 1e-10;
+const LIMIT: Duration = Duration::from_secs(900);
+
+/// Runs `scene` on `n` ranks (1: without mpirun) into a fresh directory.
+fn run_on(n: usize, scene: &str, tag: &str, extra: &[&str]) -> PathBuf {
+    let out = scratch(&format!("parallel-{tag}-n{n}"));
+    let mut c = if n == 1 {
+        Command::new(bin())
+    } else {
+        let mut c = mpirun(n);
+        c.arg(bin());
+        c
+    };
+    c.current_dir(root()).arg("run").arg(scene).arg("--out").arg(&out).args(extra);
+    let o = run_limited(c, LIMIT);
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{scene} on {n} ranks failed:\n{so}\n{se}");
+    out
+}
+
+fn final_checkpoint(dir: &Path) -> PathBuf {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir.join("checkpoints"))
+        .expect("checkpoints")
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("chk_"))
+        .collect();
+    v.sort();
+    v.pop().expect("a checkpoint")
+}
+
+fn final_fields(dir: &Path) -> PathBuf {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir.join("fields"))
+        .expect("fields")
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "h5"))
+        .collect();
+    v.sort();
+    v.pop().expect("a field file")
+}
+
+/// Compares two runs: final nodal θ (checkpoint), final point θ (field file), QoIs, energy.
+fn assert_same_answer(a: &Path, b: &Path, what: &str) -> (f64, f64, f64) {
+    let (ca, cb) = (final_checkpoint(a), final_checkpoint(b));
+    let nodes = field_difference(
+        &by_gid(&ca, "/nodes/gid", "/nodes/temperature"),
+        &by_gid(&cb, "/nodes/gid", "/nodes/temperature"),
+    );
+    let (fa, fb) = (final_fields(a), final_fields(b));
+    let points = field_difference(
+        &by_gid(&fa, "/points/gid", "/points/temperature"),
+        &by_gid(&fb, "/points/gid", "/points/temperature"),
+    );
+    let (q, which) = summary_difference(a, b);
+    eprintln!("{what}: nodal θ {nodes:.2e}, point θ {points:.2e}, QoIs/energy {q:.2e} ({which})");
+    assert!(nodes <= CROSS_RANK, "{what}: nodal temperatures differ by {nodes:e}");
+    assert!(points <= CROSS_RANK, "{what}: point temperatures differ by {points:e}");
+    assert!(q <= CROSS_RANK, "{what}: {which} (relative {q:e})");
+    (nodes, points, q)
+}
+
+/// Runs a scene on 1, 2 and 3 ranks and compares; also checks that the parts really split the
+/// work (per-rank counts in summary.json).
+fn one_two_three(scene: &str, tag: &str) {
+    let r1 = run_on(1, scene, tag, &[]);
+    let r2 = run_on(2, scene, tag, &[]);
+    let r3 = run_on(3, scene, tag, &[]);
+    assert_same_answer(&r1, &r2, &format!("{tag} 1 vs 2 ranks"));
+    assert_same_answer(&r1, &r3, &format!("{tag} 1 vs 3 ranks"));
+    for (dir, n) in [(&r2, 2usize), (&r3, 3)] {
+        let s = summary_of(dir);
+        let ranks = s["counts"]["decomposition"]["ranks"].as_array().expect("per-rank counts").clone();
+        assert_eq!(ranks.len(), n);
+        let owned: u64 = ranks.iter().map(|r| r["owned_points"].as_u64().unwrap()).sum();
+        let owned_nodes: u64 = ranks.iter().map(|r| r["owned_nodes"].as_u64().unwrap()).sum();
+        assert_eq!(owned, s["counts"]["points"].as_u64().unwrap(), "every point owned once");
+        assert_eq!(owned_nodes, s["counts"]["nodes"].as_u64().unwrap(), "every node owned once");
+        assert!(ranks.iter().all(|r| r["owned_points"].as_u64().unwrap() > 0), "{tag}: an empty part");
+        let imb = s["counts"]["decomposition"]["point_imbalance"].as_f64().unwrap();
+        assert!(imb < 0.25, "{tag} on {n} ranks: point imbalance {imb}");
+    }
+}
+
+#[test]
+fn cube_uniform_same_on_1_2_3_ranks() {
+    one_two_three("jobs/scenes/cube-uniform-ci.toml", "cube-uniform");
+}
+
+#[test]
+fn conduction_erf_same_on_1_2_3_ranks() {
+    one_two_three("jobs/scenes/conduction-erf-ci.toml", "conduction-erf");
+}
+
+#[test]
+fn sphere_beer_lambert_same_on_1_2_3_ranks() {
+    one_two_three("jobs/scenes/sphere-beer-lambert-ci.toml", "sphere-beer-lambert");
+}
+
+#[test]
+fn plate_track_same_on_1_2_3_ranks() {
+    one_two_three("jobs/scenes/plate-track-ci.toml", "plate-track");
+}
+
+#[test]
+fn two_particles_implicit_same_on_1_2_3_ranks() {
+    one_two_three("jobs/scenes/two-particles-ci.toml", "two-particles");
+}
+
+#[test]
+fn cube_rays_same_on_1_2_3_ranks() {
+    one_two_three("jobs/scenes/cube-rays-ci.toml", "cube-rays");
+}
+
+#[test]
+fn sphere_rays_same_on_1_2_3_ranks() {
+    one_two_three("jobs/scenes/sphere-rays-ci.toml", "sphere-rays");
+}
+
+#[test]
+fn every_ci_scene_is_covered() {
+    // A new CI scene must get a cross-rank test above.
+    let covered = [
+        "conduction-erf-ci",
+        "cube-rays-ci",
+        "cube-uniform-ci",
+        "plate-track-ci",
+        "sphere-beer-lambert-ci",
+        "sphere-rays-ci",
+        "two-particles-ci",
+        "stack-test", // not a thermal scene: its own MPI tests are in tests/mpi.rs
+    ];
+    for e in std::fs::read_dir(root().join("jobs/scenes")).unwrap() {
+        let name = e.unwrap().path().file_stem().unwrap().to_string_lossy().into_owned();
+        if name.ends_with("-ci") || name == "stack-test" {
+            assert!(covered.contains(&name.as_str()), "jobs/scenes/{name}.toml has no cross-rank test");
+        }
+    }
+}
+
+#[test]
+fn ranks_that_own_nothing_neither_hang_nor_crash() {
+    // One Kuhn cube cell: six points, eight nodes. On 8 ranks some rank owns nothing at all and
+    // others own a point but no node (their point's nodes are all ghosts).
+    let scene = "tests/scenes/tiny-box.toml";
+    let r1 = run_on(1, scene, "tiny", &[]);
+    for n in [3, 8] {
+        let rn = run_on(n, scene, "tiny", &[]);
+        assert_same_answer(&r1, &rn, &format!("tiny box 1 vs {n} ranks"));
+        if n == 8 {
+            let s = summary_of(&rn);
+            let ranks = s["counts"]["decomposition"]["ranks"].as_array().unwrap().clone();
+            let none = |r: &serde_json::Value, k: &str| r[k].as_u64() == Some(0);
+            assert!(
+                ranks.iter().any(|r| none(r, "owned_points") && none(r, "owned_nodes")),
+                "expected a rank owning nothing: {ranks:?}"
+            );
+        }
+    }
+    let i1 = run_on(1, scene, "tiny-implicit", &["--set", "time.scheme=\"implicit\""]);
+    let i8 = run_on(8, scene, "tiny-implicit", &["--set", "time.scheme=\"implicit\""]);
+    assert_same_answer(&i1, &i8, "tiny box implicit 1 vs 8 ranks");
+}
+
+/// Restart from a middle checkpoint written on `from` ranks, continued on `to` ranks, against
+/// the straight run on `from` ranks.
+fn restart_across(scene: &str, tag: &str, from: usize, to: usize, every: &str) {
+    let straight = run_on(from, scene, &format!("{tag}-straight-{from}"), &["--set", every]);
+    let mid = {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(straight.join("checkpoints"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("chk_"))
+            .collect();
+        v.sort();
+        assert!(v.len() >= 2, "need a middle checkpoint: {v:?}");
+        v[v.len() / 2 - 1].clone()
+    };
+    let out = scratch(&format!("parallel-{tag}-restart-{from}-to-{to}"));
+    let mut c = if to == 1 {
+        Command::new(bin())
+    } else {
+        let mut c = mpirun(to);
+        c.arg(bin());
+        c
+    };
+    c.current_dir(root()).arg("run").arg("--restart").arg(&mid).arg("--out").arg(&out);
+    let o = run_limited(c, LIMIT);
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "restart {from} → {to} ranks:\n{so}\n{se}");
+    assert_same_answer(&straight, &out, &format!("{tag}: restart {from} → {to} ranks vs straight"));
+}
+
+#[test]
+fn restart_moves_between_one_and_two_ranks() {
+    let every = "output.checkpoint_every_steps=250";
+    restart_across("jobs/scenes/cube-uniform-ci.toml", "uniform", 1, 2, every);
+    restart_across("jobs/scenes/cube-uniform-ci.toml", "uniform", 2, 1, every);
+}
+
+#[test]
+fn ray_restart_moves_between_one_and_two_ranks() {
+    let every = "output.checkpoint_every_steps=1000";
+    restart_across("jobs/scenes/cube-rays-ci.toml", "rays", 2, 1, every);
+    restart_across("jobs/scenes/cube-rays-ci.toml", "rays", 1, 2, every);
+}
+
+#[test]
+fn implicit_restart_moves_between_two_and_three_ranks() {
+    let every = "output.checkpoint_every_steps=20";
+    restart_across("jobs/scenes/two-particles-ci.toml", "implicit", 2, 3, every);
+}
