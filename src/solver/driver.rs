@@ -128,6 +128,7 @@ pub struct ThermalRun<'a> {
     pub halvings: u64,
     power: Vec<f64>,
     global_power: Vec<f64>,
+    total_volume: f64,
     scratch: Vec<f64>,
     source: crate::solver::sources::Sources,
     theta_p: Vec<f64>,
@@ -219,6 +220,7 @@ impl<'a> ThermalRun<'a> {
             halvings: 0,
             power: vec![0.0; np],
             global_power: vec![0.0; ng],
+            total_volume: global.cloud.point_volume.iter().sum(),
             scratch: Vec::new(),
             source,
             theta_p: vec![0.0; np],
@@ -248,6 +250,12 @@ impl<'a> ThermalRun<'a> {
     /// of all points. The sources are evaluated on the whole cloud (identically on every rank)
     /// and sliced, so every rank count sees the same powers and the same total.
     fn sources(&mut self, t0: f64, t1: f64) -> Result<f64, RunError> {
+        // Uniform heating alone is local: P_p = P v_p / V with the part's volume V, and the
+        // total is P (the sum of the P_p to round-off).
+        let v = &self.problem.cloud.point_volume;
+        if let Some(total) = self.source.local_uniform_powers(t0, t1, self.total_volume, v, &mut self.power) {
+            return Ok(total);
+        }
         let c = &self.global.cloud;
         self.source
             .point_powers(
@@ -405,6 +413,16 @@ impl<'a> ThermalRun<'a> {
     /// The ray energy audit, when rays are on.
     pub fn ray_audit(&self) -> Option<crate::rays::RayAudit> {
         self.source.rays.as_ref().map(|r| r.tracer.audit())
+    }
+
+    /// Lumped nodal masses m_I of the local nodes (complete on owned nodes).
+    pub fn nodal_mass(&self) -> &[f64] {
+        &self.system.mass
+    }
+
+    /// The rays in flight, when rays are on (replicated on every rank).
+    pub fn rays_in_flight(&self) -> Option<&crate::rays::RayState> {
+        self.source.rays.as_ref().map(|r| r.tracer.rays())
     }
 
     /// Laser energy emitted so far [J].

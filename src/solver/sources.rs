@@ -151,6 +151,31 @@ impl Sources {
         Ok(Self { laser, rays: None, depths, uniform, emitted: 0.0 })
     }
 
+    /// When uniform heating is the only source: the powers of the points with `volumes`
+    /// (a rank's local points) given the total volume of the part, written into `out`, and
+    /// the total power of the part. `None` when a laser or rays are on (those are evaluated
+    /// on the whole cloud by [`Self::point_powers`]).
+    pub fn local_uniform_powers(
+        &self,
+        t0: f64,
+        t1: f64,
+        total_volume: f64,
+        volumes: &[f64],
+        out: &mut [f64],
+    ) -> Option<f64> {
+        if self.laser.is_some() || self.rays.is_some() {
+            return None;
+        }
+        let (p_avg, vtot) = match self.uniform {
+            Some((power, until)) => (power * (t1.min(until) - t0).max(0.0) / (t1 - t0), total_volume),
+            None => (0.0, 1.0),
+        };
+        for (p, &v) in out.iter_mut().zip(volumes) {
+            *p = p_avg * v / vtot;
+        }
+        Some(p_avg)
+    }
+
     /// Point powers averaged over [t0, t1] into `out` (overwritten).
     pub fn point_powers(
         &mut self,
