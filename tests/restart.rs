@@ -335,3 +335,68 @@ fn xdmf_series_references_the_written_datasets() {
         assert_eq!(open, x.matches(&format!("</{tag}>")).count(), "<{tag}> not balanced");
     }
 }
+
+#[test]
+fn checkpoints_follow_simulated_time_and_wall_time_cadences() {
+    // Simulated time: every 2.5e-6 s of a 1e-5 s run with dt = 1e-8 s → steps 250, 500, 750 and
+    // the final 1000.
+    let out = scratch("cadence-sim");
+    let (code, _, se) = meltpoint(&[
+        UNIFORM,
+        "--out",
+        s(&out),
+        "--set",
+        "output.checkpoint_every_s=2.5e-6",
+        "--set",
+        "output.keep_checkpoints=10",
+        "--set",
+        "output.fields_every_s=4e-6",
+    ]);
+    assert_eq!(code, 0, "{se}");
+    let mut fields: Vec<String> = std::fs::read_dir(out.join("fields"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".h5"))
+        .collect();
+    fields.sort();
+    assert_eq!(
+        fields,
+        ["field_000400.h5", "field_000800.h5", "field_001000.h5"],
+        "fields every 4e-6 s + last"
+    );
+    let mut names: Vec<String> = std::fs::read_dir(out.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("chk_"))
+        .collect();
+    names.sort();
+    assert_eq!(names, ["chk_000250.h5", "chk_000500.h5", "chk_000750.h5", "chk_001000.h5"]);
+
+    // Wall time, on two ranks: a checkpoint whenever 0.3 s have passed; the ranks agree on the
+    // step by an all-reduce, so the run neither hangs nor writes a checkpoint on one rank only.
+    let out = scratch("cadence-wall");
+    let mut c = mpirun(2);
+    c.current_dir(root()).arg(bin()).args([
+        "run",
+        "jobs/scenes/two-particles-ci.toml",
+        "--out",
+        s(&out),
+        "--set",
+        "output.checkpoint_wall_s=0.3",
+        "--set",
+        "output.keep_checkpoints=100",
+    ]);
+    let o = run_limited(c, LIMIT);
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    let wall = summary(&out)["wall_s"].as_f64().unwrap();
+    let by_wall = so.matches("(wall-time cadence)").count();
+    let written = summary(&out)["counts"]["checkpoints"].as_array().unwrap().len();
+    eprintln!("wall-time cadence: {by_wall} checkpoints in {wall:.2} s of wall time");
+    assert!(by_wall >= 2, "expected wall-time checkpoints in a {wall:.1} s run:\n{so}");
+    assert!((by_wall as f64) <= wall / 0.3 + 1.0, "{by_wall} wall-time checkpoints in {wall:.1} s");
+    assert_eq!(written, by_wall + 1, "wall-time checkpoints plus the final one");
+    let (code, _, se) = meltpoint(&[UNIFORM, "--out", s(&out), "--set", "output.checkpoint_wall_s=0"]);
+    assert_eq!(code, 2, "a zero wall-time cadence must be refused: {se}");
+    assert!(se.contains("output.checkpoint_wall_s"), "{se}");
+}

@@ -4,7 +4,8 @@
 //! Outputs in `DIR`: `summary.json`, `qoi.csv`, `fields/field.xdmf` (+ one HDF5 file per
 //! output step, `output.fields_every_steps`, 0 = the last step only) and
 //! `checkpoints/chk_NNNNNN.h5` with `checkpoints/latest.h5` (`output.checkpoint_every_steps`,
-//! 0 = a final one only; `output.keep_checkpoints` kept). SIGUSR1 or SIGTERM stop the run at
+//! 0 = a final one only, and/or `output.checkpoint_every_s` of simulated time and
+//! `output.checkpoint_wall_s` of wall time; `output.keep_checkpoints` kept). SIGUSR1 or SIGTERM stop the run at
 //! the end of the current step, after a checkpoint, with exit status 3.
 
 use std::collections::BTreeMap;
@@ -276,13 +277,39 @@ struct RunContext<'a> {
     restart: Option<&'a RestartFrom>,
 }
 
-/// Agreement of all ranks, once per step, on whether to stop (a signal arrived on some rank),
-/// by an MPI all-reduce (max).
-fn stop_requested<C: Communicator>(world: &C) -> bool {
-    let local = i32::from(STOP_REQUESTED.load(Ordering::SeqCst));
-    let mut global = 0i32;
-    world.all_reduce_into(&local, &mut global, mpi::collective::SystemOperation::max());
-    global != 0
+/// Agreement of all ranks, once per step, by one MPI all-reduce (max): whether to stop (a
+/// signal arrived on some rank) and whether a wall-time checkpoint is due (on some rank's
+/// clock).
+fn agree_on_step<C: Communicator>(world: &C, wall_due: bool) -> (bool, bool) {
+    let local = [i32::from(STOP_REQUESTED.load(Ordering::SeqCst)), i32::from(wall_due)];
+    let mut global = [0i32; 2];
+    world.all_reduce_into(&local[..], &mut global[..], mpi::collective::SystemOperation::max());
+    (global[0] != 0, global[1] != 0)
+}
+
+/// A cadence in simulated time: due at the first step at or past each multiple of `every`.
+struct SimCadence {
+    every: Option<f64>,
+    next: f64,
+}
+
+impl SimCadence {
+    fn new(every: Option<f64>, now: f64) -> Self {
+        let next = every.map_or(f64::INFINITY, |e| ((now / e).floor() + 1.0) * e);
+        Self { every, next }
+    }
+
+    /// Whether time `t` reached the next multiple (then the one after is scheduled).
+    fn due(&mut self, t: f64) -> bool {
+        let Some(e) = self.every else { return false };
+        if t < self.next * (1.0 - 1e-12) {
+            return false;
+        }
+        while self.next <= t * (1.0 + 1e-12) {
+            self.next += e;
+        }
+        true
+    }
 }
 
 /// The thermal run on every rank: each rank builds the (deterministic) global problem, keeps
@@ -510,6 +537,9 @@ where
             .map_err(|e| CliError::Output(e.to_string()))?;
     let mut log = OutputLog::default();
     let every = |n: u64, step: u64| n > 0 && step % n == 0;
+    let mut fields_sim = SimCadence::new(sc.output.fields_every_s, run.time);
+    let mut ckpt_sim = SimCadence::new(sc.output.checkpoint_every_s, run.time);
+    let mut last_ckpt_wall = Instant::now();
     while run.step < total {
         run.step(Some(petsc), stages).map_err(|e| CliError::Failed(e.to_string()))?;
         if run.step % sc.output.qoi_every_steps.max(1) == 0 || run.step == total {
@@ -526,15 +556,24 @@ where
                 ])
                 .map_err(|e| CliError::Output(e.to_string()))?;
         }
-        if every(sc.output.fields_every_steps, run.step) || run.step == total {
+        let fields_due = fields_sim.due(run.time);
+        if every(sc.output.fields_every_steps, run.step) || fields_due || run.step == total {
             write_fields(&mut series, world, &run, stages, &mut log)?;
         }
+        let wall_due =
+            sc.output.checkpoint_wall_s.is_some_and(|w| last_ckpt_wall.elapsed().as_secs_f64() >= w);
+        let (stop, wall_due) = agree_on_step(world, wall_due);
+        let sim_due = ckpt_sim.due(run.time);
         // The last step's checkpoint is the final one, written once after the loop.
-        if every(sc.output.checkpoint_every_steps, run.step) && run.step < total {
+        if (every(sc.output.checkpoint_every_steps, run.step) || sim_due || wall_due) && run.step < total {
             write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
+            if wall_due && root {
+                println!("checkpoint at step {} (wall-time cadence)", run.step);
+            }
+            last_ckpt_wall = Instant::now();
         }
         progress.update(run.step, run.time, &format!("θmax {:.1} K", run.qoi.max_temperature));
-        if run.step < total && stop_requested(world) {
+        if run.step < total && stop {
             let p = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
             if root {
                 println!(

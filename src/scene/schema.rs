@@ -463,9 +463,22 @@ pub struct Output {
     /// Quantities of interest to the CSV every N steps.
     #[serde(default = "default_qoi_every")]
     pub qoi_every_steps: u64,
+    /// XDMF field output every this much simulated time as well (at the first step at or
+    /// past each multiple).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fields_every_s: Option<f64>,
     /// Checkpoint every N steps (0 = only the final one).
     #[serde(default)]
     pub checkpoint_every_steps: u64,
+    /// Checkpoint every this much simulated time as well (at the first step at or past each
+    /// multiple).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint_every_s: Option<f64>,
+    /// Checkpoint when this much wall-clock time has passed since the start or the last
+    /// checkpoint (so a cluster job checkpoints before its limit); the ranks agree on the step
+    /// by an all-reduce.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint_wall_s: Option<f64>,
     /// Checkpoints kept.
     #[serde(default = "default_keep")]
     pub keep_checkpoints: u32,
@@ -478,8 +491,11 @@ impl Default for Output {
     fn default() -> Self {
         Self {
             fields_every_steps: 0,
+            fields_every_s: None,
             qoi_every_steps: default_qoi_every(),
             checkpoint_every_steps: 0,
+            checkpoint_every_s: None,
+            checkpoint_wall_s: None,
             keep_checkpoints: default_keep(),
             progress_every_s: default_progress(),
         }

@@ -85,6 +85,15 @@ impl Scene {
             return Err(SceneError::new("output.keep_checkpoints", "must keep at least 1 checkpoint"));
         }
         positive("output.progress_every_s", self.output.progress_every_s, "s")?;
+        for (key, v) in [
+            ("output.fields_every_s", self.output.fields_every_s),
+            ("output.checkpoint_every_s", self.output.checkpoint_every_s),
+            ("output.checkpoint_wall_s", self.output.checkpoint_wall_s),
+        ] {
+            if let Some(v) = v {
+                positive(key, v, "s")?;
+            }
+        }
         if let (Some(lo), Some(hi)) = (self.diagnostics.gap_box_min_m, self.diagnostics.gap_box_max_m) {
             for i in 0..3 {
                 if hi[i] <= lo[i] {

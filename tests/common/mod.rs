@@ -31,12 +31,20 @@ pub fn mpirun(n: usize) -> Command {
     c.env("OMPI_ALLOW_RUN_AS_ROOT", "1")
         .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
         .env("OMPI_MCA_rmaps_base_oversubscribe", "1")
+        .env("OMPI_MCA_mpi_yield_when_idle", "1")
         .args(["-n", &n.to_string(), "--bind-to", "none"]);
     c
 }
 
-/// Run `cmd` to completion, killing it after `limit`; panics on a timeout.
+/// Held while an `mpirun` job runs: the tests of one binary run on parallel threads, and two
+/// MPI jobs whose ranks busy-wait would oversubscribe the cores many times over.
+static MPI_JOB: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Run `cmd` to completion, killing it after `limit`; panics on a timeout. `mpirun` jobs of
+/// one test binary run one at a time.
 pub fn run_limited(mut cmd: Command, limit: Duration) -> Output {
+    let _one_mpi_job =
+        (cmd.get_program() == "mpirun").then(|| MPI_JOB.lock().unwrap_or_else(|e| e.into_inner()));
     cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).stdin(Stdio::null());
     let child = cmd.spawn().expect("spawn");
     let pid = child.id();
