@@ -178,6 +178,48 @@ impl Decomposition {
         }
     }
 
+    /// All-gather of one byte blob per rank (in rank order); must not be empty.
+    pub fn all_gather_bytes(&self, blob: Vec<u8>) -> Vec<Vec<u8>> {
+        let c = match &self.comm {
+            Some(c) if self.size > 1 => c,
+            _ => return vec![blob],
+        };
+        let mut counts = vec![0i32; self.size];
+        c.all_gather_into(&(blob.len() as i32), &mut counts[..]);
+        let displs: Vec<i32> = counts
+            .iter()
+            .scan(0i32, |acc, &n| {
+                let d = *acc;
+                *acc += n;
+                Some(d)
+            })
+            .collect();
+        let total: i32 = counts.iter().sum();
+        let mut all = vec![0u8; total.max(1) as usize];
+        {
+            let mut part = mpi::datatype::PartitionMut::new(&mut all[..], &counts[..], &displs[..]);
+            c.all_gather_varcount_into(&blob[..], &mut part);
+        }
+        (0..self.size).map(|r| all[displs[r] as usize..(displs[r] + counts[r]) as usize].to_vec()).collect()
+    }
+
+    /// One count per rank, gathered on every rank.
+    pub fn gather_u64(&self, x: u64) -> Vec<u64> {
+        match &self.comm {
+            Some(c) if self.size > 1 => {
+                let mut all = vec![0u64; self.size];
+                c.all_gather_into(&x, &mut all[..]);
+                all
+            }
+            _ => vec![x],
+        }
+    }
+
+    /// Whether this rank owns a ray (or any entity placed by position) at `x`.
+    pub fn owns_position(&self, x: &[f64; 3]) -> bool {
+        self.partition.owner(x, 0, Placement::ByPosition) == self.rank
+    }
+
     /// Per-rank counts gathered on every rank: (owned nodes, ghost nodes, owned points, ghost
     /// points) of each rank.
     pub fn rank_counts(&self) -> Vec<[u64; 4]> {

@@ -89,6 +89,33 @@ fn one_two_three(scene: &str, tag: &str) {
         assert!(ranks.iter().all(|r| r["owned_points"].as_u64().unwrap() > 0), "{tag}: an empty part");
         let imb = s["counts"]["decomposition"]["point_imbalance"].as_f64().unwrap();
         assert!(imb < 0.25, "{tag} on {n} ranks: point imbalance {imb}");
+        check_ray_work(&r1, dir, tag);
+    }
+}
+
+/// With rays on, each ray step is done by exactly one rank (the per-rank ray steps add up to
+/// the one-rank count) and, on the sphere, by more than one rank.
+fn check_ray_work(r1: &Path, rn: &Path, tag: &str) {
+    let one = summary_of(r1);
+    let steps1 = one["counts"]["decomposition"]["ranks"][0]["ray_steps"].as_u64().unwrap();
+    if steps1 == 0 {
+        return;
+    }
+    let s = summary_of(rn);
+    let ranks = s["counts"]["decomposition"]["ranks"].as_array().unwrap().clone();
+    let steps: Vec<u64> = ranks.iter().map(|r| r["ray_steps"].as_u64().unwrap()).collect();
+    let targets: Vec<u64> = ranks.iter().map(|r| r["ray_targets"].as_u64().unwrap()).collect();
+    let points = s["counts"]["points"].as_u64().unwrap();
+    eprintln!("{tag} on {} ranks: ray steps per rank {steps:?} (one rank: {steps1}), ray targets {targets:?} of {points} points", ranks.len());
+    assert_eq!(steps.iter().sum::<u64>(), steps1, "{tag}: ray steps not conserved");
+    assert!(targets.iter().all(|&t| t <= points && t > 0), "{tag}: ray targets {targets:?}");
+    // The sphere is cut vertically, so its rays are traced on both sides; the cube-rays cut is
+    // horizontal and the rays never pass below the top layer, so one rank traces them all.
+    if tag == "sphere-rays" {
+        assert!(
+            steps.iter().filter(|&&k| k > 0).count() >= 2,
+            "{tag}: rays traced by one rank only: {steps:?}"
+        );
     }
 }
 

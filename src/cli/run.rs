@@ -640,7 +640,10 @@ where
     x.insert("orphan_nodes".into(), serde_json::json!(orphans));
     x.insert("checkpoints".into(), serde_json::Value::Array(log.checkpoints));
     x.insert("field_steps".into(), serde_json::json!(log.field_steps));
-    x.insert("decomposition".into(), decomposition_summary(&per_rank, run.decomposition()));
+    let (ray_steps, ray_targets) = run.ray_work_here();
+    let ray_work =
+        (run.decomposition().gather_u64(ray_steps), run.decomposition().gather_u64(ray_targets as u64));
+    x.insert("decomposition".into(), decomposition_summary(&per_rank, &ray_work, run.decomposition()));
     if let Some(r) = ctx.restart {
         x.insert("restarted_from_step".into(), serde_json::json!(r.step));
     }
@@ -658,14 +661,20 @@ where
     Ok((run.step, run.time))
 }
 
-/// Per-rank counts and the imbalance of the point cost (max / mean − 1) for `summary.json`.
-fn decomposition_summary(per_rank: &[[u64; 4]], dist: &crate::parallel::Decomposition) -> serde_json::Value {
+/// Per-rank counts (nodes, points, ray steps done and ray targets held) and the imbalance of
+/// the point cost (max / mean − 1) for `summary.json`.
+fn decomposition_summary(
+    per_rank: &[[u64; 4]],
+    rays: &(Vec<u64>, Vec<u64>),
+    dist: &crate::parallel::Decomposition,
+) -> serde_json::Value {
     let ranks: Vec<serde_json::Value> = per_rank
         .iter()
         .enumerate()
         .map(|(r, c)| {
             serde_json::json!({"rank": r, "owned_nodes": c[0], "ghost_nodes": c[1],
-                               "owned_points": c[2], "ghost_points": c[3]})
+                               "owned_points": c[2], "ghost_points": c[3],
+                               "ray_steps": rays.0[r], "ray_targets": rays.1[r]})
         })
         .collect();
     let owned: Vec<f64> = per_rank.iter().map(|c| c[2] as f64).collect();

@@ -28,6 +28,8 @@ pub struct RayTargets {
     emit_z: f64,
     det_cells: CellList,
     abs_cells: CellList,
+    /// (gid, index) sorted by gid.
+    by_gid: Vec<(u64, u32)>,
 }
 
 /// Reusable buffers of the neighbour queries.
@@ -94,7 +96,10 @@ impl RayTargets {
         }
         let r_det_max = r_det.iter().cloned().fold(0.0, f64::max);
         let mean_volume = volumes.iter().sum::<f64>() / n as f64;
+        let mut by_gid: Vec<(u64, u32)> = gids.iter().enumerate().map(|(i, &g)| (g, i as u32)).collect();
+        by_gid.sort_unstable();
         Ok(RayTargets {
+            by_gid,
             det_cells: CellList::new(positions, r_det_max),
             abs_cells: CellList::new(positions, r_abs),
             positions: positions.to_vec(),
@@ -123,6 +128,52 @@ impl RayTargets {
             &normals,
             params.r_abs_m,
         )
+    }
+
+    /// The targets `keep` (indices, any order) of these, for one rank of a distributed run:
+    /// their own cell lists, but the whole part's bounding box, top, emission plane, mean
+    /// volume and largest detection radius, so that escape tests, ray creation and (7.2) are
+    /// those of the whole part. Queries near the subset's edge see only the kept points: keep a
+    /// layer wide enough for every query the rank makes.
+    pub fn subset(&self, keep: &[usize]) -> RayTargets {
+        let positions: Vec<[f64; 3]> = keep.iter().map(|&i| self.positions[i]).collect();
+        let gid: Vec<u64> = keep.iter().map(|&i| self.gid[i]).collect();
+        let mut by_gid: Vec<(u64, u32)> = gid.iter().enumerate().map(|(i, &g)| (g, i as u32)).collect();
+        by_gid.sort_unstable();
+        RayTargets {
+            det_cells: CellList::new(&positions, self.r_det_max),
+            abs_cells: CellList::new(&positions, self.r_abs),
+            r_det: keep.iter().map(|&i| self.r_det[i]).collect(),
+            normals: keep.iter().map(|&i| self.normals[i]).collect(),
+            positions,
+            gid,
+            by_gid,
+            ..self.clone_meta()
+        }
+    }
+
+    fn clone_meta(&self) -> RayTargets {
+        RayTargets {
+            positions: Vec::new(),
+            r_det: Vec::new(),
+            gid: Vec::new(),
+            normals: Vec::new(),
+            r_abs: self.r_abs,
+            r_det_max: self.r_det_max,
+            mean_volume: self.mean_volume,
+            lo: self.lo,
+            hi: self.hi,
+            top_z: self.top_z,
+            emit_z: self.emit_z,
+            det_cells: CellList::new(&[], self.r_det_max),
+            abs_cells: CellList::new(&[], self.r_abs),
+            by_gid: Vec::new(),
+        }
+    }
+
+    /// Index of the point with global id `gid`.
+    pub fn index_of_gid(&self, gid: u64) -> Option<usize> {
+        self.by_gid.binary_search_by_key(&gid, |e| e.0).ok().map(|i| self.by_gid[i].1 as usize)
     }
 
     /// Number of points.

@@ -91,6 +91,9 @@ pub struct RayStepReport {
     pub reflections: u64,
     /// Rays in flight after the step.
     pub rays_in_flight: usize,
+    /// Rays this process advanced in the step (all of them on one process; its own on a rank
+    /// of a distributed run).
+    pub rays_advanced_here: usize,
     /// Cumulative audit after the step.
     pub audit: RayAudit,
 }
@@ -113,10 +116,9 @@ struct Ray {
     refl: u32,
 }
 
-/// Results of one chunk of rays, in ray order.
+/// What one ray did in a step, in event order.
 #[derive(Default)]
 struct ChunkOut {
-    rays: Vec<(Ray, Fate)>,
     /// (point index, energy) of every absorption, in ray and event order.
     events: Vec<(u32, f64)>,
     /// Absorbed energy `(1 − R) E` of every reflection, in ray and event order.
@@ -351,7 +353,7 @@ impl RayTracer {
     /// every ray by `speed · (t1 − max(t0, t_birth))` (5.8) in sub-steps of at most `C v̄^{1/3}`
     /// (7.2), detects, absorbs and reflects, applies the guards, and **overwrites** `out_power`
     /// with the absorbed power per material point `P_p` [W] of the step (7.1), (7.4):
-    /// `P_p = Σ (1 − R_r) E_r w_p^abs / (t1 − t0)`.
+    /// `P_p = Σ (1 − R_r) E_r w_p^abs / (t1 − t0)`. One process holding every point.
     pub fn step(
         &mut self,
         t0: f64,
@@ -359,15 +361,44 @@ impl RayTracer {
         targets: &RayTargets,
         out_power: &mut [f64],
     ) -> Result<RayStepReport> {
-        if !(t0.is_finite() && t1.is_finite() && t1 > t0) {
-            return Err(RayError::BadInterval { t0, t1 });
-        }
         if out_power.len() != targets.len() {
             return Err(RayError::LengthMismatch {
                 what: "out_power",
                 expected: targets.len(),
                 got: out_power.len(),
             });
+        }
+        let mut gather = |b: Vec<u8>| vec![b];
+        let (deposits, report) = self.step_owned(t0, t1, targets, &|_| true, &mut gather)?;
+        out_power.iter_mut().for_each(|p| *p = 0.0);
+        for (gid, p) in deposits {
+            let i = targets
+                .index_of_gid(gid)
+                .ok_or(RayError::State(format!("deposit on unknown point {gid}")))?;
+            out_power[i] += p;
+        }
+        Ok(report)
+    }
+
+    /// One thermal step over distributed points (fig. 7.5, issue #6): every rank creates the
+    /// new levels (they are keyed by `(seed, level, index)`, so all ranks create the same
+    /// rays), advances the rays it owns (`owns(position)` at the start of the step: true on
+    /// exactly one rank) over its `targets` — its points plus a ghost layer at least
+    /// `r_abs + 2 r_det + 2 ray moves` wide — and `gather` (an all-gather of byte blobs, in rank
+    /// order) makes every rank learn every ray's step. The outcomes are then applied in ray
+    /// order, as on one rank: the ray state and the tallies are bitwise those of a one-rank run
+    /// on every rank. Returns the absorbed powers `(point gid, P [W])` in ray and event order
+    /// (add them up in that order for the one-rank sums) and the report.
+    pub fn step_owned(
+        &mut self,
+        t0: f64,
+        t1: f64,
+        targets: &RayTargets,
+        owns: &dyn Fn(&[f64; 3]) -> bool,
+        gather: &mut dyn FnMut(Vec<u8>) -> Vec<Vec<u8>>,
+    ) -> Result<(Vec<(u64, f64)>, RayStepReport)> {
+        if !(t0.is_finite() && t1.is_finite() && t1 > t0) {
+            return Err(RayError::BadInterval { t0, t1 });
         }
         let self_r_abs = self.params.r_abs_m;
         if targets.r_abs() != self_r_abs {
@@ -422,7 +453,7 @@ impl RayTracer {
         let levels_created = k_end - self.next_level;
         self.next_level = k_end;
 
-        // Advance all rays in fixed chunks.
+        // Advance the owned rays in fixed chunks.
         let margin = self.params.domain_margin_m.unwrap_or(2.0 * targets.r_abs().max(targets.r_det_max()));
         let (blo, bhi) = targets.bounding_box();
         let ctx = Ctx {
@@ -435,65 +466,92 @@ impl RayTracer {
         };
         let n = self.rays.len();
         let rays = &self.rays;
-        let chunks: Vec<ChunkOut> = (0..n.div_ceil(CHUNK))
-            .into_par_iter()
-            .map(|c| {
-                let mut out = ChunkOut::default();
+        let mine: Vec<usize> = (0..n).filter(|&i| owns(&rays.position[i])).collect();
+        let results: Vec<RayResult> = mine
+            .par_chunks(CHUNK)
+            .flat_map_iter(|chunk| {
                 let mut s = Scratch::default();
-                for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                    let tau = if i < n_old { dt } else { t1 - birth[i - n_old] };
-                    let mut ray = Ray {
-                        x: rays.position[i],
-                        d: rays.direction[i],
-                        e: rays.energy[i],
-                        e0: rays.initial_energy[i],
-                        refl: rays.reflections[i],
-                    };
-                    let fate = advance(&mut ray, tau, &ctx, &mut s, &mut out);
-                    out.rays.push((ray, fate));
-                }
-                out
+                chunk
+                    .iter()
+                    .map(|&i| {
+                        let mut out = ChunkOut::default();
+                        let tau = if i < n_old { dt } else { t1 - birth[i - n_old] };
+                        let mut ray = Ray {
+                            x: rays.position[i],
+                            d: rays.direction[i],
+                            e: rays.energy[i],
+                            e0: rays.initial_energy[i],
+                            refl: rays.reflections[i],
+                        };
+                        let fate = advance(&mut ray, tau, &ctx, &mut s, &mut out);
+                        RayResult {
+                            slot: i as u64,
+                            x: ray.x,
+                            d: ray.d,
+                            e: ray.e,
+                            refl: ray.refl,
+                            fate: fate as u8,
+                            events: out
+                                .events
+                                .iter()
+                                .map(|&(p, e)| (targets.gids()[p as usize], e))
+                                .collect(),
+                            absorbed: out.absorbed,
+                            reflections: out.reflections,
+                        }
+                    })
+                    .collect::<Vec<_>>()
             })
             .collect();
+        let blob = bincode::serialize(&results).map_err(|e| RayError::State(format!("ray results: {e}")))?;
+        let mut all: Vec<RayResult> = Vec::with_capacity(n);
+        for b in gather(blob) {
+            let v: Vec<RayResult> =
+                bincode::deserialize(&b).map_err(|e| RayError::State(format!("ray results: {e}")))?;
+            all.extend(v);
+        }
+        all.sort_unstable_by_key(|r| r.slot);
+        if all.len() != n || all.iter().enumerate().any(|(i, r)| r.slot != i as u64) {
+            return Err(RayError::State(format!(
+                "{} ray results for {n} rays in flight: every ray must be owned by exactly one rank",
+                all.len()
+            )));
+        }
 
         // Combine in ray order.
-        out_power.iter_mut().for_each(|p| *p = 0.0);
         let inv_dt = 1.0 / dt;
+        let mut deposits = Vec::new();
         let mut absorbed = CompensatedSum::default();
         let mut escaped = CompensatedSum::default();
         let mut terminated = CompensatedSum::default();
         let mut keep = Vec::with_capacity(n);
         let mut reflections = 0u64;
-        let mut i = 0usize;
-        for ch in &chunks {
-            for &(p, e) in &ch.events {
-                out_power[p as usize] += e * inv_dt;
+        for (i, r) in all.iter().enumerate() {
+            for &(g, e) in &r.events {
+                deposits.push((g, e * inv_dt));
             }
-            for &a in &ch.absorbed {
+            for &a in &r.absorbed {
                 absorbed.add(a);
             }
-            reflections += ch.reflections;
-            for &(ray, fate) in &ch.rays {
-                self.rays.position[i] = ray.x;
-                self.rays.direction[i] = ray.d;
-                self.rays.reflections[i] = ray.refl;
-                match fate {
-                    Fate::InFlight => {
-                        self.rays.energy[i] = ray.e;
-                        keep.push(true);
-                    }
-                    Fate::Escaped => {
-                        escaped.add(ray.e);
-                        self.totals.rays_escaped += 1;
-                        keep.push(false);
-                    }
-                    Fate::Terminated => {
-                        terminated.add(ray.e);
-                        self.totals.rays_terminated += 1;
-                        keep.push(false);
-                    }
+            reflections += r.reflections;
+            self.rays.position[i] = r.x;
+            self.rays.direction[i] = r.d;
+            self.rays.reflections[i] = r.refl;
+            match r.fate {
+                f if f == Fate::InFlight as u8 => {
+                    self.rays.energy[i] = r.e;
+                    keep.push(true);
                 }
-                i += 1;
+                f if f == Fate::Escaped as u8 => {
+                    escaped.add(r.e);
+                    self.totals.rays_escaped += 1;
+                    keep.push(false);
+                }
+                _ => {
+                    terminated.add(r.e);
+                    self.totals.rays_terminated += 1;
+                    keep.push(false);
+                }
             }
         }
         self.rays.retain(&keep);
@@ -506,8 +564,9 @@ impl RayTracer {
             tot.add(step.comp);
         }
         self.totals.reflections += reflections;
-        let deposited_j = ordered_sum(out_power) * dt;
-        Ok(RayStepReport {
+        let powers: Vec<f64> = deposits.iter().map(|d| d.1).collect();
+        let deposited_j = ordered_sum(&powers) * dt;
+        let report = RayStepReport {
             t0,
             t1,
             levels_created,
@@ -520,9 +579,27 @@ impl RayTracer {
             terminated_j: terminated.value(),
             reflections,
             rays_in_flight: self.rays.len(),
+            rays_advanced_here: mine.len(),
             audit: self.audit(),
-        })
+        };
+        Ok((deposits, report))
     }
+}
+
+/// One ray's step as computed by its owner and sent to every rank.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RayResult {
+    /// Index of the ray in the (replicated) state.
+    slot: u64,
+    x: [f64; 3],
+    d: [f64; 3],
+    e: f64,
+    refl: u32,
+    fate: u8,
+    /// (point gid, energy) of every absorption, in event order.
+    events: Vec<(u64, f64)>,
+    absorbed: Vec<f64>,
+    reflections: u64,
 }
 
 /// Reusable buffers of one worker.

@@ -202,7 +202,9 @@ impl<'a> ThermalRun<'a> {
         let stored = system.stored_energy(&theta, &dist);
         let top_z = global.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
         let qoi = ThermalQoi::new(top_z, m.melting_temperature());
-        let source = crate::solver::sources::Sources::new(scene, global, top_z).map_err(RunError::Source)?;
+        let mut source =
+            crate::solver::sources::Sources::new(scene, global, top_z).map_err(RunError::Source)?;
+        source.localize_rays(&dist, scene.time.dt_s);
         Ok(Self {
             scene,
             global,
@@ -255,6 +257,18 @@ impl<'a> ThermalRun<'a> {
         let v = &self.problem.cloud.point_volume;
         if let Some(total) = self.source.local_uniform_powers(t0, t1, self.total_volume, v, &mut self.power) {
             return Ok(total);
+        }
+        // Rays are traced by the rank that owns each ray, over its local targets.
+        if let Some(r) = self.source.ray_powers(
+            t0,
+            t1,
+            self.total_volume,
+            &self.dist,
+            v,
+            &mut self.power,
+            &mut self.scratch,
+        ) {
+            return r.map_err(RunError::Source);
         }
         let c = &self.global.cloud;
         self.source
@@ -423,6 +437,12 @@ impl<'a> ThermalRun<'a> {
     /// The rays in flight, when rays are on (replicated on every rank).
     pub fn rays_in_flight(&self) -> Option<&crate::rays::RayState> {
         self.source.rays.as_ref().map(|r| r.tracer.rays())
+    }
+
+    /// Ray steps done by this rank (rays advanced over a thermal step) and the number of ray
+    /// targets it holds (its part plus the ray ghost layer).
+    pub fn ray_work_here(&self) -> (u64, usize) {
+        (self.source.ray_steps_here, self.source.local_ray_targets())
     }
 
     /// Laser energy emitted so far [J].

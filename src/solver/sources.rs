@@ -13,6 +13,9 @@ pub struct Rays {
     /// The tracer.
     pub tracer: crate::rays::RayTracer,
     targets: crate::rays::RayTargets,
+    /// This rank's targets (its part plus the ray ghost layer), once [`Sources::localize_rays`]
+    /// ran.
+    local: Option<crate::rays::RayTargets>,
 }
 
 /// The sources of a scene over a fixed cloud.
@@ -24,6 +27,8 @@ pub struct Sources {
     uniform: Option<(f64, f64)>,
     /// Emitted laser energy so far [J] (before absorptance).
     pub emitted: f64,
+    /// Ray steps (one ray advanced over one thermal step) done by this rank.
+    pub ray_steps_here: u64,
 }
 
 /// The laser of the scene in the laser module's terms.
@@ -117,7 +122,7 @@ impl Sources {
                     .map_err(|e| e.to_string())?;
                 let tracer = crate::rays::RayTracer::new(rp, beam, &targets, scene.time.dt_s)
                     .map_err(|e| e.to_string())?;
-                rays = Some(Rays { tracer, targets });
+                rays = Some(Rays { tracer, targets, local: None });
             }
         }
         let mut s = Self::volumetric(scene, positions, volumes, top_z).map_err(|e| e.to_string())?;
@@ -148,7 +153,78 @@ impl Sources {
             }
         }
         let uniform = scene.heating.as_ref().map(|h| (h.power_W, h.until_s.unwrap_or(f64::INFINITY)));
-        Ok(Self { laser, rays: None, depths, uniform, emitted: 0.0 })
+        Ok(Self { laser, rays: None, depths, uniform, emitted: 0.0, ray_steps_here: 0 })
+    }
+
+    /// Distributed ray tracing: keep the targets within the ray ghost width of this rank's
+    /// part — `r_abs + 2 r_det + 2 × (the longest ray move per thermal step)` from its box, so
+    /// that every detection, absorption and anchor query of a ray the rank owns at the start
+    /// of a step sees every point it would see on one rank. Returns the number kept.
+    pub fn localize_rays(&mut self, dist: &crate::parallel::Decomposition, dt: f64) -> usize {
+        let Some(r) = &mut self.rays else { return 0 };
+        let t = &r.targets;
+        let reach = (r.tracer.speed() * dt).max(r.tracer.max_move());
+        let w = t.r_abs() + 2.0 * t.r_det_max() + 2.0 * reach;
+        let keep: Vec<usize> = match dist.partition.part_box(dist.rank) {
+            Some(b) if dist.size > 1 => {
+                (0..t.len()).filter(|&i| b.distance(&t.positions()[i]) <= w).collect()
+            }
+            _ => (0..t.len()).collect(),
+        };
+        let n = keep.len();
+        r.local = Some(t.subset(&keep));
+        n
+    }
+
+    /// Ray targets this rank holds (0 without rays).
+    pub fn local_ray_targets(&self) -> usize {
+        self.rays.as_ref().map_or(0, |r| r.local.as_ref().unwrap_or(&r.targets).len())
+    }
+
+    /// With rays on: the powers of a rank's local points (laid out by `dist`, volumes
+    /// `volumes`) from uniform heating and the rays of the step, traced by their owners
+    /// ([`crate::rays::RayTracer::step_owned`]); returns the total power of the whole part.
+    /// `None` when the scene traces no rays.
+    #[allow(clippy::too_many_arguments)]
+    pub fn ray_powers(
+        &mut self,
+        t0: f64,
+        t1: f64,
+        total_volume: f64,
+        dist: &crate::parallel::Decomposition,
+        volumes: &[f64],
+        out: &mut [f64],
+        scratch: &mut Vec<f64>,
+    ) -> Option<Result<f64, String>> {
+        let uniform = self.uniform;
+        let r = self.rays.as_mut()?;
+        let targets = r.local.as_ref().unwrap_or(&r.targets);
+        let owns = |x: &[f64; 3]| dist.owns_position(x);
+        let mut gather = |b: Vec<u8>| dist.all_gather_bytes(b);
+        let deposits = match r.tracer.step_owned(t0, t1, targets, &owns, &mut gather) {
+            Ok((d, rep)) => {
+                self.ray_steps_here += rep.rays_advanced_here as u64;
+                d
+            }
+            Err(e) => return Some(Err(e.to_string())),
+        };
+        self.emitted = r.tracer.audit().emitted_j;
+        scratch.clear();
+        scratch.resize(out.len(), 0.0);
+        for &(g, p) in &deposits {
+            if let Some(i) = dist.points.local_index(g) {
+                scratch[i] += p;
+            }
+        }
+        let (p_avg, vtot) = match uniform {
+            Some((power, until)) => (power * (t1.min(until) - t0).max(0.0) / (t1 - t0), total_volume),
+            None => (0.0, 1.0),
+        };
+        for ((o, &v), &s) in out.iter_mut().zip(volumes).zip(scratch.iter()) {
+            *o = p_avg * v / vtot + s;
+        }
+        let ray_total: f64 = deposits.iter().map(|d| d.1).sum();
+        Some(Ok(p_avg + ray_total))
     }
 
     /// When uniform heating is the only source: the powers of the points with `volumes`
