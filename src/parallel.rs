@@ -21,10 +21,13 @@
 //! rays and moved points in O(log P) without communication, and the result depends only on
 //! positions, ids and weights — the same on every machine.
 //!
+//! Rays are traced by the rank whose part holds them at the start of a step, over a local
+//! subset of the ray targets (see [`crate::solver::sources::Sources::localize_rays`]); the
+//! outcomes are all-gathered ([`Decomposition::all_gather_bytes`]) and applied in ray order.
+//!
 //! What is not distributed yet: the setup (each rank meshes and computes the shape functions
-//! of the whole cloud, then drops to its local part) and the heat sources (volumetric laser
-//! and ray tracing are evaluated for all points on every rank and sliced): both cost
-//! O(global points) per rank.
+//! of the whole cloud, then drops to its local part) and the volumetric laser sources
+//! (evaluated for all points on every rank and sliced): both cost O(global points) per rank.
 
 use meltpoint_decomposition::{
     plan_for_layout, preallocation, DecompError, DofNumbering, HaloPlan, Layout, Partition, Placement,
