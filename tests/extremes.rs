@@ -110,7 +110,7 @@ fn line(case: &str, r: &Run, what: &str) {
 #[test]
 fn e1_laser_power_far_above_vaporization() {
     // Implicit (the scene's scheme) with a direct solve. At 200 W the nodal field undershoots
-    // far below 300 K next to the heated surface (see the ignored explicit case below); the
+    // far below 300 K next to the heated surface (see the explicit case below); the
     // run must then end with a clear error (no panic, no hang) rather than a silent wrong answer.
     let v = sets(&["laser.power_W=200"]);
     let r = run("power200", "jobs/scenes/two-particles-ci.toml", &args(&v, &LU));
@@ -132,9 +132,11 @@ fn e1_laser_power_far_above_vaporization() {
 }
 
 #[test]
-#[ignore = "known bug: at 200 W nodes undershoot below the enthalpy minimum of the linearly \
-            extended c(θ) (−1459 K for SS316L); h⁻¹ clamps there and the audit breaks (8e-3)"]
 fn e1_explicit_power_200w_keeps_the_audit() {
+    // At 200 W nodes next to the heated surface undershoot far below 0 K (the OTM conduction
+    // operator is not an M-matrix: docs/accuracy.md). With c(θ) extended linearly below 0 K the
+    // enthalpy had a minimum at −1459 K, h⁻¹ clamped there and the audit broke (8e-3); the
+    // material laws now hold their 0 K values below 0 K, so the audit stays at round-off.
     let v = sets(&["laser.power_W=200", "time.scheme=explicit"]);
     let r = run("power200-explicit", "jobs/scenes/two-particles-ci.toml", &args(&v, &[]));
     line(

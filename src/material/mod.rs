@@ -258,17 +258,26 @@ impl Thermal {
     /// Specific enthalpy h(θ) = ∫₀^θ (c + c_L) dθ' [J/kg], exact.
     pub fn enthalpy(&self, theta: f64) -> f64 {
         let segs = self.apparent.segments();
+        let first = &segs[0];
+        if theta < first.from_K {
+            // Below the first breakpoint c + c_L holds its value there, so h stays increasing.
+            return self.h_at[0] + first.eval(first.from_K) * (theta - first.from_K);
+        }
         let i = self.apparent.segment_index(theta);
         let s = &segs[i];
         let base = self.h_at[i];
-        // Below the first breakpoint or above the last, the end segments extend linearly.
+        // Above the last breakpoint the end segment extends linearly.
         base + s.integral(s.from_K, theta)
     }
 
     /// Temperature of specific enthalpy `h`: the exact inverse of [`Thermal::enthalpy`].
     pub fn temperature(&self, h: f64) -> f64 {
         let segs = self.apparent.segments();
-        // Last breakpoint whose enthalpy is <= h (the first segment also takes h below it).
+        let first = &segs[0];
+        if h < self.h_at[0] {
+            return first.from_K + (h - self.h_at[0]) / first.eval(first.from_K);
+        }
+        // Last breakpoint whose enthalpy is <= h.
         let i = match self.h_at[..segs.len()].partition_point(|&hb| hb <= h) {
             0 => 0,
             n => n - 1,
@@ -308,7 +317,6 @@ mod tests;
 impl Thermal {
     /// dk/dθ (the slope of the piece holding θ), for the consistent tangent.
     pub fn conductivity_slope(&self, theta: f64) -> f64 {
-        let segs = self.conductivity.segments();
-        segs[self.conductivity.segment_index(theta)].b
+        self.conductivity.slope(theta)
     }
 }

@@ -29,8 +29,10 @@ impl Segment {
     }
 }
 
-/// Contiguous segments covering the real line: the first extends below its start and the last
-/// above its end.
+/// Contiguous segments covering the real line: below the first breakpoint the function holds
+/// its value there (a material law fitted on [0 K, …) must not turn negative at the
+/// unphysical temperatures an undershooting discretization can reach); the last segment
+/// extends linearly above its end.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Piecewise {
     segs: Vec<Segment>,
@@ -73,9 +75,21 @@ impl Piecewise {
         self.segs[..n - 1].partition_point(|s| s.to_K <= theta)
     }
 
-    /// Value at θ.
+    /// Value at θ (constant below the first breakpoint).
     pub fn eval(&self, theta: f64) -> f64 {
+        let s = &self.segs[0];
+        if theta < s.from_K {
+            return s.eval(s.from_K);
+        }
         self.segs[self.segment_index(theta)].eval(theta)
+    }
+
+    /// Slope at θ (0 below the first breakpoint).
+    pub fn slope(&self, theta: f64) -> f64 {
+        if theta < self.segs[0].from_K {
+            return 0.0;
+        }
+        self.segs[self.segment_index(theta)].b
     }
 
     /// Fails unless the function is > 0 at every breakpoint in [lo, hi] (so, being linear in

@@ -89,3 +89,23 @@ fn bad_material_files_are_rejected_with_the_key() {
     let e = MaterialData::parse("x", "name = 3").unwrap_err();
     assert!(matches!(e, MaterialError::Parse { .. }), "{e}");
 }
+
+#[test]
+fn properties_hold_their_value_below_the_first_breakpoint() {
+    // An undershooting discretization can reach unphysical temperatures far below 0 K: SS316L's
+    // c(θ) = 376.4 + 0.258 θ extended linearly would turn negative below −1459 K and k(θ)
+    // below −692 K, h would lose its inverse and the energy audit would break.
+    let m = Thermal::from_data(&MaterialData::library("ss316l").unwrap()).unwrap();
+    let (c0, k0) = (m.apparent_capacity(0.0), m.conductivity(0.0));
+    for t in [-1.0, -700.0, -1500.0, -1e4] {
+        assert_eq!(m.apparent_capacity(t), c0);
+        assert_eq!(m.conductivity(t), k0);
+        assert_eq!(m.conductivity_slope(t), 0.0);
+        let h = m.enthalpy(t);
+        assert!((h - c0 * t).abs() <= 1e-12 * h.abs(), "h({t}) = {h}");
+        let back = m.temperature(h);
+        assert!((back - t).abs() <= 1e-9 * t.abs(), "θ(h({t})) = {back}");
+    }
+    // Continuous and increasing across 0 K.
+    assert!(m.enthalpy(-1e-9) < m.enthalpy(0.0) && m.enthalpy(0.0) < m.enthalpy(1e-9));
+}

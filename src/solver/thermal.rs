@@ -275,11 +275,11 @@ impl<'a> ThermalSystem<'a> {
                 ));
             }
             if fmax <= newton_rtol * scale && it > 1 {
-                // The end pieces of c(θ) extend linearly (SS316L: c < 0 below −1459 K), so
-                // h(θ) turns back up and has a second, unphysical root there. A long step can
-                // converge to it (cube-uniform, dt = 1e-4 s: every node at −9949 K with the
-                // energy audit exact). Reject a root where h is not increasing, so that the
-                // driver halves dt.
+                // A material law whose capacity is not positive somewhere gives h(θ) a second,
+                // unphysical root (it happened with SS316L's c(θ) extended linearly below 0 K:
+                // cube-uniform, dt = 1e-4 s, converged with every node at −9949 K). c + c_L is
+                // now held constant below the first breakpoint, but reject a root where h is
+                // not increasing anyway, so that the driver halves dt.
                 let bad = |i: usize| {
                     !self.is_fixed[i] && self.mass[i] > 0.0 && !(self.material.apparent_capacity(th[i]) > 0.0)
                 };
