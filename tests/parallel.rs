@@ -90,6 +90,8 @@ fn one_two_three(scene: &str, tag: &str) {
         let imb = s["counts"]["decomposition"]["point_imbalance"].as_f64().unwrap();
         assert!(imb < 0.25, "{tag} on {n} ranks: point imbalance {imb}");
         check_ray_work(&r1, dir, tag);
+        // Exact preallocation: no mallocs while assembling the implicit tangent.
+        assert_eq!(s["counts"]["assembly_mallocs"].as_u64(), Some(0), "{tag} on {n} ranks");
     }
 }
 

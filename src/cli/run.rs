@@ -637,6 +637,8 @@ where
     x.insert("newton_iterations".into(), serde_json::json!(run.newton_iterations));
     x.insert("ksp_iterations".into(), serde_json::json!(run.ksp_iterations));
     x.insert("dt_halvings".into(), serde_json::json!(run.halvings));
+    let mallocs = run.decomposition().gather_u64(run.assembly_mallocs()).into_iter().max().unwrap_or(0);
+    x.insert("assembly_mallocs".into(), serde_json::json!(mallocs));
     x.insert("orphan_nodes".into(), serde_json::json!(orphans));
     x.insert("checkpoints".into(), serde_json::Value::Array(log.checkpoints));
     x.insert("field_steps".into(), serde_json::json!(log.field_steps));

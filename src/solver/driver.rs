@@ -429,6 +429,11 @@ impl<'a> ThermalRun<'a> {
         self.source.rays.as_ref().map(|r| r.tracer.audit())
     }
 
+    /// Largest malloc count of an assembled implicit tangent on this rank (`MatGetInfo`).
+    pub fn assembly_mallocs(&self) -> u64 {
+        self.system.assembly_mallocs
+    }
+
     /// Lumped nodal masses m_I of the local nodes (complete on owned nodes).
     pub fn nodal_mass(&self) -> &[f64] {
         &self.system.mass

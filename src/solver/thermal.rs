@@ -79,6 +79,8 @@ pub struct ThermalSystem<'a> {
     k_p: Vec<f64>,
     entries: Vec<f64>,
     rate: Vec<f64>,
+    /// Largest `MatGetInfo` malloc count of an assembled tangent (0 with exact preallocation).
+    pub assembly_mallocs: u64,
 }
 
 impl<'a> ThermalSystem<'a> {
@@ -116,6 +118,7 @@ impl<'a> ThermalSystem<'a> {
             k_p: vec![0.0; np],
             entries: vec![0.0; sf.n.len()],
             rate: vec![0.0; n_nodes],
+            assembly_mallocs: 0,
         }
     }
 
@@ -308,6 +311,7 @@ impl<'a> ThermalSystem<'a> {
             a.zero()?;
             self.assemble_tangent(&mut a, &th, dt, &dist.dofs.rows)?;
             a.assemble()?;
+            self.assembly_mallocs = self.assembly_mallocs.max(a.assembly_mallocs()?);
             let rhs: Vec<f64> = f.iter().map(|v| -v).collect();
             b.set_local(&rhs)?;
             let mut ksp = Ksp::new(petsc, &comm, &a, "thermal_")?;
