@@ -451,9 +451,18 @@ where
         println!("  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
         println!("  supports/LME  : {st}");
     }
-    let (local, dist) = stages
-        .time("decomposition", || crate::parallel::decompose(world, &problem))
-        .map_err(|e| CliError::Failed(e.to_string()))?;
+    // One rank steps the whole problem itself (no copy, no communicator); more ranks keep
+    // their parts.
+    let local_part;
+    let (local, dist) = if world.size() > 1 {
+        let (l, d) = stages
+            .time("decomposition", || crate::parallel::decompose(world, &problem))
+            .map_err(|e| CliError::Failed(e.to_string()))?;
+        local_part = l;
+        (&local_part, d)
+    } else {
+        (&problem, stages.time("decomposition", || crate::parallel::Decomposition::serial(&problem)))
+    };
     let per_rank = dist.rank_counts();
     if root && world.size() > 1 {
         for (r, c) in per_rank.iter().enumerate() {
@@ -463,7 +472,7 @@ where
             );
         }
     }
-    let mut run = ThermalRun::distributed(sc, &problem, &local, dist).map_err(|e| match e {
+    let mut run = ThermalRun::distributed(sc, &problem, local, dist).map_err(|e| match e {
         crate::solver::driver::RunError::Unstable { .. }
         | crate::solver::driver::RunError::TooManySubsteps { .. } => {
             let msg = e.to_string();
