@@ -110,6 +110,9 @@ fn check_ray_work(r1: &Path, rn: &Path, tag: &str) {
     let points = s["counts"]["points"].as_u64().unwrap();
     eprintln!("{tag} on {} ranks: ray steps per rank {steps:?} (one rank: {steps1}), ray targets {targets:?} of {points} points", ranks.len());
     assert_eq!(steps.iter().sum::<u64>(), steps1, "{tag}: ray steps not conserved");
+    let owned: u64 = ranks.iter().map(|r| r["rays_in_flight_owned"].as_u64().unwrap()).sum();
+    let in_flight1 = one["counts"]["decomposition"]["ranks"][0]["rays_in_flight_owned"].as_u64().unwrap();
+    assert_eq!(owned, in_flight1, "{tag}: rays in flight at the end, owned once each");
     assert!(targets.iter().all(|&t| t <= points && t > 0), "{tag}: ray targets {targets:?}");
     // The sphere is cut vertically, so its rays are traced on both sides; the cube-rays cut is
     // horizontal and the rays never pass below the top layer, so one rank traces them all.

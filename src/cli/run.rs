@@ -652,8 +652,10 @@ where
     x.insert("checkpoints".into(), serde_json::Value::Array(log.checkpoints));
     x.insert("field_steps".into(), serde_json::json!(log.field_steps));
     let (ray_steps, ray_targets) = run.ray_work_here();
-    let ray_work =
-        (run.decomposition().gather_u64(ray_steps), run.decomposition().gather_u64(ray_targets as u64));
+    let d = run.decomposition();
+    let rays_owned =
+        run.rays_in_flight().map_or(0, |r| r.position.iter().filter(|x| d.owns_position(x)).count() as u64);
+    let ray_work = (d.gather_u64(ray_steps), d.gather_u64(ray_targets as u64), d.gather_u64(rays_owned));
     x.insert("decomposition".into(), decomposition_summary(&per_rank, &ray_work, run.decomposition()));
     if let Some(r) = ctx.restart {
         x.insert("restarted_from_step".into(), serde_json::json!(r.step));
@@ -676,7 +678,7 @@ where
 /// the point cost (max / mean − 1) for `summary.json`.
 fn decomposition_summary(
     per_rank: &[[u64; 4]],
-    rays: &(Vec<u64>, Vec<u64>),
+    rays: &(Vec<u64>, Vec<u64>, Vec<u64>),
     dist: &crate::parallel::Decomposition,
 ) -> serde_json::Value {
     let ranks: Vec<serde_json::Value> = per_rank
@@ -685,7 +687,8 @@ fn decomposition_summary(
         .map(|(r, c)| {
             serde_json::json!({"rank": r, "owned_nodes": c[0], "ghost_nodes": c[1],
                                "owned_points": c[2], "ghost_points": c[3],
-                               "ray_steps": rays.0[r], "ray_targets": rays.1[r]})
+                               "ray_steps": rays.0[r], "ray_targets": rays.1[r],
+                               "rays_in_flight_owned": rays.2[r]})
         })
         .collect();
     let owned: Vec<f64> = per_rank.iter().map(|c| c[2] as f64).collect();
