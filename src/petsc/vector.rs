@@ -57,7 +57,10 @@ impl<'p> Vector<'p> {
         let mut ptr: *mut f64 = std::ptr::null_mut();
         unsafe {
             check("VecGetArray", sys::VecGetArray(self.raw, &mut ptr))?;
-            std::slice::from_raw_parts_mut(ptr, values.len()).copy_from_slice(values);
+            // A rank that owns no entries may get a null array.
+            if !values.is_empty() {
+                std::slice::from_raw_parts_mut(ptr, values.len()).copy_from_slice(values);
+            }
             check("VecRestoreArray", sys::VecRestoreArray(self.raw, &mut ptr))?;
         }
         Ok(())
@@ -70,7 +73,7 @@ impl<'p> Vector<'p> {
         let out;
         unsafe {
             check("VecGetArrayRead", sys::VecGetArrayRead(self.raw, &mut ptr))?;
-            out = std::slice::from_raw_parts(ptr, hi - lo).to_vec();
+            out = if hi > lo { std::slice::from_raw_parts(ptr, hi - lo).to_vec() } else { Vec::new() };
             check("VecRestoreArrayRead", sys::VecRestoreArrayRead(self.raw, &mut ptr))?;
         }
         Ok(out)
