@@ -7,6 +7,7 @@ PACKAGES=(
   petsc-dev libopenmpi-dev openmpi-bin libhdf5-openmpi-dev hdf5-tools
   libclang-dev clang pkg-config cmake
   gmsh
+  paraview python3-paraview xvfb xauth
   fonts-dejavu-core libfontconfig1-dev libfreetype6-dev
 )
 

@@ -220,3 +220,140 @@ fn analytic_conduction_study_recovers_the_euler_time_order() {
     println!("conduction-erf dt study: observed order {p:.4}");
     assert!((p - 1.0).abs() < 0.3, "Richardson order {p} not within 0.3 of 1");
 }
+
+/// Reads study.json of a finished study.
+fn study_json(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap()
+}
+
+/// A QoI of one CSV row as a finite number.
+fn num(header: &[String], row: &[String], name: &str) -> f64 {
+    let v: f64 = row[col(header, name)]
+        .parse()
+        .unwrap_or_else(|e| panic!("{name} = {:?}: {e}", row[col(header, name)]));
+    assert!(v.is_finite(), "{name} = {v}");
+    v
+}
+
+/// Fig. D.1 at CI size: coarse (14 µm) against fine (10 µm) at 15 W and 22 W. Every case must
+/// melt and consolidate; study.json must report the coarse cases' difference from the fine
+/// ones (the reference of a two-value refinement knob is its finest case).
+#[test]
+fn fig_d1_ci_study_compares_coarse_and_fine_discretizations() {
+    let out = scratch("study-fig-d1");
+    let o =
+        run_limited(study_cmd(&root().join("jobs/studies/fig-d1-ci.toml"), &out), Duration::from_secs(600));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    let (h, rows) = csv_rows(&out.join("study.csv"));
+    assert_eq!(rows.len(), 4, "2 discretizations x 2 powers");
+    let edges: Vec<&str> = rows.iter().map(|r| r[col(&h, "geometry.edge_length_m")].as_str()).collect();
+    assert_eq!(edges, ["1.4e-5", "1.4e-5", "1e-5", "1e-5"], "the first knob varies slowest");
+    let powers: Vec<f64> = rows.iter().map(|r| num(&h, r, "laser.power_W")).collect();
+    assert_eq!(powers, [15.0, 22.0, 15.0, 22.0]);
+    for r in &rows {
+        assert_eq!(r[col(&h, "status")], "ok", "{r:?}");
+        assert_eq!(num(&h, r, "steps"), 175.0);
+        let tc = num(&h, r, "consolidation_time_s");
+        assert!(tc > 6e-4 && tc < 3.5e-3, "consolidation after the laser is off, before the end: {tc}");
+        let tmax = num(&h, r, "max_temperature_K");
+        assert!(tmax > 1700.0 && tmax < 5000.0, "{tmax}");
+        let gap = num(&h, r, "gap_indicator");
+        assert!(gap > 0.0 && gap < 1.0, "{gap}");
+    }
+    let (coarse, fine) = (
+        (num(&h, &rows[0], "nodes"), num(&h, &rows[0], "points")),
+        (num(&h, &rows[2], "nodes"), num(&h, &rows[2], "points")),
+    );
+    // The power does not change the discretization.
+    assert_eq!(coarse, (num(&h, &rows[1], "nodes"), num(&h, &rows[1], "points")));
+    assert_eq!(fine, (num(&h, &rows[3], "nodes"), num(&h, &rows[3], "points")));
+    assert!(fine.0 > 1.5 * coarse.0 && fine.1 > 1.5 * coarse.1, "coarse {coarse:?}, fine {fine:?}");
+    // More power: hotter and later consolidation, on both discretizations.
+    for (lo, hi) in [(0, 1), (2, 3)] {
+        assert!(num(&h, &rows[hi], "max_temperature_K") > num(&h, &rows[lo], "max_temperature_K"));
+        assert!(num(&h, &rows[hi], "consolidation_time_s") > num(&h, &rows[lo], "consolidation_time_s"));
+    }
+    // Nothing moves in a thermal-only run: the gap indicator is the mesh's, the same at every
+    // power, and closer to the exact 1 − π/6 of two spheres on the finer mesh.
+    let gap = |i: usize| num(&h, &rows[i], "gap_indicator");
+    assert_eq!(gap(0), gap(1));
+    assert_eq!(gap(2), gap(3));
+    let exact = 1.0 - std::f64::consts::PI / 6.0;
+    assert!(
+        (gap(2) - exact).abs() < (gap(0) - exact).abs(),
+        "gap coarse {} fine {} exact {exact}",
+        gap(0),
+        gap(2)
+    );
+
+    // The coarse-vs-fine difference, as study.json reports it.
+    let json = study_json(&out);
+    println!("fig. D.1 (CI): coarse {coarse:?} vs fine {fine:?} nodes/points");
+    for q in ["consolidation_time_s", "max_temperature_K", "gap_indicator"] {
+        for (c, f) in [(0, 2), (1, 3)] {
+            let (vc, vf) = (num(&h, &rows[c], q), num(&h, &rows[f], q));
+            let qc = &json["cases"][c]["qoi"][q];
+            let qf = &json["cases"][f]["qoi"][q];
+            assert_eq!(qc["reference_kind"], "finest_case", "{q}: {qc}");
+            assert_eq!(
+                qc["reference"].as_f64(),
+                Some(vf),
+                "{q}: the coarse case's reference is the fine case"
+            );
+            let err = qc["error"].as_f64().unwrap();
+            assert!((err - (vc - vf).abs()).abs() <= 1e-12 * vf.abs(), "{q}: error {err}, |{vc} - {vf}|");
+            assert_eq!(qf["error"].as_f64(), Some(0.0));
+            println!(
+                "  {:>4} W  {q:<22} coarse {vc:<12.6e} fine {vf:<12.6e} diff {:+.2} %",
+                powers[c],
+                100.0 * (vc - vf) / vf
+            );
+        }
+    }
+    for f in [
+        "consolidation_time_s-error-vs-geometry-edge_length_m.png",
+        "max_temperature_K-vs-geometry-edge_length_m.png",
+    ] {
+        assert_png(&out.join("plots").join(f));
+    }
+}
+
+/// Table D.1 at CI size: implicit Euler at two time steps a factor 10 apart (19 W). The
+/// consolidation time and the peak temperature change by about 1 % between them (the seed:
+/// 1.11 % and 0.05 %); the mesh, and so the gap indicator, does not change at all.
+#[test]
+fn table_d1_ci_study_compares_two_time_steps() {
+    let out = scratch("study-table-d1");
+    let o =
+        run_limited(study_cmd(&root().join("jobs/studies/table-d1-ci.toml"), &out), Duration::from_secs(600));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    let (h, rows) = csv_rows(&out.join("study.csv"));
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        assert_eq!(r[col(&h, "status")], "ok", "{r:?}");
+    }
+    let dts: Vec<&str> = rows.iter().map(|r| r[col(&h, "time.dt_s")].as_str()).collect();
+    assert_eq!(dts, ["2e-6", "2e-5"]);
+    assert_eq!((num(&h, &rows[0], "steps"), num(&h, &rows[1], "steps")), (800.0, 80.0));
+    let json = study_json(&out);
+    let dev = |q: &str| {
+        let (small, large) = (num(&h, &rows[0], q), num(&h, &rows[1], q));
+        let e = json["cases"][1]["qoi"][q]["error"].as_f64().unwrap();
+        assert!((e - (large - small).abs()).abs() <= 1e-12 * small.abs().max(1e-300), "{q}: error {e}");
+        assert_eq!(json["cases"][1]["qoi"][q]["reference_kind"], "finest_case");
+        println!(
+            "table D.1 (CI): {q:<22} dt 2e-6: {small:<12.6e} dt 2e-5: {large:<12.6e} deviation {:.3} %",
+            100.0 * e / small.abs()
+        );
+        e / small.abs()
+    };
+    let tc = dev("consolidation_time_s");
+    let tmax = dev("max_temperature_K");
+    assert!(tc < 0.05, "consolidation time changes by {:.2} %", 100.0 * tc);
+    assert!(tmax < 0.03, "max temperature changes by {:.2} %", 100.0 * tmax);
+    assert_eq!(dev("gap_indicator"), 0.0, "the time step does not move the mesh");
+    let c = num(&h, &rows[0], "consolidation_time_s");
+    assert!(c > 6e-4 && c < 1.6e-3, "{c}");
+}
