@@ -136,7 +136,8 @@ impl PendingCheckpoint {
         &mut self.file
     }
 
-    /// Closes the file, then (after a barrier) rank 0 renames it to `chk_NNNNNN.h5`, points
+    /// Closes the file, then (after a barrier) rank 0 flushes it to disk (fsync), renames it to
+    /// `chk_NNNNNN.h5`, points
     /// `latest.h5` at it (temporary symlink renamed over the old one) and deletes old
     /// checkpoints. Collective; every rank gets rank 0's outcome. Returns the final path.
     pub fn commit(self) -> Result<PathBuf> {
@@ -153,6 +154,9 @@ impl PendingCheckpoint {
 
 /// Rank 0's file-system work of [`PendingCheckpoint::commit`].
 fn publish(dir: &Path, tmp: &Path, fin: &Path, name: &str, step: u64, keep: usize) -> Result<()> {
+    // The data must be on disk before the name says the checkpoint is complete (a rename is
+    // atomic against a killed process, but not against an OS crash or a power loss).
+    std::fs::File::open(tmp).and_then(|f| f.sync_all()).map_err(|e| IoError::fs("fsync", tmp, e))?;
     std::fs::rename(tmp, fin).map_err(|e| IoError::fs("rename", tmp, e))?;
     let link_tmp = dir.join(format!(".{LATEST_NAME}.tmp"));
     match std::fs::remove_file(&link_tmp) {
@@ -163,6 +167,8 @@ fn publish(dir: &Path, tmp: &Path, fin: &Path, name: &str, step: u64, keep: usiz
     std::os::unix::fs::symlink(name, &link_tmp).map_err(|e| IoError::fs("symlink", &link_tmp, e))?;
     let latest = dir.join(LATEST_NAME);
     std::fs::rename(&link_tmp, &latest).map_err(|e| IoError::fs("rename", &link_tmp, e))?;
+    // Persist the directory entries (the renames) too.
+    std::fs::File::open(dir).and_then(|d| d.sync_all()).map_err(|e| IoError::fs("fsync", dir, e))?;
     let existing = list_checkpoints(dir)?;
     for victim in retention_victims(&existing, step, keep) {
         let p = dir.join(checkpoint_file_name(victim));

@@ -149,10 +149,20 @@ pub fn xdmf_document(steps: &[XdmfStep]) -> String {
             let n = g.points;
             let base = format!("{}:/{}", s.h5_file, g.name);
             let _ = writeln!(out, "        <Grid Name=\"{}\" GridType=\"Uniform\">", xml_escape(&g.name));
+            // With an explicit connectivity every reader (also "Xdmf3 Reader") makes one
+            // vertex cell per point; without it some build no cells at all.
             let _ = writeln!(
                 out,
-                "          <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{n}\" NodesPerElement=\"1\"/>"
+                "          <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{n}\" NodesPerElement=\"1\">"
             );
+            data_item(
+                &mut out,
+                "            ",
+                &format!("{n}"),
+                ElementKind::I64,
+                &format!("{base}/connectivity"),
+            );
+            out.push_str("          </Topology>\n");
             out.push_str("          <Geometry GeometryType=\"XYZ\">\n");
             data_item(
                 &mut out,
@@ -269,6 +279,12 @@ impl XdmfSeries {
         for g in grids {
             let n = g.positions.len() / 3;
             file.write_column(&format!("{}/positions", g.name), 3, g.positions)?;
+            // Global row numbers of this rank's points: the Polyvertex connectivity.
+            let mut counts = vec![0u64; comm.size() as usize];
+            comm.all_gather_into(&(n as u64), &mut counts[..]);
+            let first: u64 = counts[..comm.rank() as usize].iter().sum();
+            let conn: Vec<i64> = (0..n as u64).map(|i| (first + i) as i64).collect();
+            file.write_column(&format!("{}/connectivity", g.name), 1, &conn)?;
             let mut arrays = Vec::with_capacity(g.arrays.len());
             for a in &g.arrays {
                 let ds = format!("{}/{}", g.name, a.name);
@@ -368,7 +384,8 @@ mod tests {
             "<Grid Name=\"step_000010\" GridType=\"Collection\" CollectionType=\"Spatial\">",
             "<Time Value=\"1e-6\"/>",
             "<Time Value=\"2.5e-6\"/>",
-            "<Topology TopologyType=\"Polyvertex\" NumberOfElements=\"5\" NodesPerElement=\"1\"/>",
+            "<Topology TopologyType=\"Polyvertex\" NumberOfElements=\"5\" NodesPerElement=\"1\">",
+            "<DataItem Dimensions=\"5\" NumberType=\"Int\" Precision=\"8\" Format=\"HDF\">field_000010.h5:/nodes/connectivity</DataItem>",
             "<Geometry GeometryType=\"XYZ\">",
             "<DataItem Dimensions=\"5 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">field_000010.h5:/nodes/positions</DataItem>",
             "<Attribute Name=\"temperature\" AttributeType=\"Scalar\" Center=\"Node\">",
@@ -387,6 +404,7 @@ mod tests {
         // Balanced tags.
         assert_eq!(doc.matches("<Grid ").count(), doc.matches("</Grid>").count());
         assert_eq!(doc.matches("<Attribute ").count(), doc.matches("</Attribute>").count());
+        assert_eq!(doc.matches("<Topology ").count(), doc.matches("</Topology>").count());
         assert!(doc.starts_with("<?xml"));
         assert!(doc.trim_end().ends_with("</Xdmf>"));
     }

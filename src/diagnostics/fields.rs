@@ -8,7 +8,7 @@
 //!
 //! each rank writing its owned rows after those of the lower ranks,
 //!
-//! and rewrites `fields/field.xdmf` (open it with ParaView's "Xdmf3 Reader").
+//! and rewrites `fields/field.xdmf` (open it with ParaView's "XDMF Reader").
 
 use std::path::{Path, PathBuf};
 

@@ -129,6 +129,8 @@ pub struct ThermalRun<'a> {
     power: Vec<f64>,
     global_power: Vec<f64>,
     total_volume: f64,
+    /// Time from which the laser emits nothing (off_after_s or the end of the last track).
+    laser_off_s: f64,
     scratch: Vec<f64>,
     source: crate::solver::sources::Sources,
     theta_p: Vec<f64>,
@@ -223,6 +225,7 @@ impl<'a> ThermalRun<'a> {
             power: vec![0.0; np],
             global_power: vec![0.0; ng],
             total_volume: global.cloud.point_volume.iter().sum(),
+            laser_off_s: laser_off_time(scene),
             scratch: Vec::new(),
             source,
             theta_p: vec![0.0; np],
@@ -236,16 +239,14 @@ impl<'a> ThermalRun<'a> {
         (self.scene.time.end_s / self.scene.time.dt_s - 1e-9).ceil().max(1.0) as u64
     }
 
-    /// Whether every source is off from `t` on.
+    /// Whether every source is off from `t` on: uniform heating past `until_s`, the laser past
+    /// `off_after_s` or the end of its last track, and no ray in flight.
     fn heating_over(&self, t: f64) -> bool {
         let h =
             self.scene.heating.as_ref().is_none_or(|h| h.until_s.is_some_and(|u| t >= u) || h.power_W == 0.0);
-        let l = self
-            .scene
-            .laser
-            .as_ref()
-            .is_none_or(|l| l.off_after_s.is_some_and(|u| t >= u) || l.power_W == 0.0);
-        h && l
+        let l = self.scene.laser.as_ref().is_none_or(|l| t >= self.laser_off_s || l.power_W == 0.0);
+        let rays = self.rays_in_flight().is_none_or(|r| r.is_empty());
+        h && l && rays
     }
 
     /// Point powers averaged over [t0, t1] (6.7) of the local points; returns the total power
@@ -464,6 +465,14 @@ impl<'a> ThermalRun<'a> {
     pub fn orphan_nodes(&self) -> usize {
         self.dist.sum_u64(self.system.orphan_nodes() as u64) as usize
     }
+}
+
+/// When the scene's laser stops for good: `laser.off_after_s`, or the end of its last scan
+/// track, whichever is first (`+∞` for a fixed spot without `off_after_s`).
+fn laser_off_time(scene: &Scene) -> f64 {
+    let Some(p) = crate::solver::sources::laser_params(scene) else { return f64::INFINITY };
+    let track_end = crate::laser::ScanPath::new(&p.path).map_or(f64::INFINITY, |s| s.end_time());
+    p.power.off_after_s.unwrap_or(f64::INFINITY).min(track_end)
 }
 
 /// Everything a checkpoint holds to continue a thermal run exactly (the problem itself is
