@@ -543,7 +543,8 @@ pub fn run_all(world: &SimpleCommunicator, dir: &Path) -> (u32, u32) {
         let n = lay.total;
         let n_mp = 2 * (size as u64 - u64::from(size > 1));
         for needle in [
-            format!("<Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{n}\" NodesPerElement=\"1\"/>"),
+            format!("<Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{n}\" NodesPerElement=\"1\">"),
+            format!("<DataItem Dimensions=\"{n}\" NumberType=\"Int\" Precision=\"8\" Format=\"HDF\">field_000010.h5:/nodes/connectivity</DataItem>"),
             format!("<DataItem Dimensions=\"{n} 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">field_000010.h5:/nodes/positions</DataItem>"),
             format!("<DataItem Dimensions=\"{n}\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">field_000020.h5:/nodes/temperature</DataItem>"),
             format!("<DataItem Dimensions=\"{n_mp}\" NumberType=\"UChar\" Precision=\"1\" Format=\"HDF\">field_000020.h5:/points/phase</DataItem>"),
@@ -556,6 +557,9 @@ pub fn run_all(world: &SimpleCommunicator, dir: &Path) -> (u32, u32) {
         ensure(t == (0..n).map(|g| temp_value(g) + 20.0).collect::<Vec<_>>(), || "field temps".into())?;
         let v = io(f.column_info("nodes/velocity"), "info")?;
         ensure(v.width == 3 && v.rows == n, || format!("{v:?}"))?;
+        // The Polyvertex connectivity numbers the rows of all ranks 0..n−1.
+        let conn = io(f.read_all::<i64>("nodes/connectivity"), "read connectivity")?;
+        ensure(conn == (0..n as i64).collect::<Vec<_>>(), || format!("connectivity {conn:?}"))?;
         io(f.close(), "close")?;
         let resumed = io(XdmfSeries::resume(&out_dir, "field", 15), "resume")?;
         ensure(resumed.steps().len() == 1 && resumed.steps()[0].step == 10, || {
