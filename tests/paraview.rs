@@ -31,29 +31,6 @@ fn require_tools() {
     }
 }
 
-/// The f64 values of `dataset` in `file` (via `h5dump -b LE`).
-fn f64_dataset(file: &Path, dataset: &str) -> Vec<f64> {
-    let tmp = file.with_extension("temperature.bin");
-    let o = Command::new("h5dump")
-        .arg("-d")
-        .arg(dataset)
-        .args(["-b", "LE", "-o"])
-        .arg(&tmp)
-        .arg(file)
-        .output()
-        .expect("h5dump");
-    assert!(
-        o.status.success(),
-        "h5dump {dataset} {}: {}",
-        file.display(),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let b = std::fs::read(&tmp).expect("h5dump output");
-    let _ = std::fs::remove_file(&tmp);
-    assert_eq!(b.len() % 8, 0);
-    b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect()
-}
-
 /// The newest `field_NNNNNN.h5` in `dir` and its step.
 fn last_field_file(dir: &Path) -> (u64, PathBuf) {
     std::fs::read_dir(dir)
@@ -142,7 +119,7 @@ fn paraview_reads_the_field_series_and_renders_the_temperature() {
     assert!(xdmf.is_file());
     let (step, last) = last_field_file(&fields);
     assert_eq!(step, 20, "the last field file is the last step (2e-4 s / 1e-5 s)");
-    let theta = f64_dataset(&last, "/nodes/temperature");
+    let theta = h5_f64(&last, "/nodes/temperature");
     assert!(!theta.is_empty());
     let max = theta.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     assert!(max.is_finite() && max > 1000.0, "the track heats the plate: max {max} K");

@@ -40,24 +40,6 @@ fn h5dump_available() -> bool {
     Command::new("h5dump").arg("--version").output().is_ok_and(|o| o.status.success())
 }
 
-/// Raw little-endian bytes of `dataset` in `file` (via `h5dump -b LE`).
-fn dataset_bytes(file: &Path, dataset: &str) -> Vec<u8> {
-    let tmp = file.with_extension(format!("{}.bin", dataset.replace('/', "_")));
-    let o = Command::new("h5dump")
-        .args(["-d", dataset, "-b", "LE", "-o", s(&tmp), s(file)])
-        .output()
-        .expect("h5dump");
-    assert!(
-        o.status.success(),
-        "h5dump {dataset} {}: {}",
-        file.display(),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let b = std::fs::read(&tmp).expect("h5dump output");
-    let _ = std::fs::remove_file(&tmp);
-    b
-}
-
 /// File offset of a contiguous dataset (from `h5dump -p -H`).
 fn dataset_offset(file: &Path, dataset: &str) -> u64 {
     let o = Command::new("h5dump").args(["-p", "-H", "-d", dataset, s(file)]).output().expect("h5dump");
@@ -84,18 +66,18 @@ fn assert_same_fields(a: &Path, b: &Path, final_step: u64) {
         return;
     }
     let chk = format!("checkpoints/chk_{final_step:06}.h5");
-    let ta = dataset_bytes(&a.join(&chk), "/nodes/temperature");
-    let tb = dataset_bytes(&b.join(&chk), "/nodes/temperature");
+    let ta = h5_bytes(&a.join(&chk), "/nodes/temperature");
+    let tb = h5_bytes(&b.join(&chk), "/nodes/temperature");
     assert!(!ta.is_empty());
     assert!(ta == tb, "final checkpoint θ differs bitwise");
     let field = format!("fields/field_{final_step:06}.h5");
     for d in ["/nodes/temperature", "/points/temperature", "/points/phase", "/points/positions"] {
-        let fa = dataset_bytes(&a.join(&field), d);
-        let fb = dataset_bytes(&b.join(&field), d);
+        let fa = h5_bytes(&a.join(&field), d);
+        let fb = h5_bytes(&b.join(&field), d);
         assert!(!fa.is_empty(), "{d} empty");
         assert!(fa == fb, "final field {d} differs bitwise");
     }
-    assert!(ta == dataset_bytes(&a.join(&field), "/nodes/temperature"), "checkpoint and field θ differ");
+    assert!(ta == h5_bytes(&a.join(&field), "/nodes/temperature"), "checkpoint and field θ differ");
 }
 
 #[test]
@@ -324,7 +306,7 @@ fn xdmf_series_references_the_written_datasets() {
             assert!(x.contains(&format!("{h5}:/{d}<")), "{h5}:/{d} missing from\n{x}");
         }
         if h5dump_available() {
-            let phase = dataset_bytes(&out.join("fields").join(&h5), "/points/phase");
+            let phase = h5_bytes(&out.join("fields").join(&h5), "/points/phase");
             assert!(!phase.is_empty() && phase.iter().all(|&p| p <= 3), "phase codes {phase:?}");
         }
     }

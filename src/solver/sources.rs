@@ -31,6 +31,15 @@ pub struct Sources {
     pub ray_steps_here: u64,
 }
 
+/// Uniform heating `(power, until)` averaged over [t0, t1], with the volume to share it by
+/// (`(0, 1)` without uniform heating).
+fn uniform_average(uniform: Option<(f64, f64)>, t0: f64, t1: f64, total_volume: f64) -> (f64, f64) {
+    match uniform {
+        Some((power, until)) => (power * (t1.min(until) - t0).max(0.0) / (t1 - t0), total_volume),
+        None => (0.0, 1.0),
+    }
+}
+
 /// The laser of the scene in the laser module's terms.
 pub fn laser_params(scene: &Scene) -> Option<LaserParams> {
     let l = scene.laser.as_ref()?;
@@ -216,10 +225,7 @@ impl Sources {
                 scratch[i] += p;
             }
         }
-        let (p_avg, vtot) = match uniform {
-            Some((power, until)) => (power * (t1.min(until) - t0).max(0.0) / (t1 - t0), total_volume),
-            None => (0.0, 1.0),
-        };
+        let (p_avg, vtot) = uniform_average(uniform, t0, t1, total_volume);
         for ((o, &v), &s) in out.iter_mut().zip(volumes).zip(scratch.iter()) {
             *o = p_avg * v / vtot + s;
         }
@@ -242,10 +248,7 @@ impl Sources {
         if self.laser.is_some() || self.rays.is_some() {
             return None;
         }
-        let (p_avg, vtot) = match self.uniform {
-            Some((power, until)) => (power * (t1.min(until) - t0).max(0.0) / (t1 - t0), total_volume),
-            None => (0.0, 1.0),
-        };
+        let (p_avg, vtot) = uniform_average(self.uniform, t0, t1, total_volume);
         for (p, &v) in out.iter_mut().zip(volumes) {
             *p = p_avg * v / vtot;
         }
