@@ -4,7 +4,8 @@
 //! share of the ray tracer in the wall time of a full explicit thermal step (`sources` against
 //! `explicit_update`). Prints medians of repeated runs.
 //!
-//! `cargo bench --bench rays` (MELTPOINT_BENCH_RAY_CELLS="12,26" sets the boxes: n³·6 points).
+//! `cargo bench --bench rays` (MELTPOINT_BENCH_RAY_CELLS="12,26" sets the boxes: n³·6 points;
+//! MELTPOINT_BENCH_NORMAL_THRESHOLD sets `laser.rays.normal_threshold`, else the default).
 
 use std::time::Instant;
 
@@ -52,12 +53,16 @@ r_abs_m = {ra:e}
 dt_r_s = {DT:e}
 rays_per_level = {N_RPL}
 seed = 1
+{extra}
 [time]
 end_s = 1e-5
 dt_s = {DT:e}
 "#,
         r = 0.4 * l,
         ra = R_ABS_OVER_H * H,
+        extra = std::env::var("MELTPOINT_BENCH_NORMAL_THRESHOLD")
+            .map(|t| format!("normal_threshold = {t}"))
+            .unwrap_or_default(),
     )
 }
 

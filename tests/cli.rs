@@ -80,3 +80,33 @@ fn version_names_the_native_libraries() {
         assert!(out.contains(want), "--version lacks {want}: {out}");
     }
 }
+
+/// `check` prints the laser discretization of a ray scene: the (7.5)–(7.6) defaults where the
+/// scene leaves Δt_r and n_rpl out (sphere-rays-ci: Δt = 1e-7 s → Δt_r = 1e-6 s; R = 20 µm,
+/// r_abs = 8 µm → n_rpl = ⌈15 · 400 / 64⌉ = 94, §7.4), and the scene's values where it sets
+/// them — also where (7.6) would overflow (r_abs = 1 nm with an explicit n_rpl).
+#[test]
+fn check_prints_the_ray_discretization() {
+    let run = |set: &[&str]| {
+        let mut c = std::process::Command::new(bin());
+        c.arg("check").arg(root().join("jobs/scenes/sphere-rays-ci.toml"));
+        for s in set {
+            c.args(["--set", s]);
+        }
+        let o = run_limited(c, Duration::from_secs(120));
+        let (so, se) = text(&o);
+        assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+        so.lines()
+            .find(|l| l.trim_start().starts_with("rays "))
+            .unwrap_or_else(|| panic!("no rays line:\n{so}"))
+            .to_owned()
+    };
+    let line = run(&[]);
+    assert!(line.contains("Δt_r = 1e-6 s ((7.5): 10 × Δt"), "{line}");
+    assert!(line.contains("n_rpl = 94 ((7.6)"), "{line}");
+    assert!(line.contains("9.400e7 rays/s"), "{line}");
+    assert!(line.contains("r_abs = 8e-6 m"), "{line}");
+    assert!(line.contains("Fresnel (7.12) n̂ = 2.4, μ̂ = 1"), "{line}");
+    let line = run(&["laser.rays.dt_r_s=2e-7", "laser.rays.rays_per_level=500", "laser.rays.r_abs_m=1e-9"]);
+    assert!(line.contains("Δt_r = 2e-7 s (scene, Δt_r/Δt = 2.000), n_rpl = 500 (scene)"), "{line}");
+}

@@ -600,3 +600,81 @@ fn discretization_rules_and_errors() {
         serde_json::from_str(r#"{"r_abs_m": 8e-6, "reflectivity": {"kind": "constant", "r": 1.0}}"#).unwrap();
     assert_eq!(ok.reflectivity, Reflectivity::Constant { r: 1.0 });
 }
+
+/// n_refl (7.9) at the top face of a 40 µm box (edge 2 µm, r_abs = 8 µm = 4 h) with point
+/// normals cut at `threshold`: mean and max tilt [deg] from +z over the square within `inset`
+/// of the centre; and the smallest and largest |c_p| / max |c_q| of the points more than two
+/// edges inside (the interior color gradient, which (7.8) would normalize to unit length).
+fn top_face_tilt(structured: bool, threshold: f64, inset: f64) -> (f64, f64, f64, f64) {
+    let (lo, hi) = ([-20.0 * UM, -20.0 * UM, 0.0], [20.0 * UM, 20.0 * UM, 40.0 * UM]);
+    let m = if structured {
+        meltpoint::geometry::mesh_box_structured(lo, hi, 2.0 * UM).unwrap()
+    } else {
+        mesh_box(lo, hi, 4.0 * UM).unwrap()
+    };
+    let s = scene(vec![m], threshold);
+    let t = targets(&s, R_ABS);
+    let (mut sum, mut max, mut cnt) = (0.0f64, 0.0f64, 0usize);
+    for i in 0..21 {
+        for j in 0..21 {
+            let (u, v) = (i as f64 / 20.0, j as f64 / 20.0);
+            let x = [inset * (2.0 * u - 1.0), inset * (2.0 * v - 1.0), hi[2] - 0.5 * UM];
+            let n = t.surface_normal(&x).unwrap();
+            let a = n[2].clamp(-1.0, 1.0).acos().to_degrees();
+            sum += a;
+            max = max.max(a);
+            cnt += 1;
+        }
+    }
+    let shape = s.cloud.initial_shape_functions(&ShapeParams::default()).unwrap();
+    let nodal = normals::nodal_color_gradient(&shape, &s.cloud.point_mass, s.cloud.n_nodes()).unwrap();
+    let cp = normals::point_color_gradient(&shape, &nodal).unwrap();
+    let len = |g: &[f64; 3]| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+    let gmax = cp.iter().map(len).fold(0.0, f64::max);
+    let inside = |x: &[f64; 3]| (0..3).all(|k| x[k] > lo[k] + 8.0 * UM && x[k] < hi[k] - 8.0 * UM);
+    let r: Vec<f64> = s
+        .cloud
+        .point_position
+        .iter()
+        .zip(&cp)
+        .filter(|(x, _)| inside(x))
+        .map(|(_, g)| len(g) / gmax)
+        .collect();
+    (
+        sum / cnt as f64,
+        max,
+        r.iter().copied().fold(f64::INFINITY, f64::min),
+        r.iter().copied().fold(0.0, f64::max),
+    )
+}
+
+/// On a regular Kuhn cloud the interior color gradient is round-off (|c_p| ~ 1e-15 max |c|),
+/// yet (7.8) makes it a unit normal, and the interior points within r_abs outnumber the
+/// surface ones: n_refl on a flat top face tilts by tens of degrees and the Fresnel
+/// reflectivity rises (the 1 µs fig. 7.2 study lost 3 pp of absorption at 2 µm edges). The
+/// default relative cut-off (1e-8) zeroes exactly those normals and leaves n_refl vertical; on
+/// TetGen meshes the interior gradient is discretization error of order 1e-2 (ch. 9), far above
+/// the cut-off, so the default changes nothing there.
+#[test]
+fn regular_cloud_top_face_normals() {
+    let default = RayParams::seed_defaults(R_ABS).normal_threshold;
+    println!("\n  cloud        threshold  tilt of n_refl, centre 20 um (mean / max)  to 16 um (mean / max)  interior |c_p|/max (min / max)");
+    for (structured, th) in [(true, 0.0), (true, default), (false, 0.0), (false, default)] {
+        let (m10, x10, lo, hi) = top_face_tilt(structured, th, 10.0 * UM);
+        let (m16, x16, _, _) = top_face_tilt(structured, th, 16.0 * UM);
+        println!(
+            "  {:<11}  {th:<9.0e}  {m10:6.2} / {x10:6.2} deg                      {m16:6.2} / {x16:6.2} deg       {lo:.1e} / {hi:.1e}",
+            if structured { "Kuhn 2 um" } else { "TetGen 4 um" }
+        );
+        if structured {
+            assert!(hi < 1e-12, "the regular cloud's interior gradient is round-off: {hi:e}");
+            if th == 0.0 {
+                assert!(m10 > 10.0, "round-off normals tilt n_refl: {m10}");
+            } else {
+                assert!(x10 < 1e-6, "cut round-off normals: n_refl vertical, max tilt {x10}");
+            }
+        } else {
+            assert!(lo > 1e3 * default, "TetGen interior gradient {lo:e} is far above the cut-off");
+        }
+    }
+}

@@ -357,3 +357,62 @@ fn table_d1_ci_study_compares_two_time_steps() {
     let c = num(&h, &rows[0], "consolidation_time_s");
     assert!(c > 6e-4 && c < 1.6e-3, "{c}");
 }
+
+/// Fig. 7.2 at CI size, with a 1 µs pulse on a regular cloud (where conduction cannot hide the
+/// deposit depth, √(αt) ≈ 2 µm): with r_abs = r_det (local absorption) the peak keeps rising
+/// with the node count, like P_p / v_p ~ 1 / h_p of (7.3); with r_abs = 8 µm > r_det
+/// (non-local) the change from one mesh to the next shrinks to about 1 %: the non-local
+/// absorption converges. Both absorb the Fresnel fraction at normal incidence, 1 − (1.4/3.4)².
+#[test]
+fn fig7_2_ci_local_absorption_diverges_non_local_converges() {
+    let peaks = |name: &str| {
+        let out = scratch(&format!("study-{name}"));
+        let o = run_limited(
+            study_cmd(&root().join(format!("jobs/studies/{name}.toml")), &out),
+            Duration::from_secs(600),
+        );
+        let (so, se) = text(&o);
+        assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+        let (h, rows) = csv_rows(&out.join("study.csv"));
+        assert_eq!(rows.len(), 5, "{name}");
+        let fresnel = 1.0 - (1.4f64 / 3.4).powi(2);
+        let mut nodes = Vec::new();
+        let mut peak = Vec::new();
+        for r in &rows {
+            assert_eq!(r[col(&h, "status")], "ok", "{name}: {r:?}");
+            let a = num(&h, r, "absorbed_fraction");
+            assert!((a - fresnel).abs() < 5e-3, "{name}: absorbed {a}, Fresnel {fresnel}");
+            nodes.push(num(&h, r, "nodes"));
+            peak.push(num(&h, r, "max_temperature_K"));
+        }
+        (nodes, peak)
+    };
+    let (n_loc, t_loc) = peaks("fig7-2-pulse-rdet-ci");
+    let (n_abs, t_abs) = peaks("fig7-2-pulse-rabs-ci");
+    // Regular Kuhn clouds of 4 … 10 cells per edge: (n + 1)³ nodes, the same in both studies.
+    assert_eq!(n_loc, [125.0, 216.0, 343.0, 729.0, 1331.0]);
+    assert_eq!(n_loc, n_abs);
+    let steps = |t: &[f64]| t.windows(2).map(|w| (w[1] - w[0]) / w[0]).collect::<Vec<_>>();
+    let (d_loc, d_abs) = (steps(&t_loc), steps(&t_abs));
+    println!("fig. 7.2 (CI, 1 us pulse, regular cloud): nodes {n_loc:?}");
+    println!(
+        "  r_abs = r_det: peaks {t_loc:.1?}, steps {:.1?} %",
+        d_loc.iter().map(|d| 100.0 * d).collect::<Vec<_>>()
+    );
+    println!(
+        "  r_abs = 8 um:  peaks {t_abs:.1?}, steps {:.1?} %",
+        d_abs.iter().map(|d| 100.0 * d).collect::<Vec<_>>()
+    );
+    // Both rise with refinement (the coarse clouds smear the deposit over deep nodes) …
+    assert!(d_loc.iter().chain(&d_abs).all(|&d| d > 0.0), "{d_loc:?} {d_abs:?}");
+    // … local absorption by more than 40 % over the range and still by more than 8 % in the
+    // last refinement, …
+    assert!(t_loc[4] / t_loc[0] > 1.4, "{t_loc:?}");
+    assert!(d_loc[3] > 0.08, "{d_loc:?}");
+    // … non-local absorption by a last step under 2 %, a fifth of its first one.
+    assert!(d_abs[3] < 0.02 && d_abs[3] < 0.2 * d_abs[0], "{d_abs:?}");
+    // The deeper deposit of r_abs = 8 µm gives the lower peak wherever r_abs > r_det clearly.
+    for i in 1..5 {
+        assert!(t_abs[i] < t_loc[i], "mesh {i}: {} vs {}", t_abs[i], t_loc[i]);
+    }
+}

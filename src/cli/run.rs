@@ -511,6 +511,9 @@ where
             }
         );
     }
+    if let (true, Some(line)) = (root, run.ray_description()) {
+        println!("  rays          : {line}");
+    }
     let orphans = run.orphan_nodes();
     if root && orphans > 0 {
         eprintln!("warning: {orphans} nodes lie in no support and carry no capacity; they are held");

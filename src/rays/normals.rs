@@ -11,7 +11,11 @@
 //! In the interior `c_p` is round-off and discretization noise, whose direction is meaningless
 //! once normalized; points with `|c_p| <= threshold · max_q |c_q|` get a zero normal (the seed's
 //! ch. 9 uses the same kind of cut-off on the color gradient). With `threshold = 0` only exactly
-//! vanishing gradients are zeroed, as in (7.8).
+//! vanishing gradients are zeroed, as in (7.8). On a regular Kuhn cloud the interior gradient
+//! is round-off (≤ 1e-15 of the maximum) but systematic: normalized, it outweighs the surface
+//! normals in (7.9) and tilts n_refl on a flat face by ~50°, so the scene default is 1e-8. On
+//! TetGen clouds the interior gradient is discretization error of 1e-2 … 0.5 of the maximum
+//! (fig. 9.4), which no cut-off separates from the surface; r_abs-weighting (7.9) averages it.
 //!
 //! This is the single-rank form: on several ranks `c_I` needs the reverse-add of the ghost
 //! contributions before (6.18) (the halo exchange of the decomposition crate).

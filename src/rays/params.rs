@@ -67,6 +67,10 @@ pub struct RayParams {
     pub domain_margin_m: Option<f64>,
     /// Relative cut-off of the color gradient below which a point normal is zero (see
     /// [`super::normals`]). In [0, 1). Used by [`super::normals::point_normals`] callers.
+    /// Default 1e-8: it zeroes the round-off gradients of the interior of regular clouds
+    /// (|c_p| ~ 1e-15 max |c|), which (7.8) would turn into unit normals that tilt n_refl on a
+    /// flat face by ~50°, and nothing on TetGen clouds (interior |c_p| ≥ 8e-3 max |c|). 0 is
+    /// (7.8) exactly.
     #[serde(default = "normal_cut")]
     pub normal_threshold: f64,
     /// Time of the first ray level [s]; level `k` is created at `start_s + k Δt_r`.
@@ -108,7 +112,7 @@ fn min_frac() -> f64 {
     1e-6
 }
 fn normal_cut() -> f64 {
-    0.0
+    1e-8
 }
 fn max_sub() -> u32 {
     10_000

@@ -164,16 +164,25 @@ impl RayTracer {
             return Err(RayError::RAbsMismatch { targets: targets.r_abs(), params: self_r_abs });
         }
         let dir = unit_down(&params.direction)?;
-        let disc = default_discretization(
-            dt_thermal,
-            params.ratio_dt_r,
-            beam.radial.radius(),
-            params.r_abs_m,
-            params.n_rpl_safety,
-            params.n_rpl_min,
-        )?;
-        let dt_r = params.dt_r_s.unwrap_or(disc.dt_r_s);
-        let n_rpl = params.rays_per_level.unwrap_or(disc.rays_per_level);
+        // The (7.5)–(7.6) defaults only where the scene leaves a value out: an explicit n_rpl
+        // must not be refused because (7.6) would overflow (a tiny r_abs, direct absorption).
+        let (dt_r, n_rpl) = match (params.dt_r_s, params.rays_per_level) {
+            (Some(dt_r), Some(n)) => (dt_r, n),
+            (None, Some(n)) if dt_thermal > 0.0 && dt_thermal.is_finite() => {
+                (params.ratio_dt_r * dt_thermal, n)
+            }
+            (dt_r, n) => {
+                let disc = default_discretization(
+                    dt_thermal,
+                    params.ratio_dt_r,
+                    beam.radial.radius(),
+                    params.r_abs_m,
+                    params.n_rpl_safety,
+                    params.n_rpl_min,
+                )?;
+                (dt_r.unwrap_or(disc.dt_r_s), n.unwrap_or(disc.rays_per_level))
+            }
+        };
         let speed_max = admissible_speed(params.cfl, targets.mean_volume(), dt_thermal)?;
         let max_move = speed_max * dt_thermal;
         let speed = params.speed_m_s.unwrap_or(speed_max);
@@ -368,16 +377,24 @@ impl RayTracer {
                 got: out_power.len(),
             });
         }
-        let mut gather = |b: Vec<u8>| vec![b];
-        let (deposits, report) = self.step_owned(t0, t1, targets, &|_| true, &mut gather)?;
+        let (deposits, report) = self.step_local(t0, t1, targets)?;
         out_power.iter_mut().for_each(|p| *p = 0.0);
-        for (gid, p) in deposits {
-            let i = targets
-                .index_of_gid(gid)
-                .ok_or(RayError::State(format!("deposit on unknown point {gid}")))?;
-            out_power[i] += p;
+        for (i, p) in deposits {
+            out_power[i as usize] += p;
         }
         Ok(report)
+    }
+
+    /// [`Self::step`] without the scatter: one process owns every ray, nothing is exchanged or
+    /// serialized, and the absorbed powers `(index in targets, P [W])` come in ray and event
+    /// order (the order of [`Self::step_owned`]).
+    pub fn step_local(
+        &mut self,
+        t0: f64,
+        t1: f64,
+        targets: &RayTargets,
+    ) -> Result<(Vec<(u64, f64)>, RayStepReport)> {
+        self.step_core(t0, t1, targets, &|_| true, None)
     }
 
     /// One thermal step over distributed points (fig. 7.5, issue #6): every rank creates the
@@ -397,6 +414,21 @@ impl RayTracer {
         owns: &dyn Fn(&[f64; 3]) -> bool,
         gather: &mut dyn FnMut(Vec<u8>) -> Vec<Vec<u8>>,
     ) -> Result<(Vec<(u64, f64)>, RayStepReport)> {
+        self.step_core(t0, t1, targets, owns, Some(gather))
+    }
+
+    /// [`Self::step_owned`] with `gather = None` for one process: the outcomes are applied
+    /// as computed (no serialization) and the deposits are keyed by the index of the point in
+    /// `targets` instead of its gid. Both paths apply the same outcomes in the same order.
+    fn step_core(
+        &mut self,
+        t0: f64,
+        t1: f64,
+        targets: &RayTargets,
+        owns: &dyn Fn(&[f64; 3]) -> bool,
+        gather: Option<&mut dyn FnMut(Vec<u8>) -> Vec<Vec<u8>>>,
+    ) -> Result<(Vec<(u64, f64)>, RayStepReport)> {
+        let by_gid = gather.is_some();
         if !(t0.is_finite() && t1.is_finite() && t1 > t0) {
             return Err(RayError::BadInterval { t0, t1 });
         }
@@ -494,7 +526,9 @@ impl RayTracer {
                             events: out
                                 .events
                                 .iter()
-                                .map(|&(p, e)| (targets.gids()[p as usize], e))
+                                .map(|&(p, e)| {
+                                    (if by_gid { targets.gids()[p as usize] } else { p as u64 }, e)
+                                })
                                 .collect(),
                             absorbed: out.absorbed,
                             reflections: out.reflections,
@@ -503,14 +537,21 @@ impl RayTracer {
                     .collect::<Vec<_>>()
             })
             .collect();
-        let blob = bincode::serialize(&results).map_err(|e| RayError::State(format!("ray results: {e}")))?;
-        let mut all: Vec<RayResult> = Vec::with_capacity(n);
-        for b in gather(blob) {
-            let v: Vec<RayResult> =
-                bincode::deserialize(&b).map_err(|e| RayError::State(format!("ray results: {e}")))?;
-            all.extend(v);
-        }
-        all.sort_unstable_by_key(|r| r.slot);
+        let all = match gather {
+            None => results,
+            Some(gather) => {
+                let blob =
+                    bincode::serialize(&results).map_err(|e| RayError::State(format!("ray results: {e}")))?;
+                let mut all: Vec<RayResult> = Vec::with_capacity(n);
+                for b in gather(blob) {
+                    let v: Vec<RayResult> =
+                        bincode::deserialize(&b).map_err(|e| RayError::State(format!("ray results: {e}")))?;
+                    all.extend(v);
+                }
+                all.sort_unstable_by_key(|r| r.slot);
+                all
+            }
+        };
         if all.len() != n || all.iter().enumerate().any(|(i, r)| r.slot != i as u64) {
             return Err(RayError::State(format!(
                 "{} ray results for {n} rays in flight: every ray must be owned by exactly one rank",

@@ -425,6 +425,12 @@ impl<'a> ThermalRun<'a> {
         }
     }
 
+    /// The ray line of the run header ([`crate::solver::sources::Rays::describe`]), when the
+    /// scene traces rays.
+    pub fn ray_description(&self) -> Option<String> {
+        self.source.rays.as_ref().map(|r| r.describe(self.scene.time.dt_s))
+    }
+
     /// The ray energy audit, when rays are on.
     pub fn ray_audit(&self) -> Option<crate::rays::RayAudit> {
         self.source.rays.as_ref().map(|r| r.tracer.audit())

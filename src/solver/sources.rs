@@ -18,6 +18,44 @@ pub struct Rays {
     local: Option<crate::rays::RayTargets>,
 }
 
+impl Rays {
+    /// One line for `check` and the run header: the laser discretization with where each value
+    /// comes from ((7.5)–(7.6) defaults or the scene), the reduced speed (7.2), the absorption
+    /// and detection radii, the reflectivity and the guards.
+    pub fn describe(&self, dt: f64) -> String {
+        let tr = &self.tracer;
+        let p = tr.params();
+        let dt_r_from =
+            if p.dt_r_s.is_some() { "scene".to_owned() } else { format!("(7.5): {} × Δt", p.ratio_dt_r) };
+        let n_from = if p.rays_per_level.is_some() {
+            "scene".to_owned()
+        } else {
+            format!("(7.6): C = {}, min {}", p.n_rpl_safety, p.n_rpl_min)
+        };
+        let rdet = self.targets.r_det();
+        let rdet_mean = rdet.iter().sum::<f64>() / rdet.len().max(1) as f64;
+        let refl = match p.reflectivity {
+            crate::rays::Reflectivity::Fresnel { n_hat, mu_hat } => {
+                format!("Fresnel (7.12) n̂ = {n_hat}, μ̂ = {mu_hat}")
+            }
+            crate::rays::Reflectivity::Constant { r } => format!("constant R = {r}"),
+        };
+        format!(
+            "Δt_r = {:e} s ({dt_r_from}, Δt_r/Δt = {:.3}), n_rpl = {} ({n_from}), {:.3e} rays/s | speed (7.2) {:.4e} m/s | r_abs = {:e} m, mean r_det = {:.3e} m, {} targets | {refl} | guards: {} reflections, residual {:e}",
+            tr.dt_r(),
+            tr.dt_r() / dt,
+            tr.rays_per_level(),
+            tr.rays_per_level() as f64 / tr.dt_r(),
+            tr.speed(),
+            p.r_abs_m,
+            rdet_mean,
+            self.targets.len(),
+            p.max_reflections,
+            p.min_energy_fraction
+        )
+    }
+}
+
 /// The sources of a scene over a fixed cloud.
 pub struct Sources {
     laser: Option<Laser>,
@@ -210,7 +248,15 @@ impl Sources {
         let targets = r.local.as_ref().unwrap_or(&r.targets);
         let owns = |x: &[f64; 3]| dist.owns_position(x);
         let mut gather = |b: Vec<u8>| dist.all_gather_bytes(b);
-        let deposits = match r.tracer.step_owned(t0, t1, targets, &owns, &mut gather) {
+        // One rank: the targets are the problem's points in order, so the deposits can come
+        // keyed by point index, without the exchange (same outcomes, same order).
+        let serial = !dist.is_distributed() && targets.len() == out.len();
+        let step = if serial {
+            r.tracer.step_local(t0, t1, targets)
+        } else {
+            r.tracer.step_owned(t0, t1, targets, &owns, &mut gather)
+        };
+        let deposits = match step {
             Ok((d, rep)) => {
                 self.ray_steps_here += rep.rays_advanced_here as u64;
                 d
@@ -221,7 +267,8 @@ impl Sources {
         scratch.clear();
         scratch.resize(out.len(), 0.0);
         for &(g, p) in &deposits {
-            if let Some(i) = dist.points.local_index(g) {
+            let i = if serial { Some(g as usize) } else { dist.points.local_index(g) };
+            if let Some(i) = i {
                 scratch[i] += p;
             }
         }
