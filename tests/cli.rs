@@ -110,3 +110,26 @@ fn check_prints_the_ray_discretization() {
     let line = run(&["laser.rays.dt_r_s=2e-7", "laser.rays.rays_per_level=500", "laser.rays.r_abs_m=1e-9"]);
     assert!(line.contains("Δt_r = 2e-7 s (scene, Δt_r/Δt = 2.000), n_rpl = 500 (scene)"), "{line}");
 }
+
+/// Ray parameters that only fail once the cloud is known ((7.6) with r_abs = 1 nm asks for
+/// 6e9 rays per level) are bad input: `check` and `run` exit 2 naming the parameter, before
+/// any step.
+#[test]
+fn impossible_ray_discretization_exits_2() {
+    for cmd in ["check", "run"] {
+        let out = scratch(&format!("cli-rays-{cmd}"));
+        let mut c = std::process::Command::new(bin());
+        c.arg(cmd)
+            .arg(root().join("jobs/scenes/sphere-rays-ci.toml"))
+            .args(["--set", "laser.rays.r_abs_m=1e-9"]);
+        if cmd == "run" {
+            c.arg("--out").arg(&out);
+        }
+        let o = run_limited(c, Duration::from_secs(120));
+        assert_eq!(o.status.code(), Some(2), "{cmd}: {:?}", text(&o));
+        assert_one_error_line(
+            &text(&o).1,
+            "error: laser: ray parameter `rays_per_level` = 6000000000 is outside",
+        );
+    }
+}

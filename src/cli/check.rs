@@ -46,7 +46,7 @@ pub fn run<C: Communicator>(world: &C, scene: &Path, set: &[String]) -> Result<(
         if loaded.scene.laser.as_ref().is_some_and(|l| l.source == crate::scene::SourceModel::Rays) {
             let top_z = p.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
             let sources = crate::solver::sources::Sources::new(&loaded.scene, &p, top_z)
-                .map_err(|e| CliError::Failed(format!("laser: {e}")))?;
+                .map_err(|e| CliError::Scene(crate::scene::SceneError::new("laser", e)))?;
             if let Some(r) = &sources.rays {
                 println!("  rays          : {}", r.describe(loaded.scene.time.dt_s));
             }

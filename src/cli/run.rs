@@ -479,6 +479,11 @@ where
             let reason = msg.strip_prefix("time.dt_s: ").unwrap_or(&msg).to_owned();
             CliError::Scene(crate::scene::SceneError::new("time.dt_s", reason))
         }
+        // Building the sources only fails on their parameters (e.g. (7.6) asking for more
+        // than 4e9 rays per level): bad input, exit 2.
+        crate::solver::driver::RunError::Source(msg) => {
+            CliError::Scene(crate::scene::SceneError::new("laser", msg))
+        }
         e => CliError::Failed(e.to_string()),
     })?;
     let fingerprint = crate::solver::checkpoint::fingerprint(&problem);
