@@ -1,7 +1,12 @@
 //! Explicit thermal throughput: point-updates per second and bytes per point on a ≥ 1e5-point
 //! cloud (a regular Kuhn-split box, SS316L, uniform heating). Prints medians of repeated runs.
 //!
-//! `cargo bench --bench thermal` (MELTPOINT_BENCH_CELLS=n sets n³·6 points; default 26 → 105 456).
+//! Then the implicit step on `jobs/scenes/two-particles-ci.toml` (powder on a plate, Gusarov
+//! source, GMRES + PETSc's default preconditioner): milliseconds per step and per Newton
+//! iteration (the tangent assembly plus one KSP solve).
+//!
+//! `cargo bench --bench thermal` (MELTPOINT_BENCH_CELLS=n sets n³·6 points; default 26 → 105 456;
+//! MELTPOINT_BENCH_IMPLICIT_STEPS sets the implicit steps per repetition, default 20).
 
 use std::time::Instant;
 
@@ -73,4 +78,42 @@ dt_s = 1e-9
     );
     println!("  resident bytes per point (shape functions + thermal state): {bytes_per_point_resident:.0}");
     println!("  (this machine's STREAM triad: 21-23 GB/s)");
+    implicit();
+}
+
+/// Implicit steps of the two-particles CI scene: median over 3 repetitions of `steps` steps.
+fn implicit() {
+    let steps: usize =
+        std::env::var("MELTPOINT_BENCH_IMPLICIT_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("jobs/scenes/two-particles-ci.toml");
+    let text = std::fs::read_to_string(&path).expect("two-particles-ci.toml");
+    let sc = parse(&text, &[]).expect("scene").scene;
+    let p = build(&sc, path.parent().expect("scene dir")).expect("build");
+    let universe = mpi::initialize().expect("MPI");
+    let world = universe.world();
+    let petsc = meltpoint::petsc::Petsc::init(&world, &[]).expect("PETSc");
+    let (mut per_step, mut per_newton, mut newton, mut ksp) = (Vec::new(), Vec::new(), 0, 0);
+    for _ in 0..3 {
+        let mut run = ThermalRun::new(&sc, &p).expect("run");
+        let mut st = Stages::new();
+        let t = Instant::now();
+        for _ in 0..steps {
+            run.step(Some(&petsc), &mut st).expect("implicit step");
+        }
+        let s = t.elapsed().as_secs_f64();
+        newton = run.newton_iterations;
+        ksp = run.ksp_iterations;
+        per_step.push(s / steps as f64);
+        per_newton.push(s / newton.max(1) as f64);
+    }
+    println!(
+        "implicit bench: two-particles-ci, {} nodes, {} points, {steps} steps, {newton} Newton / {ksp} KSP iterations",
+        p.cloud.n_nodes(),
+        p.cloud.n_points()
+    );
+    println!(
+        "  implicit step (median of 3 × {steps}): {:.3} ms, {:.3} ms per Newton iteration",
+        median(per_step) * 1e3,
+        median(per_newton) * 1e3
+    );
 }

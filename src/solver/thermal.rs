@@ -81,6 +81,30 @@ pub struct ThermalSystem<'a> {
     rate: Vec<f64>,
     /// Largest `MatGetInfo` malloc count of an assembled tangent (0 with exact preallocation).
     pub assembly_mallocs: u64,
+    /// Row-compressed pattern of the tangent's owned rows, built at the first implicit step.
+    tangent: Option<TangentRows>,
+}
+
+/// The owned rows of the implicit tangent in row-compressed form: sorted global columns per
+/// row, and for every (point, a, b) support pair the slot of its entry. The tangent is summed
+/// here in point order and handed to PETSc one row at a time with sorted columns — the same
+/// sums in the same order as adding each point's block to the matrix, without PETSc's
+/// per-value column search (it was 70 % of an implicit step).
+#[derive(Debug)]
+struct TangentRows {
+    /// Row `i`'s entries are `offsets[i]..offsets[i + 1]`.
+    offsets: Vec<usize>,
+    /// Global column of each entry, ascending within a row.
+    cols: Vec<i32>,
+    /// The diagonal entry of each row.
+    diag: Vec<usize>,
+    /// Point `p`'s pairs start at `pair_offsets[p]`, `len(sup p)²` of them, row-major.
+    pair_offsets: Vec<usize>,
+    /// Entry of each pair, `u32::MAX` where the row is not assembled here (ghost, fixed or
+    /// orphan row).
+    slot: Vec<u32>,
+    /// Entry values of the current tangent.
+    vals: Vec<f64>,
 }
 
 impl<'a> ThermalSystem<'a> {
@@ -119,7 +143,74 @@ impl<'a> ThermalSystem<'a> {
             entries: vec![0.0; sf.n.len()],
             rate: vec![0.0; n_nodes],
             assembly_mallocs: 0,
+            tangent: None,
         }
+    }
+
+    /// True where node `i`'s row is assembled from the points (owned, not fixed, not an
+    /// orphan); the other owned rows are the identity.
+    fn assembles_row(&self, i: usize) -> bool {
+        i < self.n_owned && !self.is_fixed[i] && self.mass[i] > 0.0
+    }
+
+    /// The row-compressed pattern of the owned rows (global numbering `rows_of`).
+    fn tangent_rows(&self, rows_of: &[u64]) -> Result<TangentRows, PetscError> {
+        let sf = self.sf;
+        let no = self.n_owned;
+        let col = |i: usize| -> Result<i32, PetscError> {
+            i32::try_from(rows_of[i])
+                .map_err(|_| PetscError::BadOption(format!("row {} beyond i32", rows_of[i])))
+        };
+        let mut per_row: Vec<Vec<i32>> =
+            (0..no).map(|i| col(i).map(|c| vec![c])).collect::<Result<_, _>>()?;
+        for p in 0..sf.n_points() {
+            let r = sf.range(p);
+            for ea in r.clone() {
+                let ia = sf.supports.nodes[ea] as usize;
+                if self.assembles_row(ia) {
+                    for eb in r.clone() {
+                        per_row[ia].push(col(sf.supports.nodes[eb] as usize)?);
+                    }
+                }
+            }
+        }
+        let mut offsets = Vec::with_capacity(no + 1);
+        offsets.push(0);
+        let mut cols = Vec::new();
+        let mut diag = Vec::with_capacity(no);
+        for (i, mut c) in per_row.into_iter().enumerate() {
+            c.sort_unstable();
+            c.dedup();
+            let d = c.binary_search(&col(i)?).expect("the diagonal is in its row");
+            diag.push(cols.len() + d);
+            cols.extend(c);
+            offsets.push(cols.len());
+        }
+        let mut pair_offsets = Vec::with_capacity(sf.n_points() + 1);
+        let mut slot = Vec::new();
+        for p in 0..sf.n_points() {
+            pair_offsets.push(slot.len());
+            let r = sf.range(p);
+            for ea in r.clone() {
+                let ia = sf.supports.nodes[ea] as usize;
+                for eb in r.clone() {
+                    if self.assembles_row(ia) {
+                        let c = col(sf.supports.nodes[eb] as usize)?;
+                        let row = &cols[offsets[ia]..offsets[ia + 1]];
+                        let k = row.binary_search(&c).expect("pattern holds every support pair");
+                        slot.push((offsets[ia] + k) as u32);
+                    } else {
+                        slot.push(u32::MAX);
+                    }
+                }
+            }
+        }
+        pair_offsets.push(slot.len());
+        if cols.len() >= u32::MAX as usize {
+            return Err(PetscError::BadOption(format!("{} tangent entries on one rank", cols.len())));
+        }
+        let vals = vec![0.0; cols.len()];
+        Ok(TangentRows { offsets, cols, diag, pair_offsets, slot, vals })
     }
 
     /// Number of nodes.
@@ -341,66 +432,64 @@ impl<'a> ThermalSystem<'a> {
     /// each local point adds its block to the rows of its owned support nodes only, so every
     /// owned row gets each point of its influence domain exactly once.
     fn assemble_tangent(
-        &self,
+        &mut self,
         a: &mut Mat<'_>,
         th: &[f64],
         dt: f64,
         rows_of: &[u64],
     ) -> Result<(), PetscError> {
+        if self.tangent.is_none() {
+            self.tangent = Some(self.tangent_rows(rows_of)?);
+        }
+        let mut t = self.tangent.take().expect("built above");
         let sf = self.sf;
         let no = self.n_owned;
-        let row = |i: usize| rows_of[i] as i32;
+        t.vals.iter_mut().for_each(|v| *v = 0.0);
         // Diagonal: capacity + Robin; rows of fixed/orphan nodes are the identity.
         for i in 0..no {
-            let d = if self.is_fixed[i] || self.mass[i] <= 0.0 {
-                1.0
-            } else {
+            t.vals[t.diag[i]] += if self.assembles_row(i) {
                 self.mass[i] * self.material.apparent_capacity(th[i])
+            } else {
+                1.0
             };
-            a.add_values(&[row(i)], &[row(i)], &[d])?;
         }
         for &(i, al) in &self.boundary.robin {
             let i = i as usize;
-            if i < no && !self.is_fixed[i] && self.mass[i] > 0.0 {
-                a.add_values(&[row(i)], &[row(i)], &[dt * al])?;
+            if self.assembles_row(i) {
+                t.vals[t.diag[i]] += dt * al;
             }
         }
-        let mut rows = Vec::new();
-        let mut cols = Vec::new();
-        let mut vals = Vec::new();
         for p in 0..sf.n_points() {
             let r = sf.range(p);
             let vk = self.volume[p] * self.k_p[p];
             let dk = self.volume[p] * self.material.conductivity_slope(self.theta_p[p]);
             let g = self.grad_p[p];
-            rows.clear();
-            cols.clear();
-            vals.clear();
-            for ea in r.clone() {
-                let ia = sf.supports.nodes[ea] as usize;
-                rows.push(if ia >= no || self.is_fixed[ia] || self.mass[ia] <= 0.0 { -1 } else { row(ia) });
-            }
-            if rows.iter().all(|&r| r < 0) {
-                continue;
-            }
-            for eb in r.clone() {
-                cols.push(row(sf.supports.nodes[eb] as usize));
-            }
+            let mut k = t.pair_offsets[p];
             for ea in r.clone() {
                 let ga = sf.grad_n[ea];
                 let ga_g = ga[0] * g[0] + ga[1] * g[1] + ga[2] * g[2];
                 for eb in r.clone() {
+                    let slot = t.slot[k];
+                    k += 1;
+                    if slot == u32::MAX {
+                        continue; // ghost rows are assembled by their owners
+                    }
                     let gb = sf.grad_n[eb];
                     // −Δt ∂R_a/∂θ_b = Δt v_p (k ∇N_a·∇N_b + k' N_b ∇N_a·∇θ_p)
-                    vals.push(
-                        dt * (vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2]) + dk * sf.n[eb] * ga_g),
-                    );
+                    t.vals[slot as usize] +=
+                        dt * (vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2]) + dk * sf.n[eb] * ga_g);
                 }
             }
-            // Negative row indices are ignored by PETSc (fixed/orphan rows stay identity; ghost
-            // rows are assembled by their owners).
-            a.add_values(&rows, &cols, &vals)?;
         }
-        Ok(())
+        let mut result = Ok(());
+        for i in 0..no {
+            let e = t.offsets[i]..t.offsets[i + 1];
+            result = a.add_values(&[rows_of[i] as i32], &t.cols[e.clone()], &t.vals[e]);
+            if result.is_err() {
+                break;
+            }
+        }
+        self.tangent = Some(t);
+        result
     }
 }
