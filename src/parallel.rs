@@ -278,6 +278,17 @@ pub fn decompose<C: Communicator>(
     world: &C,
     global: &Problem,
 ) -> Result<(Problem, Decomposition), ParallelError> {
+    decompose_avoiding(world, global, None)
+}
+
+/// [`decompose`] with RCB cuts never across axis `avoid` (while another axis has extent): the
+/// axis of a ray-traced beam, so that every rank's part reaches the irradiated surface and the
+/// ray work is shared instead of falling on the top part.
+pub fn decompose_avoiding<C: Communicator>(
+    world: &C,
+    global: &Problem,
+    avoid: Option<usize>,
+) -> Result<(Problem, Decomposition), ParallelError> {
     let comm = world.duplicate();
     let size = comm.size() as usize;
     let me = comm.rank() as usize;
@@ -290,7 +301,7 @@ pub fn decompose<C: Communicator>(
             weight: 1.0 + sf.range(p).len() as f64,
         })
         .collect();
-    let partition = Partition::rcb(&items, size)?;
+    let partition = Partition::rcb_avoiding(&items, size, avoid)?;
     let node_owner: Vec<usize> = (0..c.n_nodes())
         .map(|i| partition.owner(&c.node_position[i], c.node_gid[i], Placement::ByPosition))
         .collect();

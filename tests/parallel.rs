@@ -96,7 +96,7 @@ fn one_two_three(scene: &str, tag: &str) {
 }
 
 /// With rays on, each ray step is done by exactly one rank (the per-rank ray steps add up to
-/// the one-rank count) and, on the sphere, by more than one rank.
+/// the one-rank count), by more than one rank, and about evenly on 2 ranks.
 fn check_ray_work(r1: &Path, rn: &Path, tag: &str) {
     let one = summary_of(r1);
     let steps1 = one["counts"]["decomposition"]["ranks"][0]["ray_steps"].as_u64().unwrap();
@@ -114,13 +114,14 @@ fn check_ray_work(r1: &Path, rn: &Path, tag: &str) {
     let in_flight1 = one["counts"]["decomposition"]["ranks"][0]["rays_in_flight_owned"].as_u64().unwrap();
     assert_eq!(owned, in_flight1, "{tag}: rays in flight at the end, owned once each");
     assert!(targets.iter().all(|&t| t <= points && t > 0), "{tag}: ray targets {targets:?}");
-    // The sphere is cut vertically, so its rays are traced on both sides; the cube-rays cut is
-    // horizontal and the rays never pass below the top layer, so one rank traces them all.
-    if tag == "sphere-rays" {
-        assert!(
-            steps.iter().filter(|&&k| k > 0).count() >= 2,
-            "{tag}: rays traced by one rank only: {steps:?}"
-        );
+    // The RCB never cuts across the beam axis of a ray scene, so every part reaches the
+    // irradiated top and shares the ray work (cube-rays-ci was cut horizontally before, and
+    // the top rank traced every ray: [0, 180240] on 2 ranks). The beam is centred on both
+    // scenes, so on 2 ranks each side traces at least 40 % of the ray steps.
+    assert!(steps.iter().filter(|&&k| k > 0).count() >= 2, "{tag}: rays traced by one rank only: {steps:?}");
+    if ranks.len() == 2 {
+        let lo = *steps.iter().min().unwrap() as f64;
+        assert!(lo >= 0.4 * steps1 as f64, "{tag}: ray work not shared: {steps:?} of {steps1}");
     }
 }
 

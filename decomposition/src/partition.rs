@@ -150,6 +150,22 @@ impl Partition {
     /// A cut between two distinct coordinates sits at their midpoint, so nodes between points
     /// fall on the nearer side. Parts may be empty (more parts than items).
     pub fn rcb(items: &[Weighted], n_parts: usize) -> Result<Self> {
+        Self::rcb_avoiding(items, n_parts, None)
+    }
+
+    /// [`Self::rcb`] that never cuts across axis `avoid` while another axis has a nonzero
+    /// extent. A ray-traced laser along that axis then crosses every part instead of landing
+    /// on the top one: cutting across the beam hands all ray work to one rank.
+    pub fn rcb_avoiding(items: &[Weighted], n_parts: usize, avoid: Option<usize>) -> Result<Self> {
+        if let Some(a) = avoid {
+            if a > 2 {
+                return Err(DecompError::BadParameter {
+                    what: "avoided axis",
+                    value: a as f64,
+                    why: "must be 0, 1 or 2",
+                });
+            }
+        }
         if n_parts == 0 {
             return Err(DecompError::BadParameter { what: "n_parts", value: 0.0, why: "must be >= 1" });
         }
@@ -161,7 +177,7 @@ impl Partition {
         }
         let mut p = Self { n_parts, nodes: Vec::new(), boxes: vec![Aabb::everything(); n_parts] };
         let idx: Vec<usize> = (0..sorted.len()).collect();
-        p.bisect(&sorted, idx, 0, n_parts, Aabb::everything());
+        p.bisect(&sorted, idx, 0, n_parts, Aabb::everything(), avoid);
         Ok(p)
     }
 
@@ -172,6 +188,7 @@ impl Partition {
         first: usize,
         k: usize,
         region: Aabb,
+        avoid: Option<usize>,
     ) -> usize {
         let me = self.nodes.len();
         if k == 1 {
@@ -180,7 +197,7 @@ impl Partition {
             return me;
         }
         self.nodes.push(TreeNode::Leaf { part: first }); // placeholder, replaced below
-        let axis = longest_axis(items, &idx);
+        let axis = longest_axis(items, &idx, avoid);
         idx.sort_by(|&a, &b| {
             items[a].position[axis].total_cmp(&items[b].position[axis]).then(items[a].gid.cmp(&items[b].gid))
         });
@@ -194,8 +211,8 @@ impl Partition {
         lbox.hi[axis] = region.hi[axis].min(value);
         rbox.lo[axis] = region.lo[axis].max(value);
         let right_idx = idx.split_off(m);
-        let left = self.bisect(items, idx, first, k_left, lbox);
-        let right = self.bisect(items, right_idx, first + k_left, k - k_left, rbox);
+        let left = self.bisect(items, idx, first, k_left, lbox, avoid);
+        let right = self.bisect(items, right_idx, first + k_left, k - k_left, rbox, avoid);
         self.nodes[me] = TreeNode::Cut { axis, value, tie_gid, left, right };
         me
     }
@@ -284,7 +301,9 @@ fn validate(items: &[Weighted]) -> Result<()> {
     Ok(())
 }
 
-fn longest_axis(items: &[Weighted], idx: &[usize]) -> usize {
+/// The axis of the longest extent of `idx`'s bounding box (ties: lowest axis), other than
+/// `avoid` unless every other extent is zero.
+fn longest_axis(items: &[Weighted], idx: &[usize], avoid: Option<usize>) -> usize {
     if idx.is_empty() {
         return 0;
     }
@@ -296,10 +315,18 @@ fn longest_axis(items: &[Weighted], idx: &[usize]) -> usize {
             hi[a] = hi[a].max(items[i].position[a]);
         }
     }
+    let ext = |a: usize| hi[a] - lo[a];
     let mut best = 0;
     for a in 1..3 {
-        if hi[a] - lo[a] > hi[best] - lo[best] {
+        if ext(a) > ext(best) {
             best = a;
+        }
+    }
+    if let Some(av) = avoid.filter(|&av| av == best) {
+        let others: Vec<usize> = (0..3).filter(|&a| a != av).collect();
+        let alt = if ext(others[1]) > ext(others[0]) { others[1] } else { others[0] };
+        if ext(alt) > 0.0 {
+            return alt;
         }
     }
     best
@@ -407,6 +434,34 @@ mod tests {
                 assert_eq!(p.part_box(o).unwrap().distance(&it.position), 0.0);
             }
         }
+    }
+
+    #[test]
+    fn an_avoided_axis_is_never_cut_while_another_has_extent() {
+        // A box tallest in z: plain RCB cuts z first; avoiding z cuts only x and y, so every
+        // part spans the whole height (a beam along z crosses all of them).
+        let mut items = grid(6);
+        for it in &mut items {
+            it.position[2] *= 3.0;
+        }
+        let plain = Partition::rcb(&items, 4).unwrap();
+        assert!(plain.nodes.iter().any(|n| matches!(n, TreeNode::Cut { axis: 2, .. })));
+        let p = Partition::rcb_avoiding(&items, 4, Some(2)).unwrap();
+        assert!(p.nodes.iter().all(|n| !matches!(n, TreeNode::Cut { axis: 2, .. })), "{:?}", p.nodes);
+        let mut counts = [0usize; 4];
+        for it in &items {
+            counts[p.owner(&it.position, it.gid, Placement::ByGid)] += 1;
+        }
+        assert!(counts.iter().all(|&c| c == 54), "{counts:?}");
+        // Points on a vertical line: z is the only axis with extent, so it is cut after all.
+        let line: Vec<Weighted> =
+            (0..8).map(|i| Weighted { gid: i, position: [0.0, 0.0, i as f64], weight: 1.0 }).collect();
+        let p = Partition::rcb_avoiding(&line, 2, Some(2)).unwrap();
+        assert_ne!(
+            p.owner(&line[0].position, 0, Placement::ByGid),
+            p.owner(&line[7].position, 7, Placement::ByGid)
+        );
+        assert!(Partition::rcb_avoiding(&line, 2, Some(3)).is_err());
     }
 
     #[test]

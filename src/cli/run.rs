@@ -425,6 +425,14 @@ fn read_restart_state<C: Communicator>(
 }
 
 #[allow(clippy::too_many_arguments)]
+/// The axis closest to a ray-traced beam's direction (the RCB does not cut across it), or
+/// `None` without rays.
+fn ray_axis(sc: &crate::scene::Scene) -> Option<usize> {
+    let l = sc.laser.as_ref().filter(|l| l.source == crate::scene::SourceModel::Rays)?;
+    let d = l.rays.as_ref()?.direction;
+    (0..3).max_by(|&a, &b| d[a].abs().total_cmp(&d[b].abs()).then(b.cmp(&a)))
+}
+
 fn thermal_ranks<C>(
     petsc: &Petsc,
     world: &C,
@@ -456,7 +464,7 @@ where
     let local_part;
     let (local, dist) = if world.size() > 1 {
         let (l, d) = stages
-            .time("decomposition", || crate::parallel::decompose(world, &problem))
+            .time("decomposition", || crate::parallel::decompose_avoiding(world, &problem, ray_axis(sc)))
             .map_err(|e| CliError::Failed(e.to_string()))?;
         local_part = l;
         (&local_part, d)
