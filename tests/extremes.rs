@@ -152,9 +152,10 @@ fn e1_explicit_power_200w_keeps_the_audit() {
 fn e2_zero_power() {
     let v = sets(&["laser.power_W=0"]);
     let r = run("power0", "jobs/scenes/two-particles-ci.toml", &args(&v, &LU));
-    // Nothing flows in or out, so energy.relative_error is round-off over round-off (the run
-    // reports ~1); the audit is checked in absolute terms instead: the body holds ~1e-4 J.
-    completed("2 zero power", &r, f64::INFINITY);
+    // Nothing flows in or out: energy.relative_error measures the miss against the stored
+    // enthalpy (~1e-4 J) then, instead of round-off over round-off (it reported ~1 before);
+    // the audit is also checked in absolute terms.
+    completed("2 zero power", &r, 1e-12);
     let t = r.qoi("max_temperature_K");
     assert!((t - 300.0).abs() < 1e-9, "T_max {t} K");
     assert_eq!(r.energy("input_J"), 0.0);
@@ -164,7 +165,7 @@ fn e2_zero_power() {
         "2 zero power (two-particles)",
         &r,
         &format!(
-            "T_max - 300 K = {:.1e} K, input 0 J, miss {miss:.1e} J (relative_error {:.2})",
+            "T_max - 300 K = {:.1e} K, input 0 J, miss {miss:.1e} J (relative_error {:.1e})",
             t - 300.0,
             r.energy("relative_error")
         ),

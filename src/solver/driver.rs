@@ -79,11 +79,17 @@ pub struct EnergyTotals {
 }
 
 impl EnergyTotals {
-    /// |ΔH − input + loss| / max(|input|, |ΔH|, |loss|).
+    /// |ΔH − input + loss| / max(|input|, |ΔH|, |loss|), the miss against the energy turnover;
+    /// when the turnover is below 1e-12 of the stored enthalpy H (nothing flowed: zero power,
+    /// no loss), against H instead. ΔH is a difference of two sums of size H, so its round-off
+    /// is ~1e-14 H on these clouds and a smaller turnover cannot be resolved: without the
+    /// switch a zero-input run reported round-off over round-off, ~1.
     pub fn relative_error(&self) -> f64 {
         let dh = self.stored - self.stored_start;
-        let scale = self.input.abs().max(dh.abs()).max(self.boundary_loss.abs()).max(f64::MIN_POSITIVE);
-        (dh - self.input + self.boundary_loss).abs() / scale
+        let turnover = self.input.abs().max(dh.abs()).max(self.boundary_loss.abs());
+        let level = self.stored_start.abs().max(self.stored.abs());
+        let scale = if turnover >= 1e-12 * level { turnover } else { level };
+        (dh - self.input + self.boundary_loss).abs() / scale.max(f64::MIN_POSITIVE)
     }
 }
 
