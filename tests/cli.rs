@@ -133,3 +133,15 @@ fn impossible_ray_discretization_exits_2() {
         );
     }
 }
+
+/// `output.rays` is for ray-traced lasers only: on a volumetric source it is bad input.
+#[test]
+fn ray_output_without_rays_exits_2() {
+    let mut c = std::process::Command::new(bin());
+    c.arg("check")
+        .arg(root().join("jobs/scenes/sphere-beer-lambert-ci.toml"))
+        .args(["--set", "output.rays=true"]);
+    let o = run_limited(c, Duration::from_secs(60));
+    assert_eq!(o.status.code(), Some(2), "{:?}", text(&o));
+    assert_one_error_line(&text(&o).1, "error: output.rays: needs a ray-traced laser");
+}

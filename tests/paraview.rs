@@ -156,3 +156,68 @@ fn paraview_reads_the_field_series_and_renders_the_temperature() {
     assert_eq!(code, Some(1), "a wrong expected maximum must fail:\n{so}\n{se}");
     assert!(se.contains("check_fields: FAIL: last step"), "{se}");
 }
+
+/// The ray series (`output.rays = true`, issue #5): cube-rays-ci writes `fields/rays.xdmf` at
+/// every field step, with the rays in flight (none once the laser is off and the last rays
+/// have left). `tests/paraview/check_rays.py` opens it with ParaView's XDMF Reader and checks
+/// the ray count of every step against the HDF5 files, the arrays, unit directions and
+/// positive energies, and that the empty steps load. The ray state is the same on every rank
+/// and rank 0 writes it: the files of a 2-rank run hold the same rays, bitwise. A wrong count
+/// must make the script fail.
+#[test]
+fn paraview_reads_the_ray_series() {
+    require_tools();
+    let out = scratch("paraview-rays");
+    let args = |dir: &Path| -> Vec<std::ffi::OsString> {
+        let mut v: Vec<std::ffi::OsString> =
+            ["run", "jobs/scenes/cube-rays-ci.toml", "--out"].iter().map(Into::into).collect();
+        v.push(dir.into());
+        for s in ["output.rays=true", "output.fields_every_steps=500"] {
+            v.push("--set".into());
+            v.push(s.into());
+        }
+        v
+    };
+    let one = out.join("one");
+    let mut c = Command::new(bin());
+    c.current_dir(root()).args(args(&one));
+    let o = run_limited(c, Duration::from_secs(300));
+    assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+    let two = out.join("two");
+    let mut c = mpirun(2);
+    c.current_dir(root()).arg(bin()).args(args(&two));
+    let o = run_limited(c, Duration::from_secs(300));
+    assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+
+    let fields = one.join("fields");
+    let mut counts = Vec::new();
+    for step in (500..=4000).step_by(500) {
+        let f = fields.join(format!("rays_{step:06}.h5"));
+        let x = h5_f64(&f, "/rays/positions");
+        let e = h5_f64(&f, "/rays/energy_J");
+        assert_eq!(x.len(), 3 * e.len(), "{}", f.display());
+        counts.push(e.len());
+        let f2 = two.join("fields").join(format!("rays_{step:06}.h5"));
+        for ds in ["/rays/positions", "/rays/energy_J", "/rays/direction", "/rays/level", "/rays/index"] {
+            assert_eq!(h5_bytes(&f, ds), h5_bytes(&f2, ds), "{ds} at step {step}: 1 vs 2 ranks");
+        }
+    }
+    // Rays in flight while the laser is on (to 2e-5 s = step 2000), none at the end.
+    assert!(counts[..4].iter().all(|&n| n > 0) && *counts.last().unwrap() == 0, "{counts:?}");
+    let list = |c: &[usize]| c.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(",");
+    let check = |counts: &str| {
+        let mut c = Command::new("xvfb-run");
+        c.current_dir(root()).args(["-a", "pvpython", "tests/paraview/check_rays.py"]);
+        c.arg(fields.join("rays.xdmf")).arg(counts);
+        let o = run_limited(c, Duration::from_secs(180));
+        (o.status.code(), text(&o))
+    };
+    let (code, (so, se)) = check(&list(&counts));
+    assert_eq!(code, Some(0), "check_rays.py failed:\n{so}\n{se}");
+    println!("{}", so.trim());
+    let mut wrong = counts.clone();
+    wrong[0] += 1;
+    let (code, (so, se)) = check(&list(&wrong));
+    assert_eq!(code, Some(1), "a wrong ray count must fail:\n{so}\n{se}");
+    assert!(se.contains("check_rays: FAIL"), "{se}");
+}

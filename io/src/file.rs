@@ -457,13 +457,18 @@ impl ParFile {
         let ndims = if width == 1 { 1 } else { 2 };
         let dims: Vec<u64> = if ndims == 1 { vec![total] } else { vec![total, width64] };
         let dset = self.create_dataset(&name, T::KIND, &dims)?;
-        self.transfer(
-            &dset,
-            &name,
-            Shape { kind: T::KIND, ndims, width: width64 },
-            offset..offset + count,
-            Buf::Write(le.as_ptr().cast()),
-        )?;
+        // An empty column (e.g. no ray in flight) is a zero-row dataset: HDF5 refuses a
+        // transfer into it (address overflow), and there is nothing to move. `total` is the
+        // same on every rank, so all skip the collective call together.
+        if total > 0 {
+            self.transfer(
+                &dset,
+                &name,
+                Shape { kind: T::KIND, ndims, width: width64 },
+                offset..offset + count,
+                Buf::Write(le.as_ptr().cast()),
+            )?;
+        }
         drop(dset);
         let mode = self.last_mode;
 
@@ -596,6 +601,9 @@ impl ParFile {
             Ok(())
         };
         self.agree(&format!("read_rows({})", info.name), pre)?;
+        if info.rows == 0 {
+            return Ok(Vec::new()); // a zero-row dataset: nothing to read (see write_column)
+        }
         let touched = chunks_touching(&info.chunks, rows.clone());
         let span = chunk_span(&info.chunks, touched.clone());
         let w = info.width;

@@ -557,6 +557,14 @@ where
     .map_err(|e| CliError::Output(e.to_string()))?;
     let mut series =
         fields::series(&out.join("fields"), restart_step).map_err(|e| CliError::Output(e.to_string()))?;
+    let mut ray_series = if sc.output.rays {
+        Some(
+            fields::named_series(&out.join("fields"), fields::RAY_SERIES, restart_step)
+                .map_err(|e| CliError::Output(e.to_string()))?,
+        )
+    } else {
+        None
+    };
     let writer =
         meltpoint_io::CheckpointWriter::new(out.join("checkpoints"), sc.output.keep_checkpoints as usize)
             .map_err(|e| CliError::Output(e.to_string()))?;
@@ -583,7 +591,7 @@ where
         }
         let fields_due = fields_sim.due(run.time);
         if every(sc.output.fields_every_steps, run.step) || fields_due || run.step == total {
-            write_fields(&mut series, world, &run, stages, &mut log)?;
+            write_fields(&mut series, ray_series.as_mut(), world, &run, stages, &mut log)?;
         }
         let wall_due =
             sc.output.checkpoint_wall_s.is_some_and(|w| last_ckpt_wall.elapsed().as_secs_f64() >= w);
@@ -619,12 +627,15 @@ where
     }
     if log.field_steps == 0 {
         // A restart from the final checkpoint: still leave the last step's fields.
-        write_fields(&mut series, world, &run, stages, &mut log)?;
+        write_fields(&mut series, ray_series.as_mut(), world, &run, stages, &mut log)?;
     }
     let final_ckpt = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
     if root {
         println!("checkpoint: {}", final_ckpt.display());
         println!("fields: {}", series.xdmf_path().display());
+        if let Some(rs) = &ray_series {
+            println!("rays: {}", rs.xdmf_path().display());
+        }
     }
     run.finish();
     qoi.extend(run.qoi.to_map());
@@ -723,6 +734,7 @@ fn decomposition_summary(
 /// timed under `io`).
 fn write_fields<C: Communicator>(
     series: &mut meltpoint_io::XdmfSeries,
+    ray_series: Option<&mut meltpoint_io::XdmfSeries>,
     world: &C,
     run: &crate::solver::driver::ThermalRun<'_>,
     stages: &mut Stages,
@@ -746,6 +758,13 @@ fn write_fields<C: Communicator>(
             fields::write_step(series, world, run.step, run.time, &run.problem().material, nodes, points)
         })
         .map_err(|e| CliError::Output(format!("fields at step {}: {e}", run.step)))?;
+    if let Some(rs) = ray_series {
+        let rays = run.rays_in_flight().map(crate::rays::RayOutput::from_state);
+        let mine = if world.rank() == 0 { rays.as_ref() } else { None };
+        stages
+            .time("io", || fields::write_rays(rs, world, run.step, run.time, mine))
+            .map_err(|e| CliError::Output(format!("rays at step {}: {e}", run.step)))?;
+    }
     log.field_steps += 1;
     Ok(())
 }

@@ -29,13 +29,50 @@ pub fn phase_code(p: Phase) -> u8 {
     }
 }
 
+/// Base name of the ray series (`rays.xdmf`, `rays_NNNNNN.h5`), with `output.rays`.
+pub const RAY_SERIES: &str = "rays";
+
 /// The field series in `dir`: resumed after a restart from `restart_step` (later steps are
 /// dropped) when a series is already there, else a new one.
 pub fn series(dir: &Path, restart_step: Option<u64>) -> Result<XdmfSeries, IoError> {
+    named_series(dir, SERIES, restart_step)
+}
+
+/// [`series`] for the series `name` (the fields or the rays).
+pub fn named_series(dir: &Path, name: &str, restart_step: Option<u64>) -> Result<XdmfSeries, IoError> {
     match restart_step {
-        Some(s) if dir.join(format!("{SERIES}.xdmf.json")).exists() => XdmfSeries::resume(dir, SERIES, s),
-        _ => Ok(XdmfSeries::new(dir, SERIES)),
+        Some(s) if dir.join(format!("{name}.xdmf.json")).exists() => XdmfSeries::resume(dir, name, s),
+        _ => Ok(XdmfSeries::new(dir, name)),
     }
+}
+
+/// Writes the rays in flight as one step of the ray series (collective; the ray state is the
+/// same on every rank, so rank 0 writes the rows and the others pass `None`). The cloud `rays`
+/// holds `positions [r, 3]`, `energy_J [r]`, `direction [r, 3]`, `reflections [r]`,
+/// `level [r]`, `index [r]` — zero rows when no ray is in flight.
+pub fn write_rays<C: mpi::traits::Communicator>(
+    series: &mut XdmfSeries,
+    comm: &C,
+    step: u64,
+    time: f64,
+    rays: Option<&crate::rays::RayOutput>,
+) -> Result<PathBuf, IoError> {
+    let empty = crate::rays::RayOutput::default();
+    let r = rays.unwrap_or(&empty);
+    let x = r.positions_flat();
+    let d = r.directions_flat();
+    let grids = [PointGrid {
+        name: "rays",
+        positions: &x,
+        arrays: vec![
+            PointArray { name: "energy_J", width: 1, data: ArrayData::F64(&r.energy_j) },
+            PointArray { name: "direction", width: 3, data: ArrayData::F64(&d) },
+            PointArray { name: "reflections", width: 1, data: ArrayData::U64(&r.reflections) },
+            PointArray { name: "level", width: 1, data: ArrayData::U64(&r.level) },
+            PointArray { name: "index", width: 1, data: ArrayData::U64(&r.index) },
+        ],
+    }];
+    series.write_step(comm, step, time, &grids)
 }
 
 /// One rank's owned entities of a point cloud.

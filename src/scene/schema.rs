@@ -485,6 +485,11 @@ pub struct Output {
     /// Progress line period on non-terminals.
     #[serde(default = "default_progress")]
     pub progress_every_s: f64,
+    /// With `laser.source = "rays"`: at every field step also write the rays in flight as a
+    /// second ParaView series, `fields/rays.xdmf` (positions, energy, direction, reflections,
+    /// level and index of each ray).
+    #[serde(default)]
+    pub rays: bool,
 }
 
 impl Default for Output {
@@ -498,6 +503,7 @@ impl Default for Output {
             checkpoint_wall_s: None,
             keep_checkpoints: default_keep(),
             progress_every_s: default_progress(),
+            rays: false,
         }
     }
 }

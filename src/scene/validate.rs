@@ -85,6 +85,9 @@ impl Scene {
             return Err(SceneError::new("output.keep_checkpoints", "must keep at least 1 checkpoint"));
         }
         positive("output.progress_every_s", self.output.progress_every_s, "s")?;
+        if self.output.rays && !self.laser.as_ref().is_some_and(|l| l.source == SourceModel::Rays) {
+            return Err(SceneError::new("output.rays", "needs a ray-traced laser (laser.source = \"rays\")"));
+        }
         for (key, v) in [
             ("output.fields_every_s", self.output.fields_every_s),
             ("output.checkpoint_every_s", self.output.checkpoint_every_s),

@@ -211,6 +211,21 @@ pub fn run_all(world: &SimpleCommunicator, dir: &Path) -> (u32, u32) {
         io(f.close(), "close")
     });
 
+    r.run("a column with no rows on any rank (no ray in flight) writes and reads back", || {
+        let path = dir.join("empty.h5");
+        let mut f = io(ParFile::create(world, &path), "create")?;
+        io(f.write_column("rays/positions", 3, &Vec::<f64>::new()), "empty positions")?;
+        io(f.write_column("rays/level", 1, &Vec::<u64>::new()), "empty level")?;
+        io(f.close(), "close")?;
+        let mut f = io(ParFile::open(world, &path), "open")?;
+        let info = io(f.column_info("rays/positions"), "info")?;
+        ensure(info.rows == 0 && info.width == 3, || format!("info {info:?}"))?;
+        let x = io(f.read_rows::<f64>("rays/positions", 0..0), "read")?;
+        let l = io(f.read_all::<u64>("rays/level"), "read all")?;
+        ensure(x.is_empty() && l.is_empty(), || format!("{x:?} {l:?}"))?;
+        io(f.close(), "close")
+    });
+
     r.run("each rank reads back its own rows", || {
         let mut f = io(ParFile::open(world, &data_path), "open")?;
         let p = io(f.read_rows::<f64>("nodes/positions", my_rows.clone()), "read")?;
