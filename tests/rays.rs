@@ -678,3 +678,47 @@ fn regular_cloud_top_face_normals() {
         }
     }
 }
+
+/// Oblique incidence: a top-hat beam at θ = 0°, 30°, 60°, 75° onto the flat top of a regular
+/// plate (100 × 40 × 8 µm, h = 2 µm, r_abs = 4 µm, beam radius 5 µm, centred) reflects once
+/// and absorbs the Fresnel fraction 1 − R(θ) of (7.12) to round-off (n̂ = 2.4, μ̂ = 1). The default
+/// normal cut-off keeps n_refl vertical on the top face. The direction is (sin θ, 0, −cos θ);
+/// the beam's cross-section is a disc across it, so its footprint stretches by 1/cos θ along x
+/// (±19 µm at 75°): on a plate as narrow as the footprint, rays land within r_abs of the side
+/// faces, where n_refl tilts (a 60 µm plate with an 8 µm beam absorbed 0.6777 at 75°).
+#[test]
+fn oblique_incidence_absorbs_the_fresnel_fraction() {
+    let m = meltpoint::geometry::mesh_box_structured(
+        [-50.0 * UM, -20.0 * UM, 0.0],
+        [50.0 * UM, 20.0 * UM, 8.0 * UM],
+        2.0 * UM,
+    )
+    .unwrap();
+    let ra = 4.0 * UM;
+    let s = scene(vec![m], RayParams::seed_defaults(ra).normal_threshold);
+    let t = targets(&s, ra);
+    println!("\n  θ [deg]   absorbed   1 − R(θ)   difference [pp]   rays   reflections");
+    for deg in [0.0f64, 30.0, 60.0, 75.0] {
+        let th = deg.to_radians();
+        let mut p = RayParams::seed_defaults(ra);
+        p.direction = [th.sin(), 0.0, -th.cos()];
+        p.rays_per_level = Some(200);
+        let power = PowerParams { power_w: 1.0, pulse: None, off_after_s: Some(2e-6) };
+        let mut tr =
+            RayTracer::new(&p, beam(power, [0.0, 0.0], RadialKind::TopHat, 5.0 * UM), &t, DT).unwrap();
+        let _ = run(&mut tr, &t, DT, 2e-6, false);
+        let a = tr.audit();
+        let tot = tr.totals();
+        let f = a.absorbed_j / a.emitted_j;
+        let exact = absorptance(th, 2.4, 1.0);
+        println!(
+            "  {deg:7.0}   {f:.5}    {exact:.5}    {:+.3}             {}   {}",
+            100.0 * (f - exact),
+            tot.rays_created,
+            tot.reflections
+        );
+        assert!(a.residual_j.abs() <= 1e-12 * a.emitted_j, "audit {a:?}");
+        assert_eq!(tot.reflections, tot.rays_created, "θ = {deg}°: one reflection per ray on a flat top");
+        assert!((f - exact).abs() < 1e-9, "θ = {deg}°: absorbed {f}, Fresnel {exact}");
+    }
+}
