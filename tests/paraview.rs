@@ -45,7 +45,12 @@ fn last_field_file(dir: &Path) -> (u64, PathBuf) {
         .expect("no field_*.h5 written")
 }
 
+/// Held while an `xvfb-run -a` runs: two at once can pick the same display number (the tests
+/// of this file run on parallel threads; CI saw "bad X server connection. DISPLAY=:99").
+static XVFB: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn pvpython_check(xdmf: &Path, png: &Path, expected: f64) -> (Option<i32>, String, String) {
+    let _x = XVFB.lock().unwrap_or_else(|e| e.into_inner());
     let mut c = Command::new("xvfb-run");
     c.current_dir(root()).args(["-a", "pvpython"]).arg(root().join(SCRIPT)).arg(xdmf).arg(png);
     // `{:?}` is Rust's shortest round-trip form: the script parses back the same f64.
@@ -206,6 +211,7 @@ fn paraview_reads_the_ray_series() {
     assert!(counts[..4].iter().all(|&n| n > 0) && *counts.last().unwrap() == 0, "{counts:?}");
     let list = |c: &[usize]| c.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(",");
     let check = |counts: &str| {
+        let _x = XVFB.lock().unwrap_or_else(|e| e.into_inner());
         let mut c = Command::new("xvfb-run");
         c.current_dir(root()).args(["-a", "pvpython", "tests/paraview/check_rays.py"]);
         c.arg(fields.join("rays.xdmf")).arg(counts);
