@@ -28,8 +28,6 @@ pub struct RayTargets {
     emit_z: f64,
     det_cells: CellList,
     abs_cells: CellList,
-    /// (gid, index) sorted by gid.
-    by_gid: Vec<(u64, u32)>,
 }
 
 /// Reusable buffers of the neighbour queries.
@@ -96,10 +94,7 @@ impl RayTargets {
         }
         let r_det_max = r_det.iter().cloned().fold(0.0, f64::max);
         let mean_volume = volumes.iter().sum::<f64>() / n as f64;
-        let mut by_gid: Vec<(u64, u32)> = gids.iter().enumerate().map(|(i, &g)| (g, i as u32)).collect();
-        by_gid.sort_unstable();
         Ok(RayTargets {
-            by_gid,
             det_cells: CellList::new(positions, r_det_max),
             abs_cells: CellList::new(positions, r_abs),
             positions: positions.to_vec(),
@@ -138,8 +133,6 @@ impl RayTargets {
     pub fn subset(&self, keep: &[usize]) -> RayTargets {
         let positions: Vec<[f64; 3]> = keep.iter().map(|&i| self.positions[i]).collect();
         let gid: Vec<u64> = keep.iter().map(|&i| self.gid[i]).collect();
-        let mut by_gid: Vec<(u64, u32)> = gid.iter().enumerate().map(|(i, &g)| (g, i as u32)).collect();
-        by_gid.sort_unstable();
         RayTargets {
             det_cells: CellList::new(&positions, self.r_det_max),
             abs_cells: CellList::new(&positions, self.r_abs),
@@ -147,7 +140,6 @@ impl RayTargets {
             normals: keep.iter().map(|&i| self.normals[i]).collect(),
             positions,
             gid,
-            by_gid,
             ..self.clone_meta()
         }
     }
@@ -167,13 +159,7 @@ impl RayTargets {
             emit_z: self.emit_z,
             det_cells: CellList::new(&[], self.r_det_max),
             abs_cells: CellList::new(&[], self.r_abs),
-            by_gid: Vec::new(),
         }
-    }
-
-    /// Index of the point with global id `gid`.
-    pub fn index_of_gid(&self, gid: u64) -> Option<usize> {
-        self.by_gid.binary_search_by_key(&gid, |e| e.0).ok().map(|i| self.by_gid[i].1 as usize)
     }
 
     /// Number of points.
