@@ -126,13 +126,7 @@ fn kill_all(child: &mut Child, procs: &[i32]) {
 
 /// `meltpoint run ARGS` on `ranks` ranks, in a process group of its own.
 fn command(ranks: usize, args: &[String]) -> Command {
-    let mut c = if ranks > 1 {
-        let mut c = mpirun(ranks);
-        c.arg(bin());
-        c
-    } else {
-        Command::new(bin())
-    };
+    let mut c = meltpoint_on(ranks);
     c.current_dir(root()).arg("run").args(args);
     c
 }

@@ -432,13 +432,7 @@ struct Checkpoint {
 }
 
 fn run(args: &[&str], ranks: usize) {
-    let mut c = if ranks > 1 {
-        let mut c = mpirun(ranks);
-        c.arg(bin());
-        c
-    } else {
-        Command::new(bin())
-    };
+    let mut c = meltpoint_on(ranks);
     c.current_dir(root()).arg("run").args(args);
     let o = run_limited(c, Duration::from_secs(300));
     let (so, se) = text(&o);

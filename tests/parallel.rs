@@ -6,7 +6,6 @@
 mod common;
 use common::*;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Duration;
 
 /// The cross-rank bound every later issue uses.
@@ -16,13 +15,7 @@ const LIMIT: Duration = Duration::from_secs(900);
 /// Runs `scene` on `n` ranks (1: without mpirun) into a fresh directory.
 fn run_on(n: usize, scene: &str, tag: &str, extra: &[&str]) -> PathBuf {
     let out = scratch(&format!("parallel-{tag}-n{n}"));
-    let mut c = if n == 1 {
-        Command::new(bin())
-    } else {
-        let mut c = mpirun(n);
-        c.arg(bin());
-        c
-    };
+    let mut c = meltpoint_on(n);
     c.current_dir(root()).arg("run").arg(scene).arg("--out").arg(&out).args(extra);
     let o = run_limited(c, LIMIT);
     let (so, se) = text(&o);
@@ -220,13 +213,7 @@ fn restart_across(scene: &str, tag: &str, from: usize, to: usize, every: &str) {
         v[v.len() / 2 - 1].clone()
     };
     let out = scratch(&format!("parallel-{tag}-restart-{from}-to-{to}"));
-    let mut c = if to == 1 {
-        Command::new(bin())
-    } else {
-        let mut c = mpirun(to);
-        c.arg(bin());
-        c
-    };
+    let mut c = meltpoint_on(to);
     c.current_dir(root()).arg("run").arg("--restart").arg(&mid).arg("--out").arg(&out);
     let o = run_limited(c, LIMIT);
     let (so, se) = text(&o);

@@ -184,13 +184,13 @@ fn paraview_reads_the_ray_series() {
         v
     };
     let one = out.join("one");
-    let mut c = Command::new(bin());
+    let mut c = meltpoint_on(1);
     c.current_dir(root()).args(args(&one));
     let o = run_limited(c, Duration::from_secs(300));
     assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
     let two = out.join("two");
-    let mut c = mpirun(2);
-    c.current_dir(root()).arg(bin()).args(args(&two));
+    let mut c = meltpoint_on(2);
+    c.current_dir(root()).args(args(&two));
     let o = run_limited(c, Duration::from_secs(300));
     assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
 

@@ -14,6 +14,14 @@ fn study_cmd(study: &Path, out: &Path) -> std::process::Command {
     c
 }
 
+/// Runs `jobs/studies/NAME.toml` into `out` and requires exit 0; returns its stdout.
+fn run_study(name: &str, out: &Path, limit: Duration) -> String {
+    let o = run_limited(study_cmd(&root().join(format!("jobs/studies/{name}.toml")), out), limit);
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "study {name}:\n{so}\n{se}");
+    so
+}
+
 fn csv_rows(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(path).unwrap();
     let mut lines = text.lines();
@@ -37,10 +45,7 @@ fn assert_png(path: &Path) {
 #[test]
 fn cube_dt_ci_study_recovers_euler_order() {
     let out = scratch("study-cube-dt");
-    let o =
-        run_limited(study_cmd(&root().join("jobs/studies/cube-dt-ci.toml"), &out), Duration::from_secs(120));
-    let (so, se) = text(&o);
-    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    let so = run_study("cube-dt-ci", &out, Duration::from_secs(120));
     assert!(so.contains("case 4/4: time.dt_s=2.5e-8 ... ok"), "{so}");
 
     let (h, rows) = csv_rows(&out.join("study.csv"));
@@ -206,12 +211,7 @@ fn richardson_on_synthetic_summaries() {
 #[test]
 fn analytic_conduction_study_recovers_the_euler_time_order() {
     let out = scratch("study-erf-dt");
-    let o = run_limited(
-        study_cmd(&root().join("jobs/studies/conduction-erf-dt-ci.toml"), &out),
-        Duration::from_secs(120),
-    );
-    let (so, se) = text(&o);
-    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    run_study("conduction-erf-dt-ci", &out, Duration::from_secs(120));
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
     let row = &json["richardson"][0];
@@ -241,10 +241,7 @@ fn num(header: &[String], row: &[String], name: &str) -> f64 {
 #[test]
 fn fig_d1_ci_study_compares_coarse_and_fine_discretizations() {
     let out = scratch("study-fig-d1");
-    let o =
-        run_limited(study_cmd(&root().join("jobs/studies/fig-d1-ci.toml"), &out), Duration::from_secs(600));
-    let (so, se) = text(&o);
-    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    run_study("fig-d1-ci", &out, Duration::from_secs(600));
     let (h, rows) = csv_rows(&out.join("study.csv"));
     assert_eq!(rows.len(), 4, "2 discretizations x 2 powers");
     let edges: Vec<&str> = rows.iter().map(|r| r[col(&h, "geometry.edge_length_m")].as_str()).collect();
@@ -325,10 +322,7 @@ fn fig_d1_ci_study_compares_coarse_and_fine_discretizations() {
 #[test]
 fn table_d1_ci_study_compares_two_time_steps() {
     let out = scratch("study-table-d1");
-    let o =
-        run_limited(study_cmd(&root().join("jobs/studies/table-d1-ci.toml"), &out), Duration::from_secs(600));
-    let (so, se) = text(&o);
-    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    run_study("table-d1-ci", &out, Duration::from_secs(600));
     let (h, rows) = csv_rows(&out.join("study.csv"));
     assert_eq!(rows.len(), 2);
     for r in &rows {
@@ -367,12 +361,7 @@ fn table_d1_ci_study_compares_two_time_steps() {
 fn fig7_2_ci_local_absorption_diverges_non_local_converges() {
     let peaks = |name: &str| {
         let out = scratch(&format!("study-{name}"));
-        let o = run_limited(
-            study_cmd(&root().join(format!("jobs/studies/{name}.toml")), &out),
-            Duration::from_secs(600),
-        );
-        let (so, se) = text(&o);
-        assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+        run_study(name, &out, Duration::from_secs(600));
         let (h, rows) = csv_rows(&out.join("study.csv"));
         assert_eq!(rows.len(), 5, "{name}");
         let fresnel = 1.0 - (1.4f64 / 3.4).powi(2);

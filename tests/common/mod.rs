@@ -36,6 +36,17 @@ pub fn mpirun(n: usize) -> Command {
     c
 }
 
+/// `meltpoint` on `ranks` ranks: the binary itself for one, under [`mpirun`] for more.
+pub fn meltpoint_on(ranks: usize) -> Command {
+    if ranks > 1 {
+        let mut c = mpirun(ranks);
+        c.arg(bin());
+        c
+    } else {
+        Command::new(bin())
+    }
+}
+
 /// Held while an `mpirun` job runs: the tests of one binary run on parallel threads, and two
 /// MPI jobs whose ranks busy-wait would oversubscribe the cores many times over.
 static MPI_JOB: std::sync::Mutex<()> = std::sync::Mutex::new(());

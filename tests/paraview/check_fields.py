@@ -84,24 +84,9 @@ from vtkmodules.util.numpy_support import vtk_to_numpy  # noqa: E402
 from vtkmodules.vtkIOImage import vtkPNGReader  # noqa: E402
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from blocks import leaves  # noqa: E402
 
-def leaves(obj, name=""):
-    """(block name, dataset) of every leaf of a composite dataset."""
-    if obj is None:
-        return []
-    if obj.IsA("vtkMultiBlockDataSet"):
-        out = []
-        for i in range(obj.GetNumberOfBlocks()):
-            md = obj.GetMetaData(i)
-            nm = md.Get(obj.NAME()) if md.Has(obj.NAME()) else ""
-            out += leaves(obj.GetBlock(i), nm)
-        return out
-    if obj.IsA("vtkMultiPieceDataSet"):
-        out = []
-        for i in range(obj.GetNumberOfPieces()):
-            out += leaves(obj.GetPiece(i), name)
-        return out
-    return [(name, obj)]
 
 
 def clouds(reader, t, what):
