@@ -38,9 +38,9 @@ use mpi::topology::SimpleCommunicator;
 use mpi::traits::*;
 
 use crate::discretization::{Cloud, ShapeFunctions, Supports};
+use crate::physics::boundary::ThermalBoundary;
 use crate::physics::thermal::Influence;
 use crate::setup::Problem;
-use crate::solver::thermal::ThermalBoundary;
 
 /// The distributed layout of one rank, and its communicator (none on a serial run).
 pub struct Decomposition {

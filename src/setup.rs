@@ -9,10 +9,10 @@ use crate::geometry::{
     TetMesh,
 };
 use crate::material::{MaterialData, MaterialError, Thermal};
+use crate::physics::boundary::ThermalBoundary;
 use crate::physics::boundary::{nodal_areas, surface_vertices, SurfaceSelect};
 use crate::physics::thermal::Influence;
 use crate::scene::Scene;
-use crate::solver::thermal::ThermalBoundary;
 
 /// Why the problem could not be built.
 #[derive(Debug, thiserror::Error)]

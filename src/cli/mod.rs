@@ -13,12 +13,7 @@ use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use crate::petsc::PetscError;
 use crate::scene::SceneError;
 
-/// Exit code of bad input (scene, usage, checkpoint refused).
-pub const EXIT_BAD_INPUT: i32 = 2;
-/// Exit code of a failure during the run.
-pub const EXIT_FAILURE: i32 = 1;
-/// Exit code of a run stopped by SIGUSR1 or SIGTERM after writing a checkpoint.
-pub const EXIT_STOPPED: i32 = 3;
+pub use crate::solver::run::{EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_STOPPED};
 
 /// Everything that ends a command early.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +36,9 @@ pub enum CliError {
     /// The run was stopped by a signal after writing a checkpoint (the message says where).
     #[error("{0}")]
     Stopped(String),
+    /// The run ended with a failure (its own exit status).
+    #[error("{0}")]
+    Run(#[from] crate::solver::run::Failure),
 }
 
 impl CliError {
@@ -49,6 +47,7 @@ impl CliError {
         match self {
             CliError::Scene(_) | CliError::Restart(_) => EXIT_BAD_INPUT,
             CliError::Stopped(_) => EXIT_STOPPED,
+            CliError::Run(f) => f.exit_code(),
             _ => EXIT_FAILURE,
         }
     }
@@ -93,24 +92,7 @@ enum Command {
 
 /// `meltpoint --version`: version, git hash, and the native libraries built against.
 pub(crate) fn version_line() -> String {
-    format!(
-        "{} (git {}) PETSc {} via {}, {}, {}",
-        env!("CARGO_PKG_VERSION"),
-        env!("MELTPOINT_GIT_HASH"),
-        env!("MELTPOINT_PETSC_VERSION_BUILT"),
-        env!("MELTPOINT_DEPS_ROUTE"),
-        mpi_library_line(),
-        hdf5_line()
-    )
-}
-
-fn mpi_library_line() -> String {
-    let v = mpi::environment::library_version().unwrap_or_else(|_| "MPI (unknown)".into());
-    v.lines().next().unwrap_or("").trim().trim_end_matches(',').to_owned()
-}
-
-fn hdf5_line() -> String {
-    crate::hdf5_version()
+    crate::diagnostics::summary::version_line()
 }
 
 /// Split PETSc options (single dash, e.g. `-ksp_type cg`, `-log_view`) from the rest.

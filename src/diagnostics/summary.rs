@@ -114,3 +114,23 @@ impl Summary {
 pub fn stage_map(rows: &[StageRow]) -> BTreeMap<String, StageRow> {
     rows.iter().map(|r| (r.name.to_owned(), r.clone())).collect()
 }
+
+/// The version line of `meltpoint --version` and of the run header: version, git hash, and
+/// the native libraries built against.
+pub fn version_line() -> String {
+    format!(
+        "{} (git {}) PETSc {} via {}, {}, {}",
+        env!("CARGO_PKG_VERSION"),
+        env!("MELTPOINT_GIT_HASH"),
+        env!("MELTPOINT_PETSC_VERSION_BUILT"),
+        env!("MELTPOINT_DEPS_ROUTE"),
+        mpi_library_line(),
+        crate::hdf5_version()
+    )
+}
+
+/// The first line of the MPI library's version string.
+pub fn mpi_library_line() -> String {
+    let v = mpi::environment::library_version().unwrap_or_else(|_| "MPI (unknown)".into());
+    v.lines().next().unwrap_or("").trim().trim_end_matches(',').to_owned()
+}

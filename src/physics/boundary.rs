@@ -6,6 +6,18 @@ use std::collections::HashMap;
 
 use crate::geometry::TetMesh;
 
+/// Boundary data on local nodes (on a rank of a distributed run: Robin entries of owned nodes,
+/// fixed entries of all local nodes).
+#[derive(Debug, Clone, Default)]
+pub struct ThermalBoundary {
+    /// (node, α dA_I) of Robin nodes (6.51)–(6.53), one entry per node.
+    pub robin: Vec<(u32, f64)>,
+    /// Ambient θ0 of the Robin flux.
+    pub ambient: f64,
+    /// (node, θ) of fixed-temperature nodes, sorted by node.
+    pub fixed: Vec<(u32, f64)>,
+}
+
 /// The boundary triangles of a tetrahedral mesh: faces that belong to exactly one
 /// tetrahedron, oriented outward (vertex indices into the mesh).
 pub fn surface_triangles(mesh: &TetMesh) -> Vec<[u32; 3]> {

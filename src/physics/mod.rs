@@ -1,3 +1,4 @@
 //! Physics terms as kernels over slices: one file per term.
 pub mod boundary;
+pub mod terms;
 pub mod thermal;

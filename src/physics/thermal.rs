@@ -93,18 +93,11 @@ pub fn point_fields(sf: &ShapeFunctions, theta: &[f64], theta_p: &mut [f64], gra
     );
 }
 
-/// Per-entry nodal rates of one step (6.9): conduction −v_p k_p ∇N_I·∇θ_p plus the source
-/// N_I P_p. `k_p` and `power_p` are per point.
-pub fn rate_entries(
-    sf: &ShapeFunctions,
-    volume: &[f64],
-    k_p: &[f64],
-    grad_p: &[[f64; 3]],
-    power_p: &[f64],
-    out: &mut [f64],
-) {
+/// Calls `f(p, o)` for every point `p` with `o` the slice of `out` holding p's support
+/// entries, in parallel over fixed chunks of points (no races: every point writes only its
+/// own entries).
+pub fn for_each_point_entries(sf: &ShapeFunctions, out: &mut [f64], f: impl Fn(usize, &mut [f64]) + Sync) {
     let offsets = &sf.supports.offsets;
-    // Split `out` by point so every point writes only its own entries.
     let np = sf.n_points();
     let mut rest = &mut out[..];
     let mut slices: Vec<&mut [f64]> = Vec::with_capacity(np);
@@ -113,14 +106,7 @@ pub fn rate_entries(
         slices.push(a);
         rest = b;
     }
-    slices.into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(p, o)| {
-        let g = grad_p[p];
-        let vk = volume[p] * k_p[p];
-        for (j, e) in sf.range(p).enumerate() {
-            let dn = sf.grad_n[e];
-            o[j] = -vk * (dn[0] * g[0] + dn[1] * g[1] + dn[2] * g[2]) + sf.n[e] * power_p[p];
-        }
-    });
+    slices.into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(p, o)| f(p, o));
 }
 
 /// Gershgorin bound of the largest eigenvalue of C⁻¹K (K of (6.3) with `k_max`, plus the

@@ -429,6 +429,10 @@ pub struct Time {
     /// Explicit steps above the stability bound: substep or refuse.
     #[serde(default)]
     pub over_limit: OverLimit,
+    /// Most explicit substeps per step before a run is refused (a tiny stable step means
+    /// nearly coincident nodes).
+    #[serde(default = "default_max_substeps")]
+    pub max_substeps: u64,
 }
 
 /// Time scheme.
@@ -518,6 +522,69 @@ pub struct Solver {
     /// Seed of every random choice (ray placement, packing).
     #[serde(default)]
     pub seed: u64,
+    /// Newton's tolerances and limits (implicit steps).
+    #[serde(default)]
+    pub newton: Newton,
+}
+
+/// Newton's method of an implicit step: convergence tests, line search and the limits after
+/// which a step is cut or the run gives up. KSP options go by prefix (`-thermal_ksp_type`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Newton {
+    /// Converged when ‖F‖∞ ≤ rtol · max(max_I |H_I^n|, |Δt P|), the residual against the
+    /// stored energy and the step's input (after at least one update).
+    #[serde(default = "default_newton_rtol")]
+    pub rtol: f64,
+    /// Also converged when the energy norm |δx·F| falls below this fraction of the first
+    /// iteration's; 0 = this test is off.
+    #[serde(default)]
+    pub energy_rtol: f64,
+    /// Iterations before a step counts as diverged.
+    #[serde(default = "default_newton_max_iterations")]
+    pub max_iterations: u32,
+    /// Relative tolerance of each linear solve (KSP rtol).
+    #[serde(default = "default_ksp_rtol")]
+    pub ksp_rtol: f64,
+    /// Krylov iterations per linear solve at most.
+    #[serde(default = "default_ksp_max_iterations")]
+    pub ksp_max_iterations: u32,
+    /// Line search on each Newton update.
+    #[serde(default)]
+    pub line_search: LineSearch,
+    /// Halvings of a line-search step at most.
+    #[serde(default = "default_line_search_max_halvings")]
+    pub line_search_max_halvings: u32,
+    /// Cuts of Δt (by half) after a diverged step before the run fails.
+    #[serde(default = "default_max_dt_cuts")]
+    pub max_dt_cuts: u32,
+}
+
+impl Default for Newton {
+    fn default() -> Self {
+        Self {
+            rtol: default_newton_rtol(),
+            energy_rtol: 0.0,
+            max_iterations: default_newton_max_iterations(),
+            ksp_rtol: default_ksp_rtol(),
+            ksp_max_iterations: default_ksp_max_iterations(),
+            line_search: LineSearch::default(),
+            line_search_max_halvings: default_line_search_max_halvings(),
+            max_dt_cuts: default_max_dt_cuts(),
+        }
+    }
+}
+
+/// Line search of a Newton update δx.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LineSearch {
+    /// Backtracking: halve the step while ‖F(x + αδx)‖₂ > (1 − 10⁻⁴ α) ‖F(x)‖₂ (Armijo on
+    /// ‖F‖₂²); a full step that decreases the residual is taken as it is.
+    #[default]
+    Backtrack,
+    /// Always the full step.
+    None,
 }
 
 /// Diagnostics needing geometry input.
@@ -573,4 +640,25 @@ fn default_progress() -> f64 {
 }
 fn default_h5_rows() -> usize {
     1000
+}
+fn default_max_substeps() -> u64 {
+    10_000
+}
+fn default_newton_rtol() -> f64 {
+    1e-13
+}
+fn default_newton_max_iterations() -> u32 {
+    30
+}
+fn default_ksp_rtol() -> f64 {
+    1e-13
+}
+fn default_ksp_max_iterations() -> u32 {
+    10_000
+}
+fn default_line_search_max_halvings() -> u32 {
+    8
+}
+fn default_max_dt_cuts() -> u32 {
+    12
 }

@@ -25,8 +25,10 @@ pub enum RunError {
         fr: f64,
     },
     /// The stable step is so short that substepping would not finish (nearly coincident nodes).
-    #[error("time.dt_s: {dt:e} s would need {substeps:e} explicit substeps (stability bound {bound:e} s, Gershgorin of C⁻¹K; at most {max} allowed): the cloud has nearly coincident nodes or a tiny support — coarsen or merge nodes, or use time.scheme = \"implicit\"", max = MAX_SUBSTEPS)]
+    #[error("time.dt_s: {dt:e} s would need {substeps:e} explicit substeps (stability bound {bound:e} s, Gershgorin of C⁻¹K; at most time.max_substeps = {max} allowed): the cloud has nearly coincident nodes or a tiny support — coarsen or merge nodes, or use time.scheme = \"implicit\"")]
     TooManySubsteps {
+        /// The limit (`time.max_substeps`).
+        max: u64,
         /// Requested step.
         dt: f64,
         /// Gershgorin bound.
@@ -61,9 +63,6 @@ pub enum RunError {
         t: f64,
     },
 }
-
-/// Most explicit substeps per step before a run is refused.
-pub const MAX_SUBSTEPS: u64 = 10_000;
 
 /// Energy totals of a run [J].
 #[derive(Debug, Clone, Copy, Default)]
@@ -132,6 +131,8 @@ pub struct ThermalRun<'a> {
     pub ksp_iterations: u64,
     /// Automatic dt halvings after Newton failures (logged).
     pub halvings: u64,
+    /// Line-search halvings of Newton updates.
+    pub line_search_backtracks: u64,
     power: Vec<f64>,
     global_power: Vec<f64>,
     total_volume: f64,
@@ -167,6 +168,7 @@ impl<'a> ThermalRun<'a> {
             &problem.material,
             problem.boundary.clone(),
             no,
+            scene.laser.is_some() || scene.heating.is_some(),
         );
         let n = system.n_nodes();
         let mut theta = vec![scene.material.initial_temperature_K; n];
@@ -202,8 +204,9 @@ impl<'a> ThermalRun<'a> {
                 return Err(RunError::Unstable { dt, bound: gershgorin_dt, fr });
             }
             let n = (dt / (0.95 * gershgorin_dt)).ceil();
-            if !(n <= MAX_SUBSTEPS as f64) {
-                return Err(RunError::TooManySubsteps { dt, bound: gershgorin_dt, substeps: n });
+            let max = scene.time.max_substeps;
+            if !(n <= max as f64) {
+                return Err(RunError::TooManySubsteps { max, dt, bound: gershgorin_dt, substeps: n });
             }
             substeps = n as u64;
         }
@@ -228,6 +231,7 @@ impl<'a> ThermalRun<'a> {
             newton_iterations: 0,
             ksp_iterations: 0,
             halvings: 0,
+            line_search_backtracks: 0,
             power: vec![0.0; np],
             global_power: vec![0.0; ng],
             total_volume: global.cloud.point_volume.iter().sum(),
@@ -345,17 +349,17 @@ impl<'a> ThermalRun<'a> {
                             h_now,
                             &power,
                             input_w,
-                            1e-13,
-                            30,
+                            &self.scene.solver.newton,
                         )
                     });
                     self.power = power;
                     stages.carve("ksp", "halo_exchange", self.dist.take_halo_time());
                     let (outcome, e) = r?;
                     match outcome {
-                        StepOutcome::Converged { newton, ksp, .. } => {
+                        StepOutcome::Converged { newton, ksp, backtracks, .. } => {
                             self.newton_iterations += newton as u64;
                             self.ksp_iterations += ksp as u64;
+                            self.line_search_backtracks += backtracks as u64;
                             self.energy.input += e.input;
                             self.energy.boundary_loss += e.boundary_loss;
                             done += h_now;
@@ -363,7 +367,7 @@ impl<'a> ThermalRun<'a> {
                         StepOutcome::Diverged { reason } => {
                             halvings += 1;
                             self.halvings += 1;
-                            if halvings > 12 {
+                            if halvings > self.scene.solver.newton.max_dt_cuts {
                                 return Err(RunError::Diverged { t: t0 + done, halvings, reason });
                             }
                             eprintln!(

@@ -1,5 +1,12 @@
-//! The thermal steppers: explicit forward Euler (6.9) in enthalpy form (or the seed's
-//! apparent-capacity form), and implicit backward Euler solved by Newton on PETSc.
+//! The thermal assembler and steppers: explicit forward Euler (6.9) in enthalpy form (or the
+//! seed's apparent-capacity form), and implicit backward Euler solved by the one Newton method
+//! ([`crate::solver::newton`]) on PETSc.
+//!
+//! The rate R_I(θ) and the tangent are sums of the model's terms
+//! ([`crate::physics::terms`]): conduction, the point source, Robin. The assembler adds
+//! them in a fixed order (point terms per support entry, then nodal terms), applies the
+//! storage term m_I (h(θ_I) − h(θ_I^n)) and the fixed values, and knows the block size (1:
+//! θ per node), not the physics.
 //!
 //! Energy is audited every step: input (∫P dt of the sources), losses (Robin flux and the
 //! flux absorbed by fixed-temperature nodes) and the exact change of the lumped nodal enthalpy
@@ -8,21 +15,12 @@
 use crate::discretization::ShapeFunctions;
 use crate::material::Thermal;
 use crate::parallel::Decomposition;
-use crate::petsc::{Ksp, KspOutcome, Mat, MatKind, Petsc, PetscError, Vector};
-use crate::physics::thermal::{point_fields, rate_entries, Influence};
-use crate::scene::CapacityForm;
-
-/// Boundary data on local nodes (on a rank of a distributed run: Robin entries of owned nodes,
-/// fixed entries of all local nodes).
-#[derive(Debug, Clone, Default)]
-pub struct ThermalBoundary {
-    /// (node, α dA_I) of Robin nodes (6.51)–(6.53), one entry per node.
-    pub robin: Vec<(u32, f64)>,
-    /// Ambient θ0 of the Robin flux.
-    pub ambient: f64,
-    /// (node, θ) of fixed-temperature nodes, sorted by node.
-    pub fixed: Vec<(u32, f64)>,
-}
+use crate::petsc::{Mat, Petsc, PetscError};
+pub use crate::physics::boundary::ThermalBoundary;
+use crate::physics::terms::{Conduction, PointFields, PointSource, Robin, ThermalTerm};
+use crate::physics::thermal::{for_each_point_entries, point_fields, Influence};
+use crate::scene::{CapacityForm, Newton};
+use crate::solver::newton::{NewtonOutcome, NonlinearSystem};
 
 /// A failure of the distributed machinery under a step (not of the numerics).
 #[derive(Debug, thiserror::Error)]
@@ -55,6 +53,8 @@ pub enum StepOutcome {
         ksp: usize,
         /// Final ‖F‖_∞ [J].
         residual: f64,
+        /// Line-search halvings.
+        backtracks: usize,
     },
     /// Did not converge; the caller retries with a shorter step.
     Diverged {
@@ -63,7 +63,8 @@ pub enum StepOutcome {
     },
 }
 
-/// The nodal thermal system of one cloud and its scratch buffers.
+/// The nodal thermal system of one cloud: its terms, the storage term and fixed values, and
+/// the assembler's scratch buffers.
 pub struct ThermalSystem<'a> {
     sf: &'a ShapeFunctions,
     infl: &'a Influence,
@@ -74,9 +75,10 @@ pub struct ThermalSystem<'a> {
     n_owned: usize,
     boundary: ThermalBoundary,
     is_fixed: Vec<bool>,
+    /// The rate terms, in assembly order.
+    terms: Vec<Box<dyn ThermalTerm>>,
     theta_p: Vec<f64>,
     grad_p: Vec<[f64; 3]>,
-    k_p: Vec<f64>,
     entries: Vec<f64>,
     rate: Vec<f64>,
     /// Largest `MatGetInfo` malloc count of an assembled tangent (0 with exact preallocation).
@@ -109,7 +111,9 @@ struct TangentRows {
 
 impl<'a> ThermalSystem<'a> {
     /// Build over shape functions, influence domains, point volumes and masses; the first
-    /// `n_owned` nodes are owned (all of them on one rank).
+    /// `n_owned` nodes are owned (all of them on one rank). `with_source`: the scene has a heat
+    /// source (else no source term is built).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         sf: &'a ShapeFunctions,
         infl: &'a Influence,
@@ -118,6 +122,7 @@ impl<'a> ThermalSystem<'a> {
         material: &'a Thermal,
         boundary: ThermalBoundary,
         n_owned: usize,
+        with_source: bool,
     ) -> Self {
         let n_nodes = infl.offsets.len() - 1;
         let mut mass = vec![0.0; n_nodes];
@@ -128,6 +133,13 @@ impl<'a> ThermalSystem<'a> {
             is_fixed[i as usize] = true;
         }
         let np = sf.n_points();
+        let mut terms: Vec<Box<dyn ThermalTerm>> = vec![Box::new(Conduction::new(material.clone(), np))];
+        if with_source {
+            terms.push(Box::new(PointSource));
+        }
+        if !boundary.robin.is_empty() {
+            terms.push(Box::new(Robin::new(boundary.robin.clone(), boundary.ambient)));
+        }
         Self {
             sf,
             infl,
@@ -137,9 +149,9 @@ impl<'a> ThermalSystem<'a> {
             n_owned,
             boundary,
             is_fixed,
+            terms,
             theta_p: vec![0.0; np],
             grad_p: vec![[0.0; 3]; np],
-            k_p: vec![0.0; np],
             entries: vec![0.0; sf.n.len()],
             rate: vec![0.0; n_nodes],
             assembly_mallocs: 0,
@@ -250,29 +262,44 @@ impl<'a> ThermalSystem<'a> {
         dist.sum(local)
     }
 
-    /// Nodal rates R_I(θ) = conduction + source − Robin (6.9), into `self.rate`.
+    /// Names of the rate terms, in assembly order.
+    pub fn term_names(&self) -> Vec<&'static str> {
+        self.terms.iter().map(|t| t.name()).collect()
+    }
+
+    /// Nodal rates R_I(θ) (6.9), the sum of the terms, into `self.rate`: per support entry
+    /// the point terms in order, summed per node in ascending point id, then the nodal terms.
     fn rates(&mut self, theta: &[f64], power_p: &[f64]) {
         point_fields(self.sf, theta, &mut self.theta_p, &mut self.grad_p);
-        for (k, &t) in self.k_p.iter_mut().zip(&self.theta_p) {
-            *k = self.material.conductivity(t);
+        let f = PointFields {
+            sf: self.sf,
+            volume: self.volume,
+            theta_p: &self.theta_p,
+            grad_p: &self.grad_p,
+            power_p,
+        };
+        for t in &mut self.terms {
+            t.prepare(&f);
         }
-        rate_entries(self.sf, self.volume, &self.k_p, &self.grad_p, power_p, &mut self.entries);
+        let terms: Vec<&dyn ThermalTerm> =
+            self.terms.iter().filter(|t| t.has_point_terms()).map(|t| t.as_ref()).collect();
+        for_each_point_entries(self.sf, &mut self.entries, |p, o| {
+            o.iter_mut().for_each(|v| *v = 0.0);
+            for t in &terms {
+                t.add_point_rate(p, &f, o);
+            }
+        });
         self.infl.gather(&self.entries, &mut self.rate);
-        for &(i, a) in &self.boundary.robin {
-            self.rate[i as usize] -= a * (theta[i as usize] - self.boundary.ambient);
+        for t in &self.terms {
+            t.add_nodal_rate(theta, &mut self.rate);
         }
     }
 
-    /// Energy lost through the boundary at rates R(θ): Robin flux plus what fixed nodes absorb
-    /// (owned nodes, summed over ranks).
+    /// Energy lost through the boundary at rates R(θ): the terms' outflow (Robin) plus what
+    /// fixed nodes absorb (owned nodes, summed over ranks).
     fn boundary_power(&self, theta: &[f64], dist: &Decomposition) -> f64 {
-        let robin: f64 = self
-            .boundary
-            .robin
-            .iter()
-            .filter(|(i, _)| !self.is_fixed[*i as usize])
-            .map(|&(i, a)| a * (theta[i as usize] - self.boundary.ambient))
-            .sum();
+        let free = |i: usize| !self.is_fixed[i];
+        let robin: f64 = self.terms.iter().map(|t| t.outflow(theta, &free)).sum();
         let fixed: f64 = self
             .boundary
             .fixed
@@ -332,100 +359,51 @@ impl<'a> ThermalSystem<'a> {
         dt: f64,
         power_p: &[f64],
         input_w: f64,
-        newton_rtol: f64,
-        max_newton: usize,
+        newton: &Newton,
     ) -> Result<(StepOutcome, StepEnergy), SystemError> {
         let no = self.n_owned;
-        let comm = dist.comm();
         let h_old: Vec<f64> = theta.iter().map(|&t| self.material.enthalpy(t)).collect();
         let mut th = theta.to_vec();
         self.apply_fixed(&mut th);
-        let pre = &dist.prealloc;
-        let mut a = Mat::new_square(petsc, &comm, MatKind::Aij, no, &pre.d_nnz, &pre.o_nnz)?;
-        let mut b = Vector::new(petsc, &comm, no)?;
-        let mut x = b.duplicate()?;
         let input = dt * input_w;
         let local_scale = self.mass[..no].iter().zip(&h_old).map(|(m, h)| (m * h).abs()).fold(0.0, f64::max);
         let scale = dist.max(local_scale).max(input.abs());
-        let mut ksp_total = 0;
-        for it in 1..=max_newton {
-            self.rates(&th, power_p);
-            let f: Vec<f64> = (0..no)
-                .map(|i| {
-                    if self.is_fixed[i] || self.mass[i] <= 0.0 {
-                        0.0
-                    } else {
-                        self.mass[i] * (self.material.enthalpy(th[i]) - h_old[i]) - dt * self.rate[i]
-                    }
-                })
-                .collect();
-            let local_max =
-                f.iter().fold(0.0f64, |m, v| if v.is_finite() { m.max(v.abs()) } else { f64::INFINITY });
-            let fmax = dist.max(local_max);
-            if !fmax.is_finite() {
-                return Ok((
-                    StepOutcome::Diverged { reason: format!("residual not finite at Newton iteration {it}") },
-                    StepEnergy::default(),
-                ));
-            }
-            if fmax <= newton_rtol * scale && it > 1 {
-                // A material law whose capacity is not positive somewhere gives h(θ) a second,
-                // unphysical root (it happened with SS316L's c(θ) extended linearly below 0 K:
-                // cube-uniform, dt = 1e-4 s, converged with every node at −9949 K). c + c_L is
-                // now held constant below the first breakpoint, but reject a root where h is
-                // not increasing anyway, so that the driver halves dt.
-                let bad = |i: usize| {
-                    !self.is_fixed[i] && self.mass[i] > 0.0 && !(self.material.apparent_capacity(th[i]) > 0.0)
-                };
-                let first_bad = (0..no).find(|&i| bad(i));
-                if dist.any(first_bad.is_some()) {
-                    let what = match first_bad {
-                        Some(i) => format!("{:e} K at node {}", th[i], dist.nodes.global_ids[i]),
-                        None => "on another rank".to_owned(),
-                    };
-                    return Ok((
-                        StepOutcome::Diverged {
-                            reason: format!(
-                                "Newton converged to an unphysical temperature {what} (dh/dθ <= 0 there)"
-                            ),
-                        },
-                        StepEnergy::default(),
-                    ));
-                }
+        let rows = dist.dofs.rows.clone();
+        let mut mallocs = self.assembly_mallocs;
+        let outcome = {
+            let mut step =
+                ImplicitStep { sys: self, h_old: &h_old, dt, power_p, rows: &rows, theta: Vec::new() };
+            crate::solver::newton::solve(
+                petsc,
+                dist,
+                &mut step,
+                &mut th,
+                scale,
+                newton,
+                "thermal_",
+                &mut mallocs,
+            )?
+        };
+        self.assembly_mallocs = mallocs;
+        match outcome {
+            NewtonOutcome::Converged(r) => {
+                // The residual of the last iterate was evaluated at `th`: self.rate is R(θ^{n+1}).
                 let boundary_loss = dt * self.boundary_power(&th, dist);
                 theta.copy_from_slice(&th);
-                return Ok((
-                    StepOutcome::Converged { newton: it - 1, ksp: ksp_total, residual: fmax },
+                Ok((
+                    StepOutcome::Converged {
+                        newton: r.iterations,
+                        ksp: r.ksp_iterations,
+                        residual: r.residual,
+                        backtracks: r.backtracks,
+                    },
                     StepEnergy { input, boundary_loss },
-                ));
+                ))
             }
-            a.zero()?;
-            self.assemble_tangent(&mut a, &th, dt, &dist.dofs.rows)?;
-            a.assemble()?;
-            self.assembly_mallocs = self.assembly_mallocs.max(a.assembly_mallocs()?);
-            let rhs: Vec<f64> = f.iter().map(|v| -v).collect();
-            b.set_local(&rhs)?;
-            let mut ksp = Ksp::new(petsc, &comm, &a, "thermal_")?;
-            ksp.set_tolerances(1e-13, 1e-300, 10_000)?;
-            match ksp.solve(&b, &mut x)? {
-                KspOutcome::Converged { iterations, .. } => ksp_total += iterations,
-                KspOutcome::Diverged { reason, iterations } => {
-                    return Ok((
-                        StepOutcome::Diverged { reason: format!("KSP diverged (reason {reason}) after {iterations} iterations at Newton iteration {it}") },
-                        StepEnergy::default(),
-                    ))
-                }
+            NewtonOutcome::Diverged { reason } => {
+                Ok((StepOutcome::Diverged { reason }, StepEnergy::default()))
             }
-            let dx = x.to_local()?;
-            for i in 0..no {
-                th[i] += dx[i];
-            }
-            dist.forward(&mut th)?;
         }
-        Ok((
-            StepOutcome::Diverged { reason: format!("Newton did not converge in {max_newton} iterations") },
-            StepEnergy::default(),
-        ))
     }
 
     /// The tangent's owned rows, in global PETSc numbering `rows_of` (of every local node):
@@ -445,7 +423,8 @@ impl<'a> ThermalSystem<'a> {
         let sf = self.sf;
         let no = self.n_owned;
         t.vals.iter_mut().for_each(|v| *v = 0.0);
-        // Diagonal: capacity + Robin; rows of fixed/orphan nodes are the identity.
+        // Diagonal: the storage term's capacity, then the nodal terms (Robin); rows of
+        // fixed/orphan nodes are the identity.
         for i in 0..no {
             t.vals[t.diag[i]] += if self.assembles_row(i) {
                 self.mass[i] * self.material.apparent_capacity(th[i])
@@ -453,31 +432,35 @@ impl<'a> ThermalSystem<'a> {
                 1.0
             };
         }
-        for &(i, al) in &self.boundary.robin {
-            let i = i as usize;
-            if self.assembles_row(i) {
-                t.vals[t.diag[i]] += dt * al;
+        for term in &self.terms {
+            for &(i, al) in term.nodal_tangent() {
+                let i = i as usize;
+                if self.assembles_row(i) {
+                    t.vals[t.diag[i]] += dt * al;
+                }
             }
         }
+        let f = PointFields {
+            sf,
+            volume: self.volume,
+            theta_p: &self.theta_p,
+            grad_p: &self.grad_p,
+            power_p: &[],
+        };
+        let mut block = Vec::new();
         for p in 0..sf.n_points() {
-            let r = sf.range(p);
-            let vk = self.volume[p] * self.k_p[p];
-            let dk = self.volume[p] * self.material.conductivity_slope(self.theta_p[p]);
-            let g = self.grad_p[p];
-            let mut k = t.pair_offsets[p];
-            for ea in r.clone() {
-                let ga = sf.grad_n[ea];
-                let ga_g = ga[0] * g[0] + ga[1] * g[1] + ga[2] * g[2];
-                for eb in r.clone() {
-                    let slot = t.slot[k];
-                    k += 1;
-                    if slot == u32::MAX {
-                        continue; // ghost rows are assembled by their owners
-                    }
-                    let gb = sf.grad_n[eb];
-                    // −Δt ∂R_a/∂θ_b = Δt v_p (k ∇N_a·∇N_b + k' N_b ∇N_a·∇θ_p)
-                    t.vals[slot as usize] +=
-                        dt * (vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2]) + dk * sf.n[eb] * ga_g);
+            let m = sf.range(p).len();
+            block.clear();
+            block.resize(m * m, 0.0);
+            for term in &self.terms {
+                term.add_point_tangent(p, &f, &mut block);
+            }
+            let k0 = t.pair_offsets[p];
+            for (k, &v) in block.iter().enumerate() {
+                let slot = t.slot[k0 + k];
+                if slot != u32::MAX {
+                    // ghost rows are assembled by their owners
+                    t.vals[slot as usize] += dt * v;
                 }
             }
         }
@@ -491,5 +474,58 @@ impl<'a> ThermalSystem<'a> {
         }
         self.tangent = Some(t);
         result
+    }
+}
+
+/// One backward Euler step as the nonlinear system Newton solves.
+struct ImplicitStep<'s, 'a> {
+    sys: &'s mut ThermalSystem<'a>,
+    h_old: &'s [f64],
+    dt: f64,
+    power_p: &'s [f64],
+    rows: &'s [u64],
+    /// The iterate of the last residual (the tangent is taken there).
+    theta: Vec<f64>,
+}
+
+impl NonlinearSystem for ImplicitStep<'_, '_> {
+    fn residual(&mut self, x: &[f64], f: &mut [f64]) {
+        let s = &mut *self.sys;
+        s.rates(x, self.power_p);
+        for (i, fi) in f.iter_mut().enumerate() {
+            *fi = if s.is_fixed[i] || s.mass[i] <= 0.0 {
+                0.0
+            } else {
+                s.mass[i] * (s.material.enthalpy(x[i]) - self.h_old[i]) - self.dt * s.rate[i]
+            };
+        }
+        self.theta.clear();
+        self.theta.extend_from_slice(x);
+    }
+
+    fn jacobian(&mut self, a: &mut Mat<'_>) -> Result<(), PetscError> {
+        let th = std::mem::take(&mut self.theta);
+        let r = self.sys.assemble_tangent(a, &th, self.dt, self.rows);
+        self.theta = th;
+        r
+    }
+
+    fn inadmissible(&self, x: &[f64], dist: &Decomposition) -> Option<String> {
+        // A material law whose capacity is not positive somewhere gives h(θ) a second,
+        // unphysical root (it happened with SS316L's c(θ) extended linearly below 0 K:
+        // cube-uniform, dt = 1e-4 s, converged with every node at −9949 K). c + c_L is now
+        // held constant below the first breakpoint, but reject a root where h is not
+        // increasing anyway, so that the driver cuts dt.
+        let s = &*self.sys;
+        let bad = |i: usize| !s.is_fixed[i] && s.mass[i] > 0.0 && !(s.material.apparent_capacity(x[i]) > 0.0);
+        let first_bad = (0..s.n_owned).find(|&i| bad(i));
+        if !dist.any(first_bad.is_some()) {
+            return None;
+        }
+        let what = match first_bad {
+            Some(i) => format!("{:e} K at node {}", x[i], dist.nodes.global_ids[i]),
+            None => "on another rank".to_owned(),
+        };
+        Some(format!("Newton converged to an unphysical temperature {what} (dh/dθ <= 0 there)"))
     }
 }

@@ -1,0 +1,177 @@
+//! Physics as terms: each term of the nodal balance gives its part of the rate R_I(θ) and of
+//! the tangent −∂R_I/∂θ_J, over material points (per support entry) or over boundary nodes.
+//! The assembler ([`crate::solver::thermal::ThermalSystem`]) knows block sizes and sums, not
+//! physics; which terms exist is decided once from the scene ([`crate::model::Model`]), and
+//! a term a scene does not need is never built.
+//!
+//! The capacity (storage) term m_I (h(θ_I) − h(θ_I^n)) and fixed values are the time scheme's
+//! and the constraint's, not rate terms: the assembler applies them.
+
+use crate::discretization::ShapeFunctions;
+use crate::material::Thermal;
+
+/// Point fields of the current iterate that the point terms read.
+#[derive(Debug, Clone, Copy)]
+pub struct PointFields<'a> {
+    /// Shape functions N, ∇N and supports.
+    pub sf: &'a ShapeFunctions,
+    /// Point volumes v_p.
+    pub volume: &'a [f64],
+    /// θ_p = Σ N_I θ_I.
+    pub theta_p: &'a [f64],
+    /// ∇θ_p = Σ ∇N_I θ_I.
+    pub grad_p: &'a [[f64; 3]],
+    /// Source power of each point P_p [W] (6.7), averaged over the step.
+    pub power_p: &'a [f64],
+}
+
+/// A term of the thermal balance.
+pub trait ThermalTerm: Send + Sync {
+    /// Name for the model header and stage tables.
+    fn name(&self) -> &'static str;
+    /// Per-iteration point-wise preparation (material properties at θ_p), before any
+    /// `add_point_*` call at this iterate.
+    fn prepare(&mut self, _f: &PointFields<'_>) {}
+    /// Adds point `p`'s contributions to R_I of its support nodes, one value per support entry
+    /// (`o[j]` for the j-th node of the support), in W.
+    fn add_point_rate(&self, _p: usize, _f: &PointFields<'_>, _o: &mut [f64]) {}
+    /// Adds point `p`'s block of −∂R_a/∂θ_b (row-major, len(sup)² values) in W/K.
+    fn add_point_tangent(&self, _p: usize, _f: &PointFields<'_>, _block: &mut [f64]) {}
+    /// Adds to the nodal rates R_I after the point contributions are summed.
+    fn add_nodal_rate(&self, _theta: &[f64], _rate: &mut [f64]) {}
+    /// Nodal diagonal entries of −∂R_I/∂θ_I: `(node, value)`.
+    fn nodal_tangent(&self) -> &[(u32, f64)] {
+        &[]
+    }
+    /// Power leaving the body through this term at θ [W], over the nodes where `counts(i)`.
+    fn outflow(&self, _theta: &[f64], _counts: &dyn Fn(usize) -> bool) -> f64 {
+        0.0
+    }
+    /// Whether the term has point contributions (the assembler skips the point loop of a
+    /// model without any).
+    fn has_point_terms(&self) -> bool {
+        false
+    }
+}
+
+/// Heat conduction (6.3): R_I += −v_p k(θ_p) ∇N_I·∇θ_p, tangent
+/// v_p (k ∇N_a·∇N_b + k'(θ_p) N_b ∇N_a·∇θ_p).
+pub struct Conduction {
+    material: Thermal,
+    k_p: Vec<f64>,
+}
+
+impl Conduction {
+    /// Conduction with the material's k(θ).
+    pub fn new(material: Thermal, n_points: usize) -> Self {
+        Self { material, k_p: vec![0.0; n_points] }
+    }
+
+    /// k(θ_p) of the last [`ThermalTerm::prepare`].
+    pub fn conductivity(&self) -> &[f64] {
+        &self.k_p
+    }
+}
+
+impl ThermalTerm for Conduction {
+    fn name(&self) -> &'static str {
+        "conduction"
+    }
+
+    fn prepare(&mut self, f: &PointFields<'_>) {
+        for (k, &t) in self.k_p.iter_mut().zip(f.theta_p) {
+            *k = self.material.conductivity(t);
+        }
+    }
+
+    fn add_point_rate(&self, p: usize, f: &PointFields<'_>, o: &mut [f64]) {
+        let g = f.grad_p[p];
+        let vk = f.volume[p] * self.k_p[p];
+        for (j, e) in f.sf.range(p).enumerate() {
+            let dn = f.sf.grad_n[e];
+            o[j] += -vk * (dn[0] * g[0] + dn[1] * g[1] + dn[2] * g[2]);
+        }
+    }
+
+    fn add_point_tangent(&self, p: usize, f: &PointFields<'_>, block: &mut [f64]) {
+        let sf = f.sf;
+        let r = sf.range(p);
+        let vk = f.volume[p] * self.k_p[p];
+        let dk = f.volume[p] * self.material.conductivity_slope(f.theta_p[p]);
+        let g = f.grad_p[p];
+        let mut k = 0;
+        for ea in r.clone() {
+            let ga = sf.grad_n[ea];
+            let ga_g = ga[0] * g[0] + ga[1] * g[1] + ga[2] * g[2];
+            for eb in r.clone() {
+                let gb = sf.grad_n[eb];
+                block[k] += vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2]) + dk * sf.n[eb] * ga_g;
+                k += 1;
+            }
+        }
+    }
+
+    fn has_point_terms(&self) -> bool {
+        true
+    }
+}
+
+/// A volumetric heat source given per point (laser sources of chapter 5, rays of chapter 7,
+/// uniform heating): R_I += N_I(x_p) P_p (6.7).
+pub struct PointSource;
+
+impl ThermalTerm for PointSource {
+    fn name(&self) -> &'static str {
+        "source"
+    }
+
+    fn add_point_rate(&self, p: usize, f: &PointFields<'_>, o: &mut [f64]) {
+        let pw = f.power_p[p];
+        for (j, e) in f.sf.range(p).enumerate() {
+            o[j] += f.sf.n[e] * pw;
+        }
+    }
+
+    fn has_point_terms(&self) -> bool {
+        true
+    }
+}
+
+/// The Robin penalty flux (6.51)–(6.53) on boundary nodes: R_I −= α dA_I (θ_I − θ0), once
+/// per boundary node.
+pub struct Robin {
+    /// (node, α dA_I).
+    entries: Vec<(u32, f64)>,
+    ambient: f64,
+}
+
+impl Robin {
+    /// Robin entries (node, α dA_I) and the ambient θ0.
+    pub fn new(entries: Vec<(u32, f64)>, ambient: f64) -> Self {
+        Self { entries, ambient }
+    }
+}
+
+impl ThermalTerm for Robin {
+    fn name(&self) -> &'static str {
+        "robin"
+    }
+
+    fn add_nodal_rate(&self, theta: &[f64], rate: &mut [f64]) {
+        for &(i, a) in &self.entries {
+            rate[i as usize] -= a * (theta[i as usize] - self.ambient);
+        }
+    }
+
+    fn nodal_tangent(&self) -> &[(u32, f64)] {
+        &self.entries
+    }
+
+    fn outflow(&self, theta: &[f64], counts: &dyn Fn(usize) -> bool) -> f64 {
+        self.entries
+            .iter()
+            .filter(|(i, _)| counts(*i as usize))
+            .map(|&(i, a)| a * (theta[i as usize] - self.ambient))
+            .sum()
+    }
+}

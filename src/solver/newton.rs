@@ -1,0 +1,163 @@
+//! One Newton method for every implicit system (the thermal step now, the monolithic (u, θ)
+//! step of (6.13)–(6.21) next): residual and Jacobian come from a [`NonlinearSystem`], the
+//! linear solves from PETSc's KSP (options by the system's prefix), the tolerances and limits
+//! from the scene's `solver.newton.*`.
+//!
+//! Each iteration: test convergence (‖F‖∞ against the system's scale, or the energy norm
+//! |δx·F| against the first iteration's), assemble J, solve J δx = −F, then take x + α δx
+//! with α = 1, halved while the backtracking line search rejects it
+//! (‖F(x + α δx)‖₂ > (1 − 10⁻⁴ α) ‖F(x)‖₂). With α = 1 accepted the iterates are exactly
+//! those of a plain Newton method. Every decision uses all-reduced norms, so all ranks take
+//! the same branch.
+
+use crate::parallel::Decomposition;
+use crate::petsc::{Ksp, KspOutcome, Mat, PetscError, Vector};
+use crate::scene::{LineSearch, Newton};
+use crate::solver::thermal::SystemError;
+
+/// A nonlinear system F(x) = 0 over the local unknowns of one rank (owned, then ghost
+/// copies); F is defined on the owned unknowns.
+pub trait NonlinearSystem {
+    /// F at `x` (ghost copies current) into `f` (owned unknowns). Caches what the Jacobian
+    /// needs at this `x`.
+    fn residual(&mut self, x: &[f64], f: &mut [f64]);
+    /// ∂F/∂x at the `x` of the last [`NonlinearSystem::residual`] call, assembled into `a`
+    /// (owned rows, global numbering).
+    fn jacobian(&mut self, a: &mut Mat<'_>) -> Result<(), PetscError>;
+    /// Why a converged `x` is not acceptable (an unphysical root), if it is not.
+    fn inadmissible(&self, x: &[f64], dist: &Decomposition) -> Option<String>;
+}
+
+/// Work counts of one Newton solve.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct NewtonReport {
+    /// Newton updates taken.
+    pub iterations: usize,
+    /// Krylov iterations over all linear solves.
+    pub ksp_iterations: usize,
+    /// Final ‖F‖∞.
+    pub residual: f64,
+    /// Line-search halvings over all updates.
+    pub backtracks: usize,
+}
+
+/// How a Newton solve ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NewtonOutcome {
+    /// Converged; `x` holds the solution.
+    Converged(NewtonReport),
+    /// Did not converge (`x` unchanged); the caller cuts the step.
+    Diverged {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Solves F(x) = 0 from the initial iterate `x` (local unknowns, ghosts current). `scale` is
+/// the magnitude ‖F‖∞ is measured against; `prefix` the KSP options prefix. On convergence
+/// `x` holds the solution (ghosts forwarded); otherwise it is unchanged.
+#[allow(clippy::too_many_arguments)]
+pub fn solve<S: NonlinearSystem>(
+    petsc: &crate::petsc::Petsc,
+    dist: &Decomposition,
+    system: &mut S,
+    x: &mut [f64],
+    scale: f64,
+    params: &Newton,
+    prefix: &str,
+    mallocs: &mut u64,
+) -> Result<NewtonOutcome, SystemError> {
+    let no = dist.n_owned_nodes();
+    let comm = dist.comm();
+    let pre = &dist.prealloc;
+    let mut a = Mat::new_square(petsc, &comm, crate::petsc::MatKind::Aij, no, &pre.d_nnz, &pre.o_nnz)?;
+    let mut b = Vector::new(petsc, &comm, no)?;
+    let mut dxv = b.duplicate()?;
+    let mut th = x.to_vec();
+    let mut f = vec![0.0; no];
+    system.residual(&th, &mut f);
+    let mut fmax = dist.max(inf_norm(&f));
+    let search = params.line_search == LineSearch::Backtrack;
+    let mut f2 = if search { dist.sum(sq_norm(&f)).sqrt() } else { 0.0 };
+    let mut report = NewtonReport::default();
+    let (mut e_first, mut e_last) = (0.0f64, f64::INFINITY);
+    let mut trial = th.clone();
+    let mut f_trial = vec![0.0; no];
+    for it in 1..=params.max_iterations as usize {
+        if !fmax.is_finite() {
+            return Ok(NewtonOutcome::Diverged {
+                reason: format!("residual not finite at Newton iteration {it}"),
+            });
+        }
+        let energy_ok = params.energy_rtol > 0.0 && e_last <= params.energy_rtol * e_first;
+        if it > 1 && (fmax <= params.rtol * scale || energy_ok) {
+            if let Some(why) = system.inadmissible(&th, dist) {
+                return Ok(NewtonOutcome::Diverged { reason: why });
+            }
+            x.copy_from_slice(&th);
+            report.residual = fmax;
+            return Ok(NewtonOutcome::Converged(report));
+        }
+        a.zero()?;
+        system.jacobian(&mut a)?;
+        a.assemble()?;
+        *mallocs = (*mallocs).max(a.assembly_mallocs()?);
+        let rhs: Vec<f64> = f.iter().map(|v| -v).collect();
+        b.set_local(&rhs)?;
+        let mut ksp = Ksp::new(petsc, &comm, &a, prefix)?;
+        ksp.set_tolerances(params.ksp_rtol, 1e-300, params.ksp_max_iterations as usize)?;
+        match ksp.solve(&b, &mut dxv)? {
+            KspOutcome::Converged { iterations, .. } => report.ksp_iterations += iterations,
+            KspOutcome::Diverged { reason, iterations } => return Ok(NewtonOutcome::Diverged {
+                reason: format!(
+                    "KSP diverged (reason {reason}) after {iterations} iterations at Newton iteration {it}"
+                ),
+            }),
+        }
+        let dx = dxv.to_local()?;
+        // |δx·F|, the energy norm of this update (the seed's convergence measure).
+        let e = dist.sum(dx.iter().zip(&f).map(|(d, r)| d * r).sum::<f64>()).abs();
+        if it == 1 {
+            e_first = e;
+        }
+        e_last = e;
+        let mut alpha = 1.0;
+        let mut halvings = 0u32;
+        loop {
+            trial.copy_from_slice(&th);
+            for i in 0..no {
+                trial[i] += alpha * dx[i];
+            }
+            dist.forward(&mut trial)?;
+            system.residual(&trial, &mut f_trial);
+            if !search {
+                break;
+            }
+            let t2 = dist.sum(sq_norm(&f_trial)).sqrt();
+            if t2 <= (1.0 - 1e-4 * alpha) * f2 || halvings >= params.line_search_max_halvings {
+                f2 = t2;
+                break;
+            }
+            halvings += 1;
+            alpha *= 0.5;
+        }
+        report.backtracks += halvings as usize;
+        report.iterations = it;
+        std::mem::swap(&mut th, &mut trial);
+        std::mem::swap(&mut f, &mut f_trial);
+        fmax = dist.max(inf_norm(&f));
+    }
+    Ok(NewtonOutcome::Diverged {
+        reason: format!("Newton did not converge in {} iterations", params.max_iterations),
+    })
+}
+
+/// max |v|, +∞ when a value is not finite.
+fn inf_norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0f64, |m, x| if x.is_finite() { m.max(x.abs()) } else { f64::INFINITY })
+}
+
+/// Σ v².
+fn sq_norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum()
+}
