@@ -580,10 +580,12 @@ impl Default for Newton {
 #[serde(rename_all = "kebab-case")]
 pub enum LineSearch {
     /// Backtracking: halve the step while ‖F(x + αδx)‖₂ > (1 − 10⁻⁴ α) ‖F(x)‖₂ (Armijo on
-    /// ‖F‖₂²); a full step that decreases the residual is taken as it is.
-    #[default]
+    /// ‖F‖₂²); a full step that decreases the residual is taken as it is. On plate-track-ci
+    /// it halves 22 updates and saves the 3 dt cuts of the full-step method.
     Backtrack,
-    /// Always the full step.
+    /// Always the full step: the thermal default, so that thermal results stay those of
+    /// the full-step method bitwise.
+    #[default]
     None,
 }
 
