@@ -7,6 +7,8 @@
 //! The capacity (storage) term m_I (h(θ_I) − h(θ_I^n)) and fixed values are the time scheme's
 //! and the constraint's, not rate terms: the assembler applies them.
 
+use std::ops::Range;
+
 use crate::discretization::ShapeFunctions;
 use crate::material::Thermal;
 
@@ -32,9 +34,9 @@ pub trait ThermalTerm: Send + Sync {
     /// Per-iteration point-wise preparation (material properties at θ_p), before any
     /// `add_point_*` call at this iterate.
     fn prepare(&mut self, _f: &PointFields<'_>) {}
-    /// Adds point `p`'s contributions to R_I of its support nodes, one value per support entry
-    /// (`o[j]` for the j-th node of the support), in W.
-    fn add_point_rate(&self, _p: usize, _f: &PointFields<'_>, _o: &mut [f64]) {}
+    /// Adds the contributions of the points `points` to R_I of their support nodes, one value
+    /// per support entry, in W: entry `e` of the cloud is `o[e − offsets[points.start]]`.
+    fn add_point_rates(&self, _points: Range<usize>, _f: &PointFields<'_>, _o: &mut [f64]) {}
     /// Adds point `p`'s block of −∂R_a/∂θ_b (row-major, len(sup)² values) in W/K.
     fn add_point_tangent(&self, _p: usize, _f: &PointFields<'_>, _block: &mut [f64]) {}
     /// Adds to the nodal rates R_I after the point contributions are summed.
@@ -84,12 +86,15 @@ impl ThermalTerm for Conduction {
         }
     }
 
-    fn add_point_rate(&self, p: usize, f: &PointFields<'_>, o: &mut [f64]) {
-        let g = f.grad_p[p];
-        let vk = f.volume[p] * self.k_p[p];
-        for (j, e) in f.sf.range(p).enumerate() {
-            let dn = f.sf.grad_n[e];
-            o[j] += -vk * (dn[0] * g[0] + dn[1] * g[1] + dn[2] * g[2]);
+    fn add_point_rates(&self, points: Range<usize>, f: &PointFields<'_>, o: &mut [f64]) {
+        let e0 = f.sf.supports.offsets[points.start];
+        for p in points {
+            let g = f.grad_p[p];
+            let vk = f.volume[p] * self.k_p[p];
+            for e in f.sf.range(p) {
+                let dn = f.sf.grad_n[e];
+                o[e - e0] += -vk * (dn[0] * g[0] + dn[1] * g[1] + dn[2] * g[2]);
+            }
         }
     }
 
@@ -125,10 +130,13 @@ impl ThermalTerm for PointSource {
         "source"
     }
 
-    fn add_point_rate(&self, p: usize, f: &PointFields<'_>, o: &mut [f64]) {
-        let pw = f.power_p[p];
-        for (j, e) in f.sf.range(p).enumerate() {
-            o[j] += f.sf.n[e] * pw;
+    fn add_point_rates(&self, points: Range<usize>, f: &PointFields<'_>, o: &mut [f64]) {
+        let e0 = f.sf.supports.offsets[points.start];
+        for p in points {
+            let pw = f.power_p[p];
+            for e in f.sf.range(p) {
+                o[e - e0] += f.sf.n[e] * pw;
+            }
         }
     }
 

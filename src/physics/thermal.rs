@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use crate::discretization::ShapeFunctions;
 
 /// Points per parallel work item: fixed, so the split never depends on the thread count.
-const CHUNK: usize = 512;
+pub const CHUNK: usize = 512;
 
 /// The transpose of the supports: for each node, the support entries (indices into
 /// `ShapeFunctions::n`) of the points whose support holds it, sorted by global point id.
@@ -93,20 +93,28 @@ pub fn point_fields(sf: &ShapeFunctions, theta: &[f64], theta_p: &mut [f64], gra
     );
 }
 
-/// Calls `f(p, o)` for every point `p` with `o` the slice of `out` holding p's support
-/// entries, in parallel over fixed chunks of points (no races: every point writes only its
-/// own entries).
-pub fn for_each_point_entries(sf: &ShapeFunctions, out: &mut [f64], f: impl Fn(usize, &mut [f64]) + Sync) {
+/// Calls `f(points, o)` for consecutive chunks of [`CHUNK`] points, in parallel, with `o`
+/// the slice of `out` holding the support entries of those points (entry `e` of the cloud is
+/// `o[e − offsets[points.start]]`). Every chunk writes only its own entries, so there are no
+/// races and the result does not depend on the thread count.
+pub fn for_each_chunk_entries(
+    sf: &ShapeFunctions,
+    out: &mut [f64],
+    f: impl Fn(std::ops::Range<usize>, &mut [f64]) + Sync,
+) {
     let offsets = &sf.supports.offsets;
     let np = sf.n_points();
     let mut rest = &mut out[..];
-    let mut slices: Vec<&mut [f64]> = Vec::with_capacity(np);
-    for p in 0..np {
-        let (a, b) = rest.split_at_mut(offsets[p + 1] - offsets[p]);
-        slices.push(a);
+    let mut chunks: Vec<(std::ops::Range<usize>, &mut [f64])> = Vec::with_capacity(np / CHUNK + 1);
+    let mut p0 = 0;
+    while p0 < np {
+        let p1 = (p0 + CHUNK).min(np);
+        let (a, b) = rest.split_at_mut(offsets[p1] - offsets[p0]);
+        chunks.push((p0..p1, a));
         rest = b;
+        p0 = p1;
     }
-    slices.into_par_iter().enumerate().with_min_len(CHUNK).for_each(|(p, o)| f(p, o));
+    chunks.into_par_iter().for_each(|(r, o)| f(r, o));
 }
 
 /// Gershgorin bound of the largest eigenvalue of C⁻¹K (K of (6.3) with `k_max`, plus the

@@ -108,11 +108,13 @@ pub fn solve<S: NonlinearSystem>(
         ksp.set_tolerances(params.ksp_rtol, 1e-300, params.ksp_max_iterations as usize)?;
         match ksp.solve(&b, &mut dxv)? {
             KspOutcome::Converged { iterations, .. } => report.ksp_iterations += iterations,
-            KspOutcome::Diverged { reason, iterations } => return Ok(NewtonOutcome::Diverged {
-                reason: format!(
+            KspOutcome::Diverged { reason, iterations } => {
+                return Ok(NewtonOutcome::Diverged {
+                    reason: format!(
                     "KSP diverged (reason {reason}) after {iterations} iterations at Newton iteration {it}"
                 ),
-            }),
+                })
+            }
         }
         let dx = dxv.to_local()?;
         // |δx·F|, the energy norm of this update (the seed's convergence measure).

@@ -18,7 +18,7 @@ use crate::parallel::Decomposition;
 use crate::petsc::{Mat, Petsc, PetscError};
 pub use crate::physics::boundary::ThermalBoundary;
 use crate::physics::terms::{Conduction, PointFields, PointSource, Robin, ThermalTerm};
-use crate::physics::thermal::{for_each_point_entries, point_fields, Influence};
+use crate::physics::thermal::{for_each_chunk_entries, point_fields, Influence};
 use crate::scene::{CapacityForm, Newton};
 use crate::solver::newton::{NewtonOutcome, NonlinearSystem};
 
@@ -283,10 +283,10 @@ impl<'a> ThermalSystem<'a> {
         }
         let terms: Vec<&dyn ThermalTerm> =
             self.terms.iter().filter(|t| t.has_point_terms()).map(|t| t.as_ref()).collect();
-        for_each_point_entries(self.sf, &mut self.entries, |p, o| {
+        for_each_chunk_entries(self.sf, &mut self.entries, |points, o| {
             o.iter_mut().for_each(|v| *v = 0.0);
             for t in &terms {
-                t.add_point_rate(p, &f, o);
+                t.add_point_rates(points.clone(), &f, o);
             }
         });
         self.infl.gather(&self.entries, &mut self.rate);
