@@ -1,7 +1,7 @@
 //! The model a scene implies: which terms are active and how many dofs a node carries.
 //! The solver builds exactly these terms and nothing else.
 
-use crate::scene::{CapacityForm, Scene, Scheme, SourceModel};
+use crate::scene::{CapacityForm, Mechanics, Scene, Scheme, SourceModel};
 
 /// One active term of the model.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -64,14 +64,17 @@ impl Model {
         if !scene.boundary.fixed.is_empty() {
             terms.push(Term::FixedTemperature);
         }
-        if scene.physics.mechanics {
+        // Validation refuses `thermo-elastic` and `surface_tension_N_m` until they are built;
+        // the terms are listed here for when they are.
+        let mechanics = scene.physics.mechanics == Mechanics::ThermoElastic;
+        if mechanics {
             terms.push(Term::Mechanics);
         }
         if scene.physics.surface_tension_N_m.is_some_and(|g| g > 0.0) {
             terms.push(Term::SurfaceTension);
         }
         let steps = (scene.time.end_s / scene.time.dt_s - 1e-9).ceil().max(1.0) as u64;
-        Self { terms, dofs_per_node: if scene.physics.mechanics { 4 } else { 1 }, steps }
+        Self { terms, dofs_per_node: if mechanics { 4 } else { 1 }, steps }
     }
 
     /// Multi-line description for `check` and the run header.

@@ -145,3 +145,49 @@ fn ray_output_without_rays_exits_2() {
     assert_eq!(o.status.code(), Some(2), "{:?}", text(&o));
     assert_one_error_line(&text(&o).1, "error: output.rays: needs a ray-traced laser");
 }
+
+/// `meltpoint check|run SCENE --set ...`: exit code and stderr.
+fn cli_on(cmd: &str, scene: &std::path::Path, set: &[&str], name: &str) -> (i32, String) {
+    let mut c = std::process::Command::new(bin());
+    c.arg(cmd).arg(scene);
+    for s in set {
+        c.args(["--set", s]);
+    }
+    if cmd == "run" {
+        c.arg("--out").arg(scratch(name));
+    }
+    let o = run_limited(c, Duration::from_secs(120));
+    let (_, err) = text(&o);
+    (o.status.code().unwrap_or(-1), err)
+}
+
+/// Physics that is not built is refused by `check` and `run` alike, before any setup:
+/// `mechanics = "thermo-elastic"`, the former boolean, surface tension and thermal = false.
+#[test]
+fn unbuilt_physics_exits_2() {
+    let cases = [
+        ("mechanics = \"thermo-elastic\"", "error: physics.mechanics: \"thermo-elastic\" is not built yet"),
+        (
+            "mechanics = true",
+            "error: physics.mechanics: is a choice, not a switch: expected \"off\" | \"thermo-elastic\"",
+        ),
+        (
+            "surface_tension_N_m = 1.7",
+            "error: physics.surface_tension_N_m: surface tension (CSF, 6.16) is not built yet",
+        ),
+        ("thermal = false", "error: physics.thermal: false leaves nothing to solve"),
+    ];
+    for (i, (line, want)) in cases.iter().enumerate() {
+        let dir = scratch(&format!("cli-physics-{i}"));
+        let p = dir.join("scene.toml");
+        std::fs::write(&p, format!("{}\n[physics]\n{line}\n", stack_scene())).unwrap();
+        for cmd in ["check", "run"] {
+            let (code, err) = cli_on(cmd, &p, &[], &format!("cli-physics-{i}-{cmd}"));
+            assert_eq!(code, 2, "{cmd} {line}: {err}");
+            assert_one_error_line(&err, want);
+        }
+    }
+    let scene = root().join("jobs/scenes/stack-test.toml");
+    let (code, err) = cli_on("check", &scene, &["physics.mechanics=off"], "cli-physics-off");
+    assert_eq!(code, 0, "{err}");
+}

@@ -385,13 +385,15 @@ pub struct FixedTemperature {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Physics {
-    /// Heat transfer (6.1)–(6.9).
+    /// Heat transfer (6.1)–(6.9). Must stay `true`: meltpoint is thermal-only for now.
     #[serde(default = "yes")]
     pub thermal: bool,
-    /// Thermo-mechanics (6.13)–(6.21).
+    /// Thermo-mechanics (6.13)–(6.21): `"off"` (default) or `"thermo-elastic"` (not built
+    /// yet, refused by validation).
     #[serde(default)]
-    pub mechanics: bool,
-    /// Surface tension γ (CSF, 6.16); absent = no CSF pass.
+    pub mechanics: Mechanics,
+    /// Surface tension γ (CSF, 6.16); absent = no CSF pass. Not built yet: validation refuses
+    /// the key whatever its value.
     pub surface_tension_N_m: Option<f64>,
     /// Energy form of the capacity term.
     #[serde(default)]
@@ -400,7 +402,64 @@ pub struct Physics {
 
 impl Default for Physics {
     fn default() -> Self {
-        Self { thermal: true, mechanics: false, surface_tension_N_m: None, capacity: CapacityForm::default() }
+        Self {
+            thermal: true,
+            mechanics: Mechanics::default(),
+            surface_tension_N_m: None,
+            capacity: CapacityForm::default(),
+        }
+    }
+}
+
+/// The mechanical model, `physics.mechanics` (kebab-case in scenes).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mechanics {
+    /// Thermal only: one dof (θ) per node.
+    #[default]
+    Off,
+    /// Thermo-elasticity (6.13)–(6.21): four dofs (ux uy uz θ) per node. Not built yet.
+    ThermoElastic,
+}
+
+impl Mechanics {
+    /// The scene spellings, in declaration order.
+    pub const NAMES: [&'static str; 2] = ["off", "thermo-elastic"];
+
+    /// The scene spelling of this choice.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mechanics::Off => Self::NAMES[0],
+            Mechanics::ThermoElastic => Self::NAMES[1],
+        }
+    }
+}
+
+/// By hand rather than derived, so that the former boolean (`mechanics = true`) gets a message
+/// that names the accepted strings instead of serde's "expected enum Mechanics".
+impl<'de> Deserialize<'de> for Mechanics {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = Mechanics;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(f, "\"off\" | \"thermo-elastic\"")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Mechanics, E> {
+                match v {
+                    "off" => Ok(Mechanics::Off),
+                    "thermo-elastic" => Ok(Mechanics::ThermoElastic),
+                    _ => Err(E::unknown_variant(v, &Mechanics::NAMES)),
+                }
+            }
+            fn visit_bool<E: serde::de::Error>(self, v: bool) -> Result<Mechanics, E> {
+                Err(E::custom(format!(
+                    "is a choice, not a switch: expected \"off\" | \"thermo-elastic\", got the boolean {v}{}",
+                    if v { "" } else { " (write \"off\")" }
+                )))
+            }
+        }
+        d.deserialize_any(V)
     }
 }
 

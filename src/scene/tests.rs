@@ -155,3 +155,45 @@ fn every_shipped_scene_is_valid() {
     }
     assert!(n >= 1);
 }
+
+#[test]
+fn mechanics_is_a_choice_and_only_off_is_built() {
+    let s = parse(GOOD, &["physics.mechanics=\"off\"".into()]).unwrap().scene;
+    assert_eq!(s.physics.mechanics, Mechanics::Off);
+    assert_eq!(crate::model::Model::of(&s).dofs_per_node, 1);
+    assert_eq!(parse(GOOD, &[]).unwrap().scene.physics.mechanics, Mechanics::Off);
+    let e = err(GOOD, &["physics.mechanics=thermo-elastic"]);
+    assert_eq!(e.path, "physics.mechanics");
+    assert!(e.reason.contains("\"thermo-elastic\" is not built yet"), "{e}");
+    // The former boolean, in the file and by --set.
+    for text in
+        [format!("{GOOD}[physics]\nmechanics = true\n"), format!("{GOOD}[physics]\nmechanics = false\n")]
+    {
+        let e = err(&text, &[]);
+        assert_eq!(e.path, "physics.mechanics");
+        assert!(e.reason.contains("expected \"off\" | \"thermo-elastic\", got the boolean"), "{e}");
+    }
+    let e = err(GOOD, &["physics.mechanics=true"]);
+    assert_eq!(e.path, "physics.mechanics");
+    assert!(e.reason.contains("\"off\" | \"thermo-elastic\""), "{e}");
+    let e = err(GOOD, &["physics.mechanics=elastic"]);
+    assert_eq!(e.path, "physics.mechanics");
+    assert!(e.reason.contains("unknown variant `elastic`, expected `off` or `thermo-elastic`"), "{e}");
+}
+
+#[test]
+fn surface_tension_is_refused_whatever_its_value() {
+    for v in ["0", "1.7", "-1", "nan"] {
+        let e = err(GOOD, &[&format!("physics.surface_tension_N_m={v}")]);
+        assert_eq!(e.path, "physics.surface_tension_N_m", "{v}");
+        assert!(e.reason.contains("not built yet"), "{e}");
+    }
+}
+
+#[test]
+fn thermal_off_is_refused() {
+    let e = err(GOOD, &["physics.thermal=false"]);
+    assert_eq!(e.path, "physics.thermal");
+    assert!(e.reason.contains("nothing to solve"), "{e}");
+    assert!(parse(GOOD, &["physics.thermal=true".into()]).is_ok());
+}

@@ -66,12 +66,7 @@ impl Scene {
             }
         }
         self.boundary.validate(&self.body_names())?;
-        if let Some(g) = self.physics.surface_tension_N_m {
-            non_negative("physics.surface_tension_N_m", g, "N/m")?;
-        }
-        if !self.physics.thermal && self.stack_test.is_none() {
-            return Err(SceneError::new("physics.thermal", "every physical scene needs heat transfer"));
-        }
+        self.physics.validate()?;
         let t = &self.time;
         positive("time.end_s", t.end_s, "s")?;
         positive("time.dt_s", t.dt_s, "s")?;
@@ -298,6 +293,35 @@ impl Laser {
         }
         if let Some(t) = self.off_after_s {
             non_negative("laser.off_after_s", t, "s")?;
+        }
+        Ok(())
+    }
+}
+
+impl Physics {
+    /// Only what is built passes: heat transfer on, no mechanics, no surface tension.
+    fn validate(&self) -> R {
+        if !self.thermal {
+            return Err(SceneError::new(
+                "physics.thermal",
+                "false leaves nothing to solve: meltpoint is thermal-only (mechanics is not built), \
+                 so heat transfer stays on (remove the key or set it true)",
+            ));
+        }
+        if self.mechanics != Mechanics::Off {
+            return Err(SceneError::new(
+                "physics.mechanics",
+                format!(
+                    "\"{}\" is not built yet (thermal-only runs: \"off\", the default)",
+                    self.mechanics.name()
+                ),
+            ));
+        }
+        if let Some(g) = self.surface_tension_N_m {
+            return Err(SceneError::new(
+                "physics.surface_tension_N_m",
+                format!("surface tension (CSF, 6.16) is not built yet: remove the key (got {g} N/m)"),
+            ));
         }
         Ok(())
     }
