@@ -191,3 +191,32 @@ fn unbuilt_physics_exits_2() {
     let (code, err) = cli_on("check", &scene, &["physics.mechanics=off"], "cli-physics-off");
     assert_eq!(code, 0, "{err}");
 }
+
+/// NaN and infinity reach the scene through the file (`nan`, `inf` are TOML literals) and
+/// through `--set`; both are refused at the key.
+#[test]
+fn non_finite_numbers_exit_2() {
+    let scene = root().join("jobs/scenes/sphere-beer-lambert-ci.toml");
+    let text = std::fs::read_to_string(&scene).unwrap();
+    assert!(text.contains("[laser]\n"), "sphere-beer-lambert-ci has no [laser] table");
+    let dir = scratch("cli-nan-file");
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text.replace("[laser]\n", "[laser]\nlayer_thickness_m = nan\n")).unwrap();
+    let (code, err) = cli_on("check", &p, &[], "cli-nan-file");
+    assert_eq!(code, 2, "{err}");
+    assert_one_error_line(&err, "error: laser.layer_thickness_m: must be a finite number of m, got NaN");
+    for (set, want) in [
+        (
+            "laser.beer_lambert.extinction_per_m=inf",
+            "error: laser.beer_lambert.extinction_per_m: must be a finite",
+        ),
+        ("laser.beer_lambert.depth_m=nan", "error: laser.beer_lambert.depth_m: must be a finite"),
+        ("geometry.edge_length_m=-inf", "error: geometry.edge_length_m: must be a finite"),
+    ] {
+        for cmd in ["check", "run"] {
+            let (code, err) = cli_on(cmd, &scene, &[set], &format!("cli-nan-{cmd}"));
+            assert_eq!(code, 2, "{cmd} {set}: {err}");
+            assert_one_error_line(&err, want);
+        }
+    }
+}

@@ -197,3 +197,139 @@ fn thermal_off_is_refused() {
     assert!(e.reason.contains("nothing to solve"), "{e}");
     assert!(parse(GOOD, &["physics.thermal=true".into()]).is_ok());
 }
+
+/// Every floating-point key of the schema, set to NaN, +∞ and −∞ by `--set`, is refused at
+/// its own path. `{}` is replaced by the value; the other entries make the table complete.
+#[test]
+fn every_float_key_must_be_finite() {
+    let powder = |k: &str, v: &str| {
+        let mut s = vec![
+            "geometry.powder.count=3".to_owned(),
+            "geometry.powder.diameter_min_m=1e-5".into(),
+            "geometry.powder.diameter_max_m=2e-5".into(),
+            "geometry.powder.region_min_m=[0, 0]".into(),
+            "geometry.powder.region_max_m=[1e-4, 1e-4]".into(),
+        ];
+        s.push(format!("geometry.powder.{k}={v}"));
+        s
+    };
+    let cases: &[(&[&str], &str)] = &[
+        (&["geometry.edge_length_m={}"], "geometry.edge_length_m"),
+        (&["geometry.box.0.min_m=[{}, 0, 0]"], "geometry.box.0.min_m.0"),
+        (&["geometry.box.0.max_m=[1e-4, {}, 2e-5]"], "geometry.box.0.max_m.1"),
+        (&["geometry.box.0.edge_length_m={}"], "geometry.box.0.edge_length_m"),
+        (&["geometry.box.0.jitter={}"], "geometry.box.0.jitter"),
+        (&["geometry.sphere.0.center_m=[0, 0, {}]"], "geometry.sphere.0.center_m.2"),
+        (&["geometry.sphere.0.radius_m={}"], "geometry.sphere.0.radius_m"),
+        (&["geometry.sphere.0.edge_length_m={}"], "geometry.sphere.0.edge_length_m"),
+        (
+            &["geometry.mesh=[{name = \"m\", file = \"m.msh\", scale_to_m = {}}]"],
+            "geometry.mesh.0.scale_to_m",
+        ),
+        (&["discretization.alpha_ext={}"], "discretization.alpha_ext"),
+        (&["discretization.c_enla={}"], "discretization.c_enla"),
+        (&["discretization.gamma_lme={}"], "discretization.gamma_lme"),
+        (&["material.initial_temperature_K={}"], "material.initial_temperature_K"),
+        (&["laser.power_W={}"], "laser.power_W"),
+        (&["laser.radius_m={}"], "laser.radius_m"),
+        (&["laser.source=beer-lambert", "laser.absorptivity={}"], "laser.absorptivity"),
+        (&["laser.pulse.period_s={}", "laser.pulse.duty=0.5"], "laser.pulse.period_s"),
+        (&["laser.pulse.period_s=1e-5", "laser.pulse.duty={}"], "laser.pulse.duty"),
+        (&["laser.track=[{from_m = [0, {}], to_m = [1e-4, 0], speed_m_s = 1}]"], "laser.track.0.from_m.1"),
+        (&["laser.track=[{from_m = [0, 0], to_m = [{}, 0], speed_m_s = 1}]"], "laser.track.0.to_m.0"),
+        (&["laser.track=[{from_m = [0, 0], to_m = [1e-4, 0], speed_m_s = {}}]"], "laser.track.0.speed_m_s"),
+        (&["laser.spot_m=[{}, 5e-5]"], "laser.spot_m.0"),
+        (&["laser.off_after_s={}"], "laser.off_after_s"),
+        (&["laser.layer_thickness_m={}"], "laser.layer_thickness_m"),
+        (&["laser.beer_lambert.extinction_per_m={}"], "laser.beer_lambert.extinction_per_m"),
+        (&["laser.beer_lambert.depth_m={}"], "laser.beer_lambert.depth_m"),
+        (&["laser.gusarov.optical_thickness={}"], "laser.gusarov.optical_thickness"),
+        (&["laser.gusarov.hemispherical_reflectivity={}"], "laser.gusarov.hemispherical_reflectivity"),
+        (&["laser.gusarov.bed_depth_m={}"], "laser.gusarov.bed_depth_m"),
+        (&["laser.source=rays", "laser.rays.r_abs_m={}"], "laser.rays.r_abs_m"),
+        (&["laser.source=rays", "laser.rays.r_abs_m=8e-6", "laser.rays.cfl={}"], "laser.rays.cfl"),
+        (
+            &["laser.source=rays", "laser.rays.r_abs_m=8e-6", "laser.rays.direction=[0, {}, -1]"],
+            "laser.rays.direction",
+        ),
+        (&["heating.power_W={}"], "heating.power_W"),
+        (&["heating.power_W=1", "heating.until_s={}"], "heating.until_s"),
+        (&["boundary.ambient_K={}"], "boundary.ambient_K"),
+        (&["boundary.robin.0.alpha_W_m2K={}"], "boundary.robin.0.alpha_W_m2K"),
+        (&["boundary.fixed=[{body = \"plate\", temperature_K = {}}]"], "boundary.fixed.0.temperature_K"),
+        (&["time.end_s={}"], "time.end_s"),
+        (&["time.dt_s={}"], "time.dt_s"),
+        (&["output.fields_every_s={}"], "output.fields_every_s"),
+        (&["output.checkpoint_every_s={}"], "output.checkpoint_every_s"),
+        (&["output.checkpoint_wall_s={}"], "output.checkpoint_wall_s"),
+        (&["output.progress_every_s={}"], "output.progress_every_s"),
+        (
+            &["diagnostics.gap_box_min_m=[0, {}, 0]", "diagnostics.gap_box_max_m=[1, 1, 1]"],
+            "diagnostics.gap_box_min_m.1",
+        ),
+        (
+            &["diagnostics.gap_box_min_m=[0, 0, 0]", "diagnostics.gap_box_max_m=[1, 1, {}]"],
+            "diagnostics.gap_box_max_m.2",
+        ),
+    ];
+    let powder_cases = [
+        ("diameter_min_m", "geometry.powder.diameter_min_m"),
+        ("diameter_max_m", "geometry.powder.diameter_max_m"),
+        ("region_min_m", "geometry.powder.region_min_m.1"),
+        ("region_max_m", "geometry.powder.region_max_m.1"),
+        ("edge_length_m", "geometry.powder.edge_length_m"),
+    ];
+    for (v, shown) in [("nan", "NaN"), ("inf", "inf"), ("-inf", "-inf")] {
+        let mut all: Vec<(Vec<String>, &str)> = cases
+            .iter()
+            .map(|(set, path)| (set.iter().map(|s| s.replace("{}", v)).collect(), *path))
+            .collect();
+        for (k, path) in powder_cases {
+            let value = if k.starts_with("region") { format!("[1e-4, {v}]") } else { v.to_owned() };
+            all.push((powder(k, &value), path));
+        }
+        for (set, path) in all {
+            let e = parse(GOOD, &set).expect_err(&format!("{set:?} should be rejected"));
+            assert_eq!(e.path, path, "{set:?}: {e}");
+            assert!(e.reason.contains(shown), "{set:?}: the reason should show {shown}: {e}");
+        }
+    }
+}
+
+/// TOML spells the non-finite floats `nan` and `inf` literally; they are refused like `--set`.
+#[test]
+fn non_finite_literals_in_the_file_are_refused() {
+    let laser =
+        |extra: &str| GOOD.replace("spot_m = [5e-5, 5e-5]\n", &format!("spot_m = [5e-5, 5e-5]\n{extra}"));
+    let e = err(&laser("layer_thickness_m = nan\n"), &[]);
+    assert_eq!(e.path, "laser.layer_thickness_m");
+    let e = err(&format!("{GOOD}[laser.beer_lambert]\ndepth_m = inf\n"), &[]);
+    assert_eq!(e.path, "laser.beer_lambert.depth_m");
+    let e = err(&format!("{GOOD}[laser.beer_lambert]\nextinction_per_m = -nan\n"), &[]);
+    assert_eq!(e.path, "laser.beer_lambert.extinction_per_m");
+    let e = err(&GOOD.replace("radius_m = 2.5e-5", "radius_m = +inf"), &[]);
+    assert_eq!(e.path, "geometry.sphere.0.radius_m");
+    assert_eq!(e.reason, "must be a finite number of m, got inf");
+}
+
+#[test]
+fn gusarov_and_beer_lambert_ranges() {
+    let e = err(GOOD, &["laser.gusarov.hemispherical_reflectivity=1"]);
+    assert_eq!(e.path, "laser.gusarov.hemispherical_reflectivity");
+    assert_eq!(e.reason, "must be in [0, 1) (fraction), got 1");
+    let e = err(GOOD, &["laser.gusarov.optical_thickness=0"]);
+    assert_eq!(e.path, "laser.gusarov.optical_thickness");
+    let e = err(GOOD, &["laser.beer_lambert.extinction_per_m=-1"]);
+    assert_eq!(e.path, "laser.beer_lambert.extinction_per_m");
+    let e = err(GOOD, &["laser.beer_lambert.depth_m=0"]);
+    assert_eq!(e.path, "laser.beer_lambert.depth_m");
+    let e = err(GOOD, &["laser.layer_thickness_m=0"]);
+    assert_eq!(e.path, "laser.layer_thickness_m");
+    assert!(parse(GOOD, &["laser.beer_lambert.extinction_per_m=0".into()]).is_ok());
+}
+
+#[test]
+fn stack_test_needs_hdf5_rows() {
+    let e = err(GOOD, &["stack_test.unknowns=100", "stack_test.hdf5_rows=0"]);
+    assert_eq!(e.path, "stack_test.hdf5_rows");
+}

@@ -93,6 +93,8 @@ impl Scene {
             }
         }
         if let (Some(lo), Some(hi)) = (self.diagnostics.gap_box_min_m, self.diagnostics.gap_box_max_m) {
+            all_finite("diagnostics.gap_box_min_m", &lo, "m")?;
+            all_finite("diagnostics.gap_box_max_m", &hi, "m")?;
             for i in 0..3 {
                 if hi[i] <= lo[i] {
                     return Err(SceneError::new(
@@ -110,6 +112,9 @@ impl Scene {
                     "stack_test.unknowns",
                     format!("must be >= 2, got {}", s.unknowns),
                 ));
+            }
+            if s.hdf5_rows == 0 {
+                return Err(SceneError::new("stack_test.hdf5_rows", "must be >= 1, got 0"));
             }
         }
         Ok(())
@@ -184,6 +189,8 @@ impl Geometry {
                     "must be >= diameter_min_m (m)",
                 ));
             }
+            all_finite("geometry.powder.region_min_m", &pb.region_min_m, "m")?;
+            all_finite("geometry.powder.region_max_m", &pb.region_max_m, "m")?;
             for a in 0..2 {
                 if pb.region_max_m[a] <= pb.region_min_m[a] {
                     return Err(SceneError::new(
@@ -268,7 +275,7 @@ impl Laser {
             (Some(_), s) if s != SourceModel::Rays => {
                 return Err(SceneError::new("laser.rays", "only used with source = \"rays\": remove it"))
             }
-            (Some(r), _) => r.validate().map_err(|e| SceneError::new("laser.rays", e.to_string()))?,
+            (Some(r), _) => r.validate().map_err(ray_error)?,
             _ => {}
         }
         if let Some(p) = &self.pulse {
@@ -285,6 +292,9 @@ impl Laser {
             all_finite(&format!("laser.track.{i}.from_m"), &t.from_m, "m")?;
             all_finite(&format!("laser.track.{i}.to_m"), &t.to_m, "m")?;
         }
+        if let Some(xy) = &self.spot_m {
+            all_finite("laser.spot_m", xy, "m")?;
+        }
         if self.tracks.is_empty() && self.spot_m.is_none() {
             return Err(SceneError::new(
                 "laser.spot_m",
@@ -294,7 +304,40 @@ impl Laser {
         if let Some(t) = self.off_after_s {
             non_negative("laser.off_after_s", t, "s")?;
         }
+        // Checked when present even if this source does not read them: a study may switch
+        // `laser.source` with the tables left in place.
+        if let Some(t) = self.layer_thickness_m {
+            positive("laser.layer_thickness_m", t, "m")?;
+        }
+        if let Some(b) = &self.beer_lambert {
+            non_negative("laser.beer_lambert.extinction_per_m", b.extinction_per_m, "1/m")?;
+            positive("laser.beer_lambert.depth_m", b.depth_m, "m")?;
+        }
+        if let Some(g) = &self.gusarov {
+            positive("laser.gusarov.optical_thickness", g.optical_thickness, "(dimensionless)")?;
+            let rho = g.hemispherical_reflectivity;
+            finite("laser.gusarov.hemispherical_reflectivity", rho, "(fraction)")?;
+            if !(0.0..1.0).contains(&rho) {
+                return Err(SceneError::new(
+                    "laser.gusarov.hemispherical_reflectivity",
+                    format!("must be in [0, 1) (fraction), got {rho}"),
+                ));
+            }
+            positive("laser.gusarov.bed_depth_m", g.bed_depth_m, "m")?;
+        }
         Ok(())
+    }
+}
+
+/// A ray-parameter error at its key below `laser.rays` where the error names one.
+fn ray_error(e: crate::rays::RayError) -> SceneError {
+    use crate::rays::RayError;
+    match e {
+        RayError::OutOfRange { name, value, range } => {
+            SceneError::new(format!("laser.rays.{name}"), format!("must be in {range}, got {value}"))
+        }
+        RayError::BadVector { name, reason } => SceneError::new(format!("laser.rays.{name}"), reason),
+        e => SceneError::new("laser.rays", e.to_string()),
     }
 }
 
