@@ -220,3 +220,24 @@ fn non_finite_numbers_exit_2() {
         }
     }
 }
+
+/// An edge length larger than every body (1 m on 40 µm particles) used to mesh each body
+/// with its corners and run; it is bad input, at the key the value came from.
+#[test]
+fn edge_length_larger_than_the_body_exits_2() {
+    let scene = root().join("jobs/scenes/two-particles-ci.toml");
+    for cmd in ["check", "run"] {
+        let (code, err) = cli_on(cmd, &scene, &["geometry.edge_length_m=1.0"], &format!("cli-edge-{cmd}"));
+        assert_eq!(code, 2, "{cmd}: {err}");
+        assert_one_error_line(
+            &err,
+            "error: geometry.edge_length_m: 1 m exceeds the largest side of box `plate` (0.00012 m)",
+        );
+    }
+    let (code, err) = cli_on("check", &scene, &["geometry.sphere.1.edge_length_m=5e-5"], "cli-edge-sphere");
+    assert_eq!(code, 2, "{err}");
+    assert_one_error_line(
+        &err,
+        "error: geometry.sphere.1.edge_length_m: 0.00005 m exceeds the diameter of sphere `p2` (0.00004 m)",
+    );
+}

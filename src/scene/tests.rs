@@ -328,6 +328,62 @@ fn gusarov_and_beer_lambert_ranges() {
     assert!(parse(GOOD, &["laser.beer_lambert.extinction_per_m=0".into()]).is_ok());
 }
 
+/// An edge longer than the body it meshes gives a few corner nodes, not a cloud: refused at
+/// the key the value came from (plate: largest side 100 µm; p1: diameter 50 µm).
+#[test]
+fn edge_length_must_not_exceed_the_body() {
+    let e = err(GOOD, &["geometry.edge_length_m=1.0"]);
+    assert_eq!(e.path, "geometry.edge_length_m");
+    assert!(e.reason.contains("exceeds the largest side of box `plate` (0.0001 m)"), "{e}");
+    let e = err(GOOD, &["geometry.edge_length_m=6e-5"]);
+    assert_eq!(e.path, "geometry.edge_length_m");
+    assert!(e.reason.contains("the diameter of sphere `p1` (0.00005 m)"), "{e}");
+    assert!(e.reason.contains("or give the body its own edge_length_m"), "{e}");
+    let e = err(GOOD, &["geometry.sphere.0.edge_length_m=6e-5"]);
+    assert_eq!(e.path, "geometry.sphere.0.edge_length_m");
+    let e = err(GOOD, &["geometry.box.0.edge_length_m=2e-4"]);
+    assert_eq!(e.path, "geometry.box.0.edge_length_m");
+    // The body's own edge wins over the default; an edge equal to the extent is allowed.
+    assert!(parse(
+        GOOD,
+        &[
+            "geometry.edge_length_m=1".into(),
+            "geometry.box.0.edge_length_m=1e-4".into(),
+            "geometry.sphere.0.edge_length_m=5e-5".into()
+        ]
+    )
+    .is_ok());
+}
+
+#[test]
+fn powder_bed_cross_checks() {
+    let bed = |extra: &[&str]| {
+        let mut s: Vec<String> = [
+            "geometry.powder.count=3",
+            "geometry.powder.diameter_min_m=1e-5",
+            "geometry.powder.diameter_max_m=2e-5",
+            "geometry.powder.region_min_m=[0, 0]",
+            "geometry.powder.region_max_m=[1e-4, 1e-4]",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        s.extend(extra.iter().map(|s| s.to_string()));
+        s
+    };
+    assert!(parse(GOOD, &bed(&[])).is_ok());
+    let e = parse(GOOD, &bed(&["geometry.powder.edge_length_m=1.5e-5"])).unwrap_err();
+    assert_eq!(e.path, "geometry.powder.edge_length_m");
+    assert!(e.reason.contains("smallest particle diameter"), "{e}");
+    let e = parse(GOOD, &bed(&["geometry.edge_length_m=1.5e-5"])).unwrap_err();
+    assert_eq!(e.path, "geometry.edge_length_m");
+    let e = parse(GOOD, &bed(&["geometry.powder.region_max_m=[1e-4, 2e-5]"])).unwrap_err();
+    assert_eq!(e.path, "geometry.powder.region_max_m.1");
+    assert!(e.reason.contains("by more than diameter_max_m"), "{e}");
+    let e = parse(GOOD, &bed(&["geometry.powder.diameter_max_m=5e-6"])).unwrap_err();
+    assert_eq!(e.path, "geometry.powder.diameter_max_m");
+}
+
 #[test]
 fn stack_test_needs_hdf5_rows() {
     let e = err(GOOD, &["stack_test.unknowns=100", "stack_test.hdf5_rows=0"]);

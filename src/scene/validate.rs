@@ -162,7 +162,8 @@ impl Geometry {
                     return Err(SceneError::new(format!("{p}.max_m.{a}"), "must exceed min_m (m)"));
                 }
             }
-            self.edge(&p, b.edge_length_m)?;
+            let side = (0..3).map(|a| b.max_m[a] - b.min_m[a]).fold(0.0, f64::max);
+            self.edge(&p, b.edge_length_m, side, &format!("the largest side of box `{}`", b.name))?;
             in_range(&format!("{p}.jitter"), b.jitter, 0.0, 0.45, "(fraction of the edge length)")?;
         }
         for (i, s) in self.spheres.iter().enumerate() {
@@ -170,7 +171,12 @@ impl Geometry {
             check_name(format!("{p}.name"), &s.name)?;
             all_finite(&format!("{p}.center_m"), &s.center_m, "m")?;
             positive(&format!("{p}.radius_m"), s.radius_m, "m")?;
-            self.edge(&p, s.edge_length_m)?;
+            self.edge(
+                &p,
+                s.edge_length_m,
+                2.0 * s.radius_m,
+                &format!("the diameter of sphere `{}`", s.name),
+            )?;
         }
         for (i, m) in self.meshes.iter().enumerate() {
             let p = format!("geometry.mesh.{i}");
@@ -192,29 +198,58 @@ impl Geometry {
             all_finite("geometry.powder.region_min_m", &pb.region_min_m, "m")?;
             all_finite("geometry.powder.region_max_m", &pb.region_max_m, "m")?;
             for a in 0..2 {
-                if pb.region_max_m[a] <= pb.region_min_m[a] {
+                let side = pb.region_max_m[a] - pb.region_min_m[a];
+                if side <= pb.diameter_max_m {
+                    // The rain deposition needs room for its largest particle on each side.
                     return Err(SceneError::new(
                         format!("geometry.powder.region_max_m.{a}"),
-                        "must exceed region_min_m (m)",
+                        format!(
+                            "must exceed region_min_m by more than diameter_max_m = {} m, got a side of {side} m",
+                            pb.diameter_max_m
+                        ),
                     ));
                 }
             }
             if self.boxes.is_empty() {
                 return Err(SceneError::new("geometry.powder", "needs a substrate box to rain onto"));
             }
-            self.edge("geometry.powder", pb.edge_length_m)?;
+            // Every particle is meshed with the same edge, the smallest one too.
+            self.edge(
+                "geometry.powder",
+                pb.edge_length_m,
+                pb.diameter_min_m,
+                "the smallest particle diameter geometry.powder.diameter_min_m",
+            )?;
         }
         Ok(())
     }
 
-    fn edge(&self, p: &str, own: Option<f64>) -> R {
-        match own.or(self.edge_length_m) {
-            Some(h) => positive(&format!("{p}.edge_length_m"), h, "m"),
-            None => Err(SceneError::new(
-                format!("{p}.edge_length_m"),
-                "missing: give it here or as geometry.edge_length_m (m)",
-            )),
+    /// The edge length body `p` is meshed with (its own, else `geometry.edge_length_m`): > 0
+    /// and at most `extent`, the body's largest extent (`what` names it). A coarser edge
+    /// meshes the body with a handful of corner nodes and passes for a cloud; the error names
+    /// the key the value came from.
+    fn edge(&self, p: &str, own: Option<f64>, extent: f64, what: &str) -> R {
+        let (key, h) = match (own, self.edge_length_m) {
+            (Some(h), _) => (format!("{p}.edge_length_m"), h),
+            (None, Some(h)) => ("geometry.edge_length_m".to_owned(), h),
+            (None, None) => {
+                return Err(SceneError::new(
+                    format!("{p}.edge_length_m"),
+                    "missing: give it here or as geometry.edge_length_m (m)",
+                ))
+            }
+        };
+        positive(&key, h, "m")?;
+        if h > extent * (1.0 + 1e-12) {
+            let fix = if own.is_some() { "" } else { " (or give the body its own edge_length_m)" };
+            return Err(SceneError::new(
+                key,
+                format!(
+                    "{h} m exceeds {what} ({extent} m): an edge length must not exceed the body it meshes{fix}"
+                ),
+            ));
         }
+        Ok(())
     }
 }
 
