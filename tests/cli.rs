@@ -145,3 +145,99 @@ fn ray_output_without_rays_exits_2() {
     assert_eq!(o.status.code(), Some(2), "{:?}", text(&o));
     assert_one_error_line(&text(&o).1, "error: output.rays: needs a ray-traced laser");
 }
+
+/// `meltpoint check|run SCENE --set ...`: exit code and stderr.
+fn cli_on(cmd: &str, scene: &std::path::Path, set: &[&str], name: &str) -> (i32, String) {
+    let mut c = std::process::Command::new(bin());
+    c.arg(cmd).arg(scene);
+    for s in set {
+        c.args(["--set", s]);
+    }
+    if cmd == "run" {
+        c.arg("--out").arg(scratch(name));
+    }
+    let o = run_limited(c, Duration::from_secs(120));
+    let (_, err) = text(&o);
+    (o.status.code().unwrap_or(-1), err)
+}
+
+/// Physics that is not built is refused by `check` and `run` alike, before any setup:
+/// `mechanics = "thermo-elastic"`, the former boolean, surface tension and thermal = false.
+#[test]
+fn unbuilt_physics_exits_2() {
+    let cases = [
+        ("mechanics = \"thermo-elastic\"", "error: physics.mechanics: \"thermo-elastic\" is not built yet"),
+        (
+            "mechanics = true",
+            "error: physics.mechanics: is a choice, not a switch: expected \"off\" | \"thermo-elastic\"",
+        ),
+        (
+            "surface_tension_N_m = 1.7",
+            "error: physics.surface_tension_N_m: surface tension (CSF, 6.16) is not built yet",
+        ),
+        ("thermal = false", "error: physics.thermal: false leaves nothing to solve"),
+    ];
+    for (i, (line, want)) in cases.iter().enumerate() {
+        let dir = scratch(&format!("cli-physics-{i}"));
+        let p = dir.join("scene.toml");
+        std::fs::write(&p, format!("{}\n[physics]\n{line}\n", stack_scene())).unwrap();
+        for cmd in ["check", "run"] {
+            let (code, err) = cli_on(cmd, &p, &[], &format!("cli-physics-{i}-{cmd}"));
+            assert_eq!(code, 2, "{cmd} {line}: {err}");
+            assert_one_error_line(&err, want);
+        }
+    }
+    let scene = root().join("jobs/scenes/stack-test.toml");
+    let (code, err) = cli_on("check", &scene, &["physics.mechanics=off"], "cli-physics-off");
+    assert_eq!(code, 0, "{err}");
+}
+
+/// NaN and infinity reach the scene through the file (`nan`, `inf` are TOML literals) and
+/// through `--set`; both are refused at the key.
+#[test]
+fn non_finite_numbers_exit_2() {
+    let scene = root().join("jobs/scenes/sphere-beer-lambert-ci.toml");
+    let text = std::fs::read_to_string(&scene).unwrap();
+    assert!(text.contains("[laser]\n"), "sphere-beer-lambert-ci has no [laser] table");
+    let dir = scratch("cli-nan-file");
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text.replace("[laser]\n", "[laser]\nlayer_thickness_m = nan\n")).unwrap();
+    let (code, err) = cli_on("check", &p, &[], "cli-nan-file");
+    assert_eq!(code, 2, "{err}");
+    assert_one_error_line(&err, "error: laser.layer_thickness_m: must be a finite number of m, got NaN");
+    for (set, want) in [
+        (
+            "laser.beer_lambert.extinction_per_m=inf",
+            "error: laser.beer_lambert.extinction_per_m: must be a finite",
+        ),
+        ("laser.beer_lambert.depth_m=nan", "error: laser.beer_lambert.depth_m: must be a finite"),
+        ("geometry.edge_length_m=-inf", "error: geometry.edge_length_m: must be a finite"),
+    ] {
+        for cmd in ["check", "run"] {
+            let (code, err) = cli_on(cmd, &scene, &[set], &format!("cli-nan-{cmd}"));
+            assert_eq!(code, 2, "{cmd} {set}: {err}");
+            assert_one_error_line(&err, want);
+        }
+    }
+}
+
+/// An edge length larger than every body (1 m on 40 µm particles) used to mesh each body
+/// with its corners and run; it is bad input, at the key the value came from.
+#[test]
+fn edge_length_larger_than_the_body_exits_2() {
+    let scene = root().join("jobs/scenes/two-particles-ci.toml");
+    for cmd in ["check", "run"] {
+        let (code, err) = cli_on(cmd, &scene, &["geometry.edge_length_m=1.0"], &format!("cli-edge-{cmd}"));
+        assert_eq!(code, 2, "{cmd}: {err}");
+        assert_one_error_line(
+            &err,
+            "error: geometry.edge_length_m: 1 m exceeds the largest side of box `plate` (0.00012 m)",
+        );
+    }
+    let (code, err) = cli_on("check", &scene, &["geometry.sphere.1.edge_length_m=5e-5"], "cli-edge-sphere");
+    assert_eq!(code, 2, "{err}");
+    assert_one_error_line(
+        &err,
+        "error: geometry.sphere.1.edge_length_m: 0.00005 m exceeds the diameter of sphere `p2` (0.00004 m)",
+    );
+}

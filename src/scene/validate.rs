@@ -66,12 +66,7 @@ impl Scene {
             }
         }
         self.boundary.validate(&self.body_names())?;
-        if let Some(g) = self.physics.surface_tension_N_m {
-            non_negative("physics.surface_tension_N_m", g, "N/m")?;
-        }
-        if !self.physics.thermal && self.stack_test.is_none() {
-            return Err(SceneError::new("physics.thermal", "every physical scene needs heat transfer"));
-        }
+        self.physics.validate()?;
         let t = &self.time;
         positive("time.end_s", t.end_s, "s")?;
         positive("time.dt_s", t.dt_s, "s")?;
@@ -98,6 +93,8 @@ impl Scene {
             }
         }
         if let (Some(lo), Some(hi)) = (self.diagnostics.gap_box_min_m, self.diagnostics.gap_box_max_m) {
+            all_finite("diagnostics.gap_box_min_m", &lo, "m")?;
+            all_finite("diagnostics.gap_box_max_m", &hi, "m")?;
             for i in 0..3 {
                 if hi[i] <= lo[i] {
                     return Err(SceneError::new(
@@ -115,6 +112,9 @@ impl Scene {
                     "stack_test.unknowns",
                     format!("must be >= 2, got {}", s.unknowns),
                 ));
+            }
+            if s.hdf5_rows == 0 {
+                return Err(SceneError::new("stack_test.hdf5_rows", "must be >= 1, got 0"));
             }
         }
         Ok(())
@@ -162,7 +162,8 @@ impl Geometry {
                     return Err(SceneError::new(format!("{p}.max_m.{a}"), "must exceed min_m (m)"));
                 }
             }
-            self.edge(&p, b.edge_length_m)?;
+            let side = (0..3).map(|a| b.max_m[a] - b.min_m[a]).fold(0.0, f64::max);
+            self.edge(&p, b.edge_length_m, side, &format!("the largest side of box `{}`", b.name))?;
             in_range(&format!("{p}.jitter"), b.jitter, 0.0, 0.45, "(fraction of the edge length)")?;
         }
         for (i, s) in self.spheres.iter().enumerate() {
@@ -170,7 +171,12 @@ impl Geometry {
             check_name(format!("{p}.name"), &s.name)?;
             all_finite(&format!("{p}.center_m"), &s.center_m, "m")?;
             positive(&format!("{p}.radius_m"), s.radius_m, "m")?;
-            self.edge(&p, s.edge_length_m)?;
+            self.edge(
+                &p,
+                s.edge_length_m,
+                2.0 * s.radius_m,
+                &format!("the diameter of sphere `{}`", s.name),
+            )?;
         }
         for (i, m) in self.meshes.iter().enumerate() {
             let p = format!("geometry.mesh.{i}");
@@ -189,30 +195,61 @@ impl Geometry {
                     "must be >= diameter_min_m (m)",
                 ));
             }
+            all_finite("geometry.powder.region_min_m", &pb.region_min_m, "m")?;
+            all_finite("geometry.powder.region_max_m", &pb.region_max_m, "m")?;
             for a in 0..2 {
-                if pb.region_max_m[a] <= pb.region_min_m[a] {
+                let side = pb.region_max_m[a] - pb.region_min_m[a];
+                if side <= pb.diameter_max_m {
+                    // The rain deposition needs room for its largest particle on each side.
                     return Err(SceneError::new(
                         format!("geometry.powder.region_max_m.{a}"),
-                        "must exceed region_min_m (m)",
+                        format!(
+                            "must exceed region_min_m by more than diameter_max_m = {} m, got a side of {side} m",
+                            pb.diameter_max_m
+                        ),
                     ));
                 }
             }
             if self.boxes.is_empty() {
                 return Err(SceneError::new("geometry.powder", "needs a substrate box to rain onto"));
             }
-            self.edge("geometry.powder", pb.edge_length_m)?;
+            // Every particle is meshed with the same edge, the smallest one too.
+            self.edge(
+                "geometry.powder",
+                pb.edge_length_m,
+                pb.diameter_min_m,
+                "the smallest particle diameter geometry.powder.diameter_min_m",
+            )?;
         }
         Ok(())
     }
 
-    fn edge(&self, p: &str, own: Option<f64>) -> R {
-        match own.or(self.edge_length_m) {
-            Some(h) => positive(&format!("{p}.edge_length_m"), h, "m"),
-            None => Err(SceneError::new(
-                format!("{p}.edge_length_m"),
-                "missing: give it here or as geometry.edge_length_m (m)",
-            )),
+    /// The edge length body `p` is meshed with (its own, else `geometry.edge_length_m`): > 0
+    /// and at most `extent`, the body's largest extent (`what` names it). A coarser edge
+    /// meshes the body with a handful of corner nodes and passes for a cloud; the error names
+    /// the key the value came from.
+    fn edge(&self, p: &str, own: Option<f64>, extent: f64, what: &str) -> R {
+        let (key, h) = match (own, self.edge_length_m) {
+            (Some(h), _) => (format!("{p}.edge_length_m"), h),
+            (None, Some(h)) => ("geometry.edge_length_m".to_owned(), h),
+            (None, None) => {
+                return Err(SceneError::new(
+                    format!("{p}.edge_length_m"),
+                    "missing: give it here or as geometry.edge_length_m (m)",
+                ))
+            }
+        };
+        positive(&key, h, "m")?;
+        if h > extent * (1.0 + 1e-12) {
+            let fix = if own.is_some() { "" } else { " (or give the body its own edge_length_m)" };
+            return Err(SceneError::new(
+                key,
+                format!(
+                    "{h} m exceeds {what} ({extent} m): an edge length must not exceed the body it meshes{fix}"
+                ),
+            ));
         }
+        Ok(())
     }
 }
 
@@ -273,7 +310,7 @@ impl Laser {
             (Some(_), s) if s != SourceModel::Rays => {
                 return Err(SceneError::new("laser.rays", "only used with source = \"rays\": remove it"))
             }
-            (Some(r), _) => r.validate().map_err(|e| SceneError::new("laser.rays", e.to_string()))?,
+            (Some(r), _) => r.validate().map_err(ray_error)?,
             _ => {}
         }
         if let Some(p) = &self.pulse {
@@ -290,6 +327,9 @@ impl Laser {
             all_finite(&format!("laser.track.{i}.from_m"), &t.from_m, "m")?;
             all_finite(&format!("laser.track.{i}.to_m"), &t.to_m, "m")?;
         }
+        if let Some(xy) = &self.spot_m {
+            all_finite("laser.spot_m", xy, "m")?;
+        }
         if self.tracks.is_empty() && self.spot_m.is_none() {
             return Err(SceneError::new(
                 "laser.spot_m",
@@ -298,6 +338,68 @@ impl Laser {
         }
         if let Some(t) = self.off_after_s {
             non_negative("laser.off_after_s", t, "s")?;
+        }
+        // Checked when present even if this source does not read them: a study may switch
+        // `laser.source` with the tables left in place.
+        if let Some(t) = self.layer_thickness_m {
+            positive("laser.layer_thickness_m", t, "m")?;
+        }
+        if let Some(b) = &self.beer_lambert {
+            non_negative("laser.beer_lambert.extinction_per_m", b.extinction_per_m, "1/m")?;
+            positive("laser.beer_lambert.depth_m", b.depth_m, "m")?;
+        }
+        if let Some(g) = &self.gusarov {
+            positive("laser.gusarov.optical_thickness", g.optical_thickness, "(dimensionless)")?;
+            let rho = g.hemispherical_reflectivity;
+            finite("laser.gusarov.hemispherical_reflectivity", rho, "(fraction)")?;
+            if !(0.0..1.0).contains(&rho) {
+                return Err(SceneError::new(
+                    "laser.gusarov.hemispherical_reflectivity",
+                    format!("must be in [0, 1) (fraction), got {rho}"),
+                ));
+            }
+            positive("laser.gusarov.bed_depth_m", g.bed_depth_m, "m")?;
+        }
+        Ok(())
+    }
+}
+
+/// A ray-parameter error at its key below `laser.rays` where the error names one.
+fn ray_error(e: crate::rays::RayError) -> SceneError {
+    use crate::rays::RayError;
+    match e {
+        RayError::OutOfRange { name, value, range } => {
+            SceneError::new(format!("laser.rays.{name}"), format!("must be in {range}, got {value}"))
+        }
+        RayError::BadVector { name, reason } => SceneError::new(format!("laser.rays.{name}"), reason),
+        e => SceneError::new("laser.rays", e.to_string()),
+    }
+}
+
+impl Physics {
+    /// Only what is built passes: heat transfer on, no mechanics, no surface tension.
+    fn validate(&self) -> R {
+        if !self.thermal {
+            return Err(SceneError::new(
+                "physics.thermal",
+                "false leaves nothing to solve: meltpoint is thermal-only (mechanics is not built), \
+                 so heat transfer stays on (remove the key or set it true)",
+            ));
+        }
+        if self.mechanics != Mechanics::Off {
+            return Err(SceneError::new(
+                "physics.mechanics",
+                format!(
+                    "\"{}\" is not built yet (thermal-only runs: \"off\", the default)",
+                    self.mechanics.name()
+                ),
+            ));
+        }
+        if let Some(g) = self.surface_tension_N_m {
+            return Err(SceneError::new(
+                "physics.surface_tension_N_m",
+                format!("surface tension (CSF, 6.16) is not built yet: remove the key (got {g} N/m)"),
+            ));
         }
         Ok(())
     }
