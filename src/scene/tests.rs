@@ -258,6 +258,9 @@ fn every_float_key_must_be_finite() {
         (&["boundary.robin.0.alpha_W_m2K={}"], "boundary.robin.0.alpha_W_m2K"),
         (&["boundary.fixed=[{body = \"plate\", temperature_K = {}}]"], "boundary.fixed.0.temperature_K"),
         (&["time.end_s={}"], "time.end_s"),
+        (&["solver.newton.rtol={}"], "solver.newton.rtol"),
+        (&["solver.newton.energy_rtol={}"], "solver.newton.energy_rtol"),
+        (&["solver.newton.ksp_rtol={}"], "solver.newton.ksp_rtol"),
         (&["time.dt_s={}"], "time.dt_s"),
         (&["output.fields_every_s={}"], "output.fields_every_s"),
         (&["output.checkpoint_every_s={}"], "output.checkpoint_every_s"),
@@ -388,4 +391,30 @@ fn powder_bed_cross_checks() {
 fn stack_test_needs_hdf5_rows() {
     let e = err(GOOD, &["stack_test.unknowns=100", "stack_test.hdf5_rows=0"]);
     assert_eq!(e.path, "stack_test.hdf5_rows");
+}
+
+/// Newton's tolerances and limits are range-checked; the defaults are those of the
+/// full-step thermal Newton.
+#[test]
+fn newton_keys_are_range_checked() {
+    let s = parse(GOOD, &[]).unwrap().scene;
+    let n = &s.solver.newton;
+    assert_eq!((n.rtol, n.energy_rtol, n.max_iterations, n.max_dt_cuts), (1e-13, 0.0, 30, 12));
+    assert_eq!(n.line_search, LineSearch::None);
+    assert_eq!(s.time.max_substeps, 10_000);
+    let s = parse(GOOD, &["solver.newton.line_search=\"backtrack\"".into()]).unwrap().scene;
+    assert_eq!(s.solver.newton.line_search, LineSearch::Backtrack);
+    for (set, path) in [
+        ("solver.newton.rtol=0", "solver.newton.rtol"),
+        ("solver.newton.rtol=1", "solver.newton.rtol"),
+        ("solver.newton.ksp_rtol=-1e-8", "solver.newton.ksp_rtol"),
+        ("solver.newton.energy_rtol=1.5", "solver.newton.energy_rtol"),
+        ("solver.newton.max_iterations=0", "solver.newton.max_iterations"),
+        ("solver.newton.ksp_max_iterations=0", "solver.newton.ksp_max_iterations"),
+        ("time.max_substeps=0", "time.max_substeps"),
+        ("solver.newton.line_search=\"armijo\"", "solver.newton.line_search"),
+    ] {
+        let e = parse(GOOD, &[set.to_owned()]).expect_err(set);
+        assert_eq!(e.path, path, "{set}: {e}");
+    }
 }

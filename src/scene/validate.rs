@@ -76,6 +76,10 @@ impl Scene {
                 format!("{} s is longer than time.end_s = {} s", t.dt_s, t.end_s),
             ));
         }
+        if t.max_substeps == 0 {
+            return Err(SceneError::new("time.max_substeps", "must allow at least 1 substep, got 0"));
+        }
+        self.solver.newton.validate()?;
         if self.output.keep_checkpoints == 0 {
             return Err(SceneError::new("output.keep_checkpoints", "must keep at least 1 checkpoint"));
         }
@@ -436,5 +440,36 @@ fn check_face(path: &str, face: Option<&str>) -> R {
         None => Ok(()),
         Some(f) if ["x-", "x+", "y-", "y+", "z-", "z+"].contains(&f) => Ok(()),
         Some(f) => Err(SceneError::new(path, format!("`{f}` is not one of x- x+ y- y+ z- z+"))),
+    }
+}
+
+impl Newton {
+    fn validate(&self) -> R {
+        let open_unit = |path: &str, v: f64| -> R {
+            finite(path, v, "(relative)")?;
+            if v > 0.0 && v < 1.0 {
+                Ok(())
+            } else {
+                Err(SceneError::new(path, format!("must be in (0, 1) (relative), got {v}")))
+            }
+        };
+        open_unit("solver.newton.rtol", self.rtol)?;
+        open_unit("solver.newton.ksp_rtol", self.ksp_rtol)?;
+        finite("solver.newton.energy_rtol", self.energy_rtol, "(relative)")?;
+        if !(self.energy_rtol >= 0.0 && self.energy_rtol < 1.0) {
+            return Err(SceneError::new(
+                "solver.newton.energy_rtol",
+                format!("must be in [0, 1) (relative; 0 = off), got {}", self.energy_rtol),
+            ));
+        }
+        for (key, v) in [
+            ("solver.newton.max_iterations", self.max_iterations),
+            ("solver.newton.ksp_max_iterations", self.ksp_max_iterations),
+        ] {
+            if v == 0 {
+                return Err(SceneError::new(key, "must allow at least 1 iteration, got 0"));
+            }
+        }
+        Ok(())
     }
 }
