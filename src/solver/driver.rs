@@ -133,6 +133,8 @@ pub struct ThermalRun<'a> {
     pub halvings: u64,
     /// Line-search halvings of Newton updates.
     pub line_search_backtracks: u64,
+    /// ‖F‖∞ of each Newton iterate of the last converged implicit (sub)step.
+    pub last_newton_history: Vec<f64>,
     power: Vec<f64>,
     global_power: Vec<f64>,
     total_volume: f64,
@@ -232,6 +234,7 @@ impl<'a> ThermalRun<'a> {
             ksp_iterations: 0,
             halvings: 0,
             line_search_backtracks: 0,
+            last_newton_history: Vec::new(),
             power: vec![0.0; np],
             global_power: vec![0.0; ng],
             total_volume: global.cloud.point_volume.iter().sum(),
@@ -356,7 +359,8 @@ impl<'a> ThermalRun<'a> {
                     stages.carve("ksp", "halo_exchange", self.dist.take_halo_time());
                     let (outcome, e) = r?;
                     match outcome {
-                        StepOutcome::Converged { newton, ksp, backtracks, .. } => {
+                        StepOutcome::Converged { newton, ksp, backtracks, history, .. } => {
+                            self.last_newton_history = history;
                             self.newton_iterations += newton as u64;
                             self.ksp_iterations += ksp as u64;
                             self.line_search_backtracks += backtracks as u64;

@@ -29,7 +29,7 @@ pub trait NonlinearSystem {
 }
 
 /// Work counts of one Newton solve.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct NewtonReport {
     /// Newton updates taken.
     pub iterations: usize,
@@ -39,6 +39,8 @@ pub struct NewtonReport {
     pub residual: f64,
     /// Line-search halvings over all updates.
     pub backtracks: usize,
+    /// ‖F‖∞ before each update and at the end (like `-snes_monitor`).
+    pub history: Vec<f64>,
 }
 
 /// How a Newton solve ended.
@@ -89,6 +91,7 @@ pub fn solve<S: NonlinearSystem>(
                 reason: format!("residual not finite at Newton iteration {it}"),
             });
         }
+        report.history.push(fmax);
         let energy_ok = params.energy_rtol > 0.0 && e_last <= params.energy_rtol * e_first;
         if it > 1 && (fmax <= params.rtol * scale || energy_ok) {
             if let Some(why) = system.inadmissible(&th, dist) {

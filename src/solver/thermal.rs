@@ -55,6 +55,8 @@ pub enum StepOutcome {
         residual: f64,
         /// Line-search halvings.
         backtracks: usize,
+        /// ‖F‖∞ before each Newton update and at convergence.
+        history: Vec<f64>,
     },
     /// Did not converge; the caller retries with a shorter step.
     Diverged {
@@ -396,6 +398,7 @@ impl<'a> ThermalSystem<'a> {
                         ksp: r.ksp_iterations,
                         residual: r.residual,
                         backtracks: r.backtracks,
+                        history: r.history,
                     },
                     StepEnergy { input, boundary_loss },
                 ))
