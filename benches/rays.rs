@@ -82,7 +82,7 @@ fn main() {
     for n in cells {
         let sc = parse(&scene_text(n), &[]).expect("scene").scene;
         let t = Instant::now();
-        let p = build(&sc, std::path::Path::new(".")).expect("build");
+        let p = std::sync::Arc::new(build(&sc, std::path::Path::new(".")).expect("build"));
         let setup_s = t.elapsed().as_secs_f64();
         let np = p.cloud.n_points();
         let l = sc.laser.as_ref().expect("laser");
@@ -166,7 +166,7 @@ fn main() {
         let mut shares = Vec::new();
         let mut per_step = Vec::new();
         for _ in 0..3 {
-            let mut run = ThermalRun::new(&sc, &p).expect("run");
+            let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
             let mut st = Stages::new();
             for _ in 0..warm {
                 run.step(None, &mut st).expect("step");

@@ -45,7 +45,7 @@ dt_s = 1e-9
     );
     let sc = parse(&text, &[]).expect("scene").scene;
     let t = Instant::now();
-    let p = build(&sc, std::path::Path::new(".")).expect("build");
+    let p = std::sync::Arc::new(build(&sc, std::path::Path::new(".")).expect("build"));
     let setup_s = t.elapsed().as_secs_f64();
     let np = p.cloud.n_points();
     let nn = p.cloud.n_nodes();
@@ -54,7 +54,7 @@ dt_s = 1e-9
         entries as f64 / np as f64, rayon::current_num_threads());
     let mut rates = Vec::new();
     for _ in 0..5 {
-        let mut run = ThermalRun::new(&sc, &p).expect("run");
+        let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
         let mut st = Stages::new();
         let t = Instant::now();
         for _ in 0..steps {
@@ -88,13 +88,13 @@ fn implicit() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("jobs/scenes/two-particles-ci.toml");
     let text = std::fs::read_to_string(&path).expect("two-particles-ci.toml");
     let sc = parse(&text, &[]).expect("scene").scene;
-    let p = build(&sc, path.parent().expect("scene dir")).expect("build");
+    let p = std::sync::Arc::new(build(&sc, path.parent().expect("scene dir")).expect("build"));
     let universe = mpi::initialize().expect("MPI");
     let world = universe.world();
     let petsc = meltpoint::petsc::Petsc::init(&world, &[]).expect("PETSc");
     let (mut per_step, mut per_newton, mut newton, mut ksp) = (Vec::new(), Vec::new(), 0, 0);
     for _ in 0..3 {
-        let mut run = ThermalRun::new(&sc, &p).expect("run");
+        let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
         let mut st = Stages::new();
         let t = Instant::now();
         for _ in 0..steps {

@@ -71,10 +71,11 @@ fn move_scene(world: &SimpleCommunicator, scene: &str, warm_steps: u64, shift_fr
     let text = std::fs::read_to_string(root().join(scene)).unwrap();
     let sc = meltpoint::scene::parse(&text, &[]).expect("scene").scene;
     let dir = root().join(Path::new(scene).parent().unwrap());
-    let global = meltpoint::setup::build(&sc, &dir).expect("build");
+    let global = std::sync::Arc::new(meltpoint::setup::build(&sc, &dir).expect("build"));
     let (local, dist) = decompose(world, &global).expect("decompose");
+    let local = std::sync::Arc::new(local);
     let mut partition = dist.partition.clone();
-    let mut run = ThermalRun::distributed(&sc, &global, &local, dist).expect("run");
+    let mut run = ThermalRun::distributed(&sc, global.clone(), local.clone(), dist).expect("run");
     let mut st = Stages::new();
     for _ in 0..warm_steps {
         run.step(None, &mut st).expect("step");

@@ -22,8 +22,8 @@ struct Finished {
 fn run(petsc: &Petsc, scene: &str, set: &[&str], steps: Option<u64>) -> Finished {
     let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
     let sc = load(std::path::Path::new(scene), &set).expect("scene").scene;
-    let p = build(&sc, std::path::Path::new("jobs/scenes")).expect("build");
-    let mut r = ThermalRun::new(&sc, &p).expect("run");
+    let p = std::sync::Arc::new(build(&sc, std::path::Path::new("jobs/scenes")).expect("build"));
+    let mut r = ThermalRun::new(&sc, p.clone()).expect("run");
     let mut st = Stages::new();
     let n = steps.unwrap_or_else(|| r.total_steps());
     let mut histories = Vec::new();

@@ -53,8 +53,8 @@ fn run(
     init: Option<&dyn Fn([f64; 3]) -> f64>,
 ) -> (Vec<[f64; 3]>, Vec<f64>, Vec<[f64; 3]>, Vec<f64>, Vec<f64>, f64, f64) {
     let sc = parse(text, &[]).expect("scene").scene;
-    let p = build(&sc, std::path::Path::new(".")).expect("build");
-    let mut r = ThermalRun::new(&sc, &p).expect("run");
+    let p = std::sync::Arc::new(build(&sc, std::path::Path::new(".")).expect("build"));
+    let mut r = ThermalRun::new(&sc, p.clone()).expect("run");
     if let Some(f) = init {
         r.set_temperature(f);
     }
@@ -277,8 +277,8 @@ dt_s = 1e-13
         l2 = 2.0 * l
     );
     let sc = parse(&text, &[]).unwrap().scene;
-    let p = build(&sc, std::path::Path::new(".")).unwrap();
-    let bound = ThermalRun::new(&sc, &p).unwrap().stability.gershgorin_dt;
+    let p = std::sync::Arc::new(build(&sc, std::path::Path::new(".")).unwrap());
+    let bound = ThermalRun::new(&sc, p.clone()).unwrap().stability.gershgorin_dt;
     // Run for 3 diffusion times of the whole bar at 0.9 of the bound: steady to < 1e-4.
     let end = 3.0 * (2.0 * l).powi(2) / KAPPA;
     let dt = end / (end / (0.9 * bound)).ceil();
@@ -290,7 +290,7 @@ dt_s = 1e-13
     )
     .unwrap()
     .scene;
-    let mut r = ThermalRun::new(&sc, &p).unwrap();
+    let mut r = ThermalRun::new(&sc, p.clone()).unwrap();
     let mut st = Stages::new();
     while r.step < r.total_steps() {
         r.step(None, &mut st).unwrap();

@@ -2,6 +2,8 @@
 //! sources → nodal rates → update (explicit substeps or implicit Newton) → energy audit →
 //! quantities of interest.
 
+use std::sync::Arc;
+
 use crate::diagnostics::qoi::{gap_indicator, QoiPartial, ThermalQoi};
 use crate::diagnostics::stages::Stages;
 use crate::parallel::Decomposition;
@@ -105,14 +107,14 @@ pub struct StabilityInfo {
 
 /// A thermal run over a problem: on one rank the whole problem, on a rank of a distributed
 /// run its local part (see [`crate::parallel`]).
-pub struct ThermalRun<'a> {
-    scene: &'a Scene,
+pub struct ThermalRun {
+    scene: Scene,
     /// The whole problem (sources and rays are evaluated on it).
-    global: &'a Problem,
+    global: Arc<Problem>,
     /// This rank's part (the whole problem on one rank).
-    problem: &'a Problem,
+    problem: Arc<Problem>,
     dist: Decomposition,
-    system: ThermalSystem<'a>,
+    system: ThermalSystem,
     /// Nodal temperatures of the local nodes (owned, then ghosts).
     pub theta: Vec<f64>,
     /// Simulated time.
@@ -147,31 +149,24 @@ pub struct ThermalRun<'a> {
     point_z: Vec<f64>,
 }
 
-impl<'a> ThermalRun<'a> {
+impl ThermalRun {
     /// Set up a one-rank run (no MPI calls unless the scene is implicit).
-    pub fn new(scene: &'a Scene, problem: &'a Problem) -> Result<Self, RunError> {
-        Self::distributed(scene, problem, problem, Decomposition::serial(problem))
+    pub fn new(scene: &Scene, problem: Arc<Problem>) -> Result<Self, RunError> {
+        let dist = Decomposition::serial(&problem);
+        Self::distributed(scene, problem.clone(), problem, dist)
     }
 
     /// Set up one rank's part of a run: `global` is the whole problem, `local` and `dist` come
     /// from [`crate::parallel::decompose`]. Collective over the decomposition's ranks.
     pub fn distributed(
-        scene: &'a Scene,
-        global: &'a Problem,
-        problem: &'a Problem,
+        scene: &Scene,
+        global: Arc<Problem>,
+        problem: Arc<Problem>,
         dist: Decomposition,
     ) -> Result<Self, RunError> {
         let no = dist.n_owned_nodes();
-        let system = ThermalSystem::new(
-            &problem.shape,
-            &problem.influence,
-            &problem.cloud.point_volume,
-            &problem.cloud.point_mass,
-            &problem.material,
-            problem.boundary.clone(),
-            no,
-            scene.laser.is_some() || scene.heating.is_some(),
-        );
+        let system =
+            ThermalSystem::new(problem.clone(), no, scene.laser.is_some() || scene.heating.is_some());
         let n = system.n_nodes();
         let mut theta = vec![scene.material.initial_temperature_K; n];
         system.apply_fixed(&mut theta);
@@ -216,10 +211,12 @@ impl<'a> ThermalRun<'a> {
         let top_z = global.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
         let qoi = ThermalQoi::new(top_z, m.melting_temperature());
         let mut source =
-            crate::solver::sources::Sources::new(scene, global, top_z).map_err(RunError::Source)?;
+            crate::solver::sources::Sources::new(scene, &global, top_z).map_err(RunError::Source)?;
         source.localize_rays(&dist, scene.time.dt_s);
+        let point_z = problem.cloud.point_position.iter().map(|x| x[2]).collect();
+        let total_volume = global.cloud.point_volume.iter().sum();
         Ok(Self {
-            scene,
+            scene: scene.clone(),
             global,
             problem,
             dist,
@@ -237,13 +234,13 @@ impl<'a> ThermalRun<'a> {
             last_newton_history: Vec::new(),
             power: vec![0.0; np],
             global_power: vec![0.0; ng],
-            total_volume: global.cloud.point_volume.iter().sum(),
+            total_volume,
             laser_off_s: laser_off_time(scene),
             scratch: Vec::new(),
             source,
             theta_p: vec![0.0; np],
             grad_p: vec![[0.0; 3]; np],
-            point_z: problem.cloud.point_position.iter().map(|x| x[2]).collect(),
+            point_z,
         })
     }
 
@@ -540,7 +537,7 @@ pub struct ThermalState {
     pub rays: Option<crate::rays::RayCheckpoint>,
 }
 
-impl ThermalRun<'_> {
+impl ThermalRun {
     /// The state to checkpoint: this rank's owned nodes and the (replicated) scalars.
     pub fn save_state(&self) -> ThermalState {
         let no = self.dist.n_owned_nodes();
@@ -590,7 +587,7 @@ impl ThermalRun<'_> {
         match (&mut self.source.rays, s.rays) {
             (Some(r), Some(ckpt)) => {
                 let (Some(l), Some(p)) =
-                    (self.scene.laser.as_ref(), crate::solver::sources::laser_params(self.scene))
+                    (self.scene.laser.as_ref(), crate::solver::sources::laser_params(&self.scene))
                 else {
                     return Err(RunError::Source("rays without a laser".into()));
                 };
@@ -667,11 +664,11 @@ impl ThermalRun<'_> {
 
     /// This rank's part of the problem (the whole problem on one rank).
     pub fn problem(&self) -> &Problem {
-        self.problem
+        &self.problem
     }
 
     /// The whole problem.
     pub fn global_problem(&self) -> &Problem {
-        self.global
+        &self.global
     }
 }

@@ -442,7 +442,7 @@ struct OutputLog {
 fn write_checkpoint<C: Communicator>(
     world: &C,
     writer: &meltpoint_io::CheckpointWriter,
-    run: &crate::solver::driver::ThermalRun<'_>,
+    run: &crate::solver::driver::ThermalRun,
     ctx: &RunContext<'_>,
     fingerprint: [u64; 4],
     stages: &mut Stages,
@@ -536,9 +536,11 @@ where
     let sc = &loaded.scene;
     let rank = world.rank();
     let root = rank == 0;
-    let problem = stages
-        .time("shape_functions", || crate::setup::build(sc, ctx.scene_dir))
-        .map_err(|e| Failure::Failed(format!("setup: {e}")))?;
+    let problem = std::sync::Arc::new(
+        stages
+            .time("shape_functions", || crate::setup::build(sc, ctx.scene_dir))
+            .map_err(|e| Failure::Failed(format!("setup: {e}")))?,
+    );
     let st = problem.shape.stats();
     if root {
         println!("  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
@@ -546,15 +548,13 @@ where
     }
     // One rank steps the whole problem itself (no copy, no communicator); more ranks keep
     // their parts.
-    let local_part;
     let (local, dist) = if world.size() > 1 {
         let (l, d) = stages
             .time("decomposition", || crate::parallel::decompose_avoiding(world, &problem, ray_axis(sc)))
             .map_err(|e| Failure::Failed(e.to_string()))?;
-        local_part = l;
-        (&local_part, d)
+        (std::sync::Arc::new(l), d)
     } else {
-        (&problem, stages.time("decomposition", || crate::parallel::Decomposition::serial(&problem)))
+        (problem.clone(), stages.time("decomposition", || crate::parallel::Decomposition::serial(&problem)))
     };
     let per_rank = dist.rank_counts();
     if root && world.size() > 1 {
@@ -565,7 +565,7 @@ where
             );
         }
     }
-    let mut run = ThermalRun::distributed(sc, &problem, local, dist).map_err(|e| match e {
+    let mut run = ThermalRun::distributed(sc, problem.clone(), local, dist).map_err(|e| match e {
         crate::solver::driver::RunError::Unstable { .. }
         | crate::solver::driver::RunError::TooManySubsteps { .. } => {
             let msg = e.to_string();
@@ -822,7 +822,7 @@ fn write_fields<C: Communicator>(
     series: &mut meltpoint_io::XdmfSeries,
     ray_series: Option<&mut meltpoint_io::XdmfSeries>,
     world: &C,
-    run: &crate::solver::driver::ThermalRun<'_>,
+    run: &crate::solver::driver::ThermalRun,
     stages: &mut Stages,
     log: &mut OutputLog,
 ) -> Result<(), Failure> {

@@ -12,14 +12,15 @@
 //! flux absorbed by fixed-temperature nodes) and the exact change of the lumped nodal enthalpy
 //! H_I(θ_I) = m_I h(θ_I), with m_I = Σ_p N_I(x_p) m_p.
 
-use crate::discretization::ShapeFunctions;
-use crate::material::Thermal;
+use std::sync::Arc;
+
 use crate::parallel::Decomposition;
 use crate::petsc::{Mat, Petsc, PetscError};
 pub use crate::physics::boundary::ThermalBoundary;
 use crate::physics::terms::{Conduction, PointFields, PointSource, Robin, ThermalTerm};
-use crate::physics::thermal::{for_each_chunk_entries, point_fields, Influence};
+use crate::physics::thermal::{for_each_chunk_entries, point_fields};
 use crate::scene::{CapacityForm, Newton};
+use crate::setup::Problem;
 use crate::solver::newton::{NewtonOutcome, NonlinearSystem};
 
 /// A failure of the distributed machinery under a step (not of the numerics).
@@ -67,11 +68,11 @@ pub enum StepOutcome {
 
 /// The nodal thermal system of one cloud: its terms, the storage term and fixed values, and
 /// the assembler's scratch buffers.
-pub struct ThermalSystem<'a> {
-    sf: &'a ShapeFunctions,
-    infl: &'a Influence,
-    volume: &'a [f64],
-    material: &'a Thermal,
+pub struct ThermalSystem {
+    /// The discretization the system is assembled over (this rank's part): supports, N, ∇N,
+    /// influence domains, point volumes, material. Replaced by [`ThermalSystem::new`] when the
+    /// cloud moves.
+    disc: Arc<Problem>,
     /// Lumped nodal mass m_I (complete on owned nodes; partial on ghosts).
     pub mass: Vec<f64>,
     n_owned: usize,
@@ -111,21 +112,14 @@ struct TangentRows {
     vals: Vec<f64>,
 }
 
-impl<'a> ThermalSystem<'a> {
-    /// Build over shape functions, influence domains, point volumes and masses; the first
-    /// `n_owned` nodes are owned (all of them on one rank). `with_source`: the scene has a heat
-    /// source (else no source term is built).
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        sf: &'a ShapeFunctions,
-        infl: &'a Influence,
-        volume: &'a [f64],
-        point_mass: &[f64],
-        material: &'a Thermal,
-        boundary: ThermalBoundary,
-        n_owned: usize,
-        with_source: bool,
-    ) -> Self {
+impl ThermalSystem {
+    /// Build over a discretization (shape functions, influence domains, point volumes and
+    /// masses, material, boundary sets); the first `n_owned` nodes are owned (all of them on
+    /// one rank). `with_source`: the scene has a heat source (else no source term is built).
+    pub fn new(disc: Arc<Problem>, n_owned: usize, with_source: bool) -> Self {
+        let (sf, infl, point_mass, material) =
+            (&disc.shape, &disc.influence, &disc.cloud.point_mass, &disc.material);
+        let boundary = disc.boundary.clone();
         let n_nodes = infl.offsets.len() - 1;
         let mut mass = vec![0.0; n_nodes];
         let mut scratch = Vec::new();
@@ -143,10 +137,7 @@ impl<'a> ThermalSystem<'a> {
             terms.push(Box::new(Robin::new(boundary.robin.clone(), boundary.ambient)));
         }
         Self {
-            sf,
-            infl,
-            volume,
-            material,
+            disc: disc.clone(),
             mass,
             n_owned,
             boundary,
@@ -169,7 +160,7 @@ impl<'a> ThermalSystem<'a> {
 
     /// The row-compressed pattern of the owned rows (global numbering `rows_of`).
     fn tangent_rows(&self, rows_of: &[u64]) -> Result<TangentRows, PetscError> {
-        let sf = self.sf;
+        let sf = &self.disc.shape;
         let no = self.n_owned;
         let col = |i: usize| -> Result<i32, PetscError> {
             i32::try_from(rows_of[i])
@@ -253,14 +244,17 @@ impl<'a> ThermalSystem<'a> {
     /// Lumped nodal enthalpy H_I = m_I h(θ_I).
     pub fn nodal_enthalpy(&self, theta: &[f64], out: &mut [f64]) {
         for ((o, &m), &t) in out.iter_mut().zip(&self.mass).zip(theta) {
-            *o = m * self.material.enthalpy(t);
+            *o = m * self.disc.material.enthalpy(t);
         }
     }
 
     /// Total stored enthalpy Σ_I m_I h(θ_I): owned nodes in local order, then over ranks.
     pub fn stored_energy(&self, theta: &[f64], dist: &Decomposition) -> f64 {
-        let local: f64 =
-            self.mass[..self.n_owned].iter().zip(theta).map(|(&m, &t)| m * self.material.enthalpy(t)).sum();
+        let local: f64 = self.mass[..self.n_owned]
+            .iter()
+            .zip(theta)
+            .map(|(&m, &t)| m * self.disc.material.enthalpy(t))
+            .sum();
         dist.sum(local)
     }
 
@@ -272,10 +266,10 @@ impl<'a> ThermalSystem<'a> {
     /// Nodal rates R_I(θ) (6.9), the sum of the terms, into `self.rate`: per support entry
     /// the point terms in order, summed per node in ascending point id, then the nodal terms.
     fn rates(&mut self, theta: &[f64], power_p: &[f64]) {
-        point_fields(self.sf, theta, &mut self.theta_p, &mut self.grad_p);
+        point_fields(&self.disc.shape, theta, &mut self.theta_p, &mut self.grad_p);
         let f = PointFields {
-            sf: self.sf,
-            volume: self.volume,
+            sf: &self.disc.shape,
+            volume: &self.disc.cloud.point_volume,
             theta_p: &self.theta_p,
             grad_p: &self.grad_p,
             power_p,
@@ -285,13 +279,13 @@ impl<'a> ThermalSystem<'a> {
         }
         let terms: Vec<&dyn ThermalTerm> =
             self.terms.iter().filter(|t| t.has_point_terms()).map(|t| t.as_ref()).collect();
-        for_each_chunk_entries(self.sf, &mut self.entries, |points, o| {
+        for_each_chunk_entries(&self.disc.shape, &mut self.entries, |points, o| {
             o.iter_mut().for_each(|v| *v = 0.0);
             for t in &terms {
                 t.add_point_rates(points.clone(), &f, o);
             }
         });
-        self.infl.gather(&self.entries, &mut self.rate);
+        self.disc.influence.gather(&self.entries, &mut self.rate);
         for t in &self.terms {
             t.add_nodal_rate(theta, &mut self.rate);
         }
@@ -334,11 +328,11 @@ impl<'a> ThermalSystem<'a> {
             }
             theta[i] = match form {
                 CapacityForm::Enthalpy => {
-                    let h = m * self.material.enthalpy(theta[i]) + dt * self.rate[i];
-                    self.material.temperature(h / m)
+                    let h = m * self.disc.material.enthalpy(theta[i]) + dt * self.rate[i];
+                    self.disc.material.temperature(h / m)
                 }
                 CapacityForm::Seed => {
-                    theta[i] + dt * self.rate[i] / (m * self.material.apparent_capacity(theta[i]))
+                    theta[i] + dt * self.rate[i] / (m * self.disc.material.apparent_capacity(theta[i]))
                 }
             };
         }
@@ -364,7 +358,7 @@ impl<'a> ThermalSystem<'a> {
         newton: &Newton,
     ) -> Result<(StepOutcome, StepEnergy), SystemError> {
         let no = self.n_owned;
-        let h_old: Vec<f64> = theta.iter().map(|&t| self.material.enthalpy(t)).collect();
+        let h_old: Vec<f64> = theta.iter().map(|&t| self.disc.material.enthalpy(t)).collect();
         let mut th = theta.to_vec();
         self.apply_fixed(&mut th);
         let input = dt * input_w;
@@ -423,14 +417,14 @@ impl<'a> ThermalSystem<'a> {
             self.tangent = Some(self.tangent_rows(rows_of)?);
         }
         let mut t = self.tangent.take().expect("built above");
-        let sf = self.sf;
+        let sf = &self.disc.shape;
         let no = self.n_owned;
         t.vals.iter_mut().for_each(|v| *v = 0.0);
         // Diagonal: the storage term's capacity, then the nodal terms (Robin); rows of
         // fixed/orphan nodes are the identity.
         for i in 0..no {
             t.vals[t.diag[i]] += if self.assembles_row(i) {
-                self.mass[i] * self.material.apparent_capacity(th[i])
+                self.mass[i] * self.disc.material.apparent_capacity(th[i])
             } else {
                 1.0
             };
@@ -445,7 +439,7 @@ impl<'a> ThermalSystem<'a> {
         }
         let f = PointFields {
             sf,
-            volume: self.volume,
+            volume: &self.disc.cloud.point_volume,
             theta_p: &self.theta_p,
             grad_p: &self.grad_p,
             power_p: &[],
@@ -481,8 +475,8 @@ impl<'a> ThermalSystem<'a> {
 }
 
 /// One backward Euler step as the nonlinear system Newton solves.
-struct ImplicitStep<'s, 'a> {
-    sys: &'s mut ThermalSystem<'a>,
+struct ImplicitStep<'s> {
+    sys: &'s mut ThermalSystem,
     h_old: &'s [f64],
     dt: f64,
     power_p: &'s [f64],
@@ -491,7 +485,7 @@ struct ImplicitStep<'s, 'a> {
     theta: Vec<f64>,
 }
 
-impl NonlinearSystem for ImplicitStep<'_, '_> {
+impl NonlinearSystem for ImplicitStep<'_> {
     fn residual(&mut self, x: &[f64], f: &mut [f64]) {
         let s = &mut *self.sys;
         s.rates(x, self.power_p);
@@ -499,7 +493,7 @@ impl NonlinearSystem for ImplicitStep<'_, '_> {
             *fi = if s.is_fixed[i] || s.mass[i] <= 0.0 {
                 0.0
             } else {
-                s.mass[i] * (s.material.enthalpy(x[i]) - self.h_old[i]) - self.dt * s.rate[i]
+                s.mass[i] * (s.disc.material.enthalpy(x[i]) - self.h_old[i]) - self.dt * s.rate[i]
             };
         }
         self.theta.clear();
@@ -520,7 +514,8 @@ impl NonlinearSystem for ImplicitStep<'_, '_> {
         // held constant below the first breakpoint, but reject a root where h is not
         // increasing anyway, so that the driver cuts dt.
         let s = &*self.sys;
-        let bad = |i: usize| !s.is_fixed[i] && s.mass[i] > 0.0 && !(s.material.apparent_capacity(x[i]) > 0.0);
+        let bad =
+            |i: usize| !s.is_fixed[i] && s.mass[i] > 0.0 && !(s.disc.material.apparent_capacity(x[i]) > 0.0);
         let first_bad = (0..s.n_owned).find(|&i| bad(i));
         if !dist.any(first_bad.is_some()) {
             return None;
