@@ -101,8 +101,8 @@ fn implicit() {
             run.step(Some(&petsc), &mut st).expect("implicit step");
         }
         let s = t.elapsed().as_secs_f64();
-        newton = run.newton_iterations;
-        ksp = run.ksp_iterations;
+        newton = run.state.counters.newton_iterations;
+        ksp = run.state.counters.ksp_iterations;
         per_step.push(s / steps as f64);
         per_newton.push(s / newton.max(1) as f64);
     }

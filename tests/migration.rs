@@ -90,7 +90,7 @@ fn move_scene(world: &SimpleCommunicator, scene: &str, warm_steps: u64, shift_fr
             gid: c.node_gid[i],
             position: c.node_position[i],
             weight: 1.0,
-            payload: (run.theta[i], mass[i]),
+            payload: (run.state.theta[i], mass[i]),
         })
         .collect();
     let theta_p = run.point_temperatures();

@@ -27,17 +27,17 @@ fn run(petsc: &Petsc, scene: &str, set: &[&str], steps: Option<u64>) -> Finished
     let mut st = Stages::new();
     let n = steps.unwrap_or_else(|| r.total_steps());
     let mut histories = Vec::new();
-    while r.step < n {
+    while r.state.step < n {
         r.step(Some(petsc), &mut st).expect("step");
         histories.push(r.last_newton_history.clone());
     }
     Finished {
-        max_t: r.qoi.max_temperature,
-        energy_error: r.energy.relative_error(),
-        newton: r.newton_iterations,
-        halvings: r.halvings,
-        backtracks: r.line_search_backtracks,
-        steps: r.step,
+        max_t: r.state.qoi.max_temperature,
+        energy_error: r.state.energy.relative_error(),
+        newton: r.state.counters.newton_iterations,
+        halvings: r.state.counters.dt_halvings,
+        backtracks: r.state.counters.line_search_backtracks,
+        steps: r.state.step,
         histories,
     }
 }

@@ -198,8 +198,8 @@ fn damaged_checkpoints_and_discretization_changes_are_refused_with_exit_2() {
         let path = dir.join("flipped.h5");
         std::fs::write(&path, &flipped).unwrap();
         expect_refused(&path, &[], "checksum mismatch");
-        // ... and in the state scalars (time, energy totals).
-        let off = dataset_offset(&good, "/state/scalars") as usize;
+        // ... and in a state scalar (the stored enthalpy of the energy audit).
+        let off = dataset_offset(&good, "/energy/stored_J") as usize;
         let mut flipped = bytes.clone();
         flipped[off + 3] ^= 0x01;
         let path = dir.join("flipped-scalars.h5");

@@ -59,17 +59,17 @@ fn run(
         r.set_temperature(f);
     }
     let mut st = Stages::new();
-    while r.step < r.total_steps() {
+    while r.state.step < r.total_steps() {
         r.step(None, &mut st).expect("step");
     }
     (
         p.cloud.node_position.clone(),
-        r.theta.clone(),
+        r.state.theta.clone(),
         p.cloud.point_position.clone(),
         r.point_temperatures().to_vec(),
         p.cloud.point_volume.clone(),
         r.stability.gershgorin_dt,
-        r.energy.relative_error(),
+        r.state.energy.relative_error(),
     )
 }
 
@@ -292,13 +292,13 @@ dt_s = 1e-13
     .scene;
     let mut r = ThermalRun::new(&sc, p.clone()).unwrap();
     let mut st = Stages::new();
-    while r.step < r.total_steps() {
+    while r.state.step < r.total_steps() {
         r.step(None, &mut st).unwrap();
     }
     // Least-squares line θ = a + g z over each body's nodes away from the interface and faces.
     let fit = |body: u32| {
         let (mut n, mut sz, mut st_, mut szz, mut szt) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for ((x, t), b) in p.cloud.node_position.iter().zip(&r.theta).zip(&p.cloud.node_body) {
+        for ((x, t), b) in p.cloud.node_position.iter().zip(&r.state.theta).zip(&p.cloud.node_body) {
             let z = x[2] - body as f64 * l;
             if *b == body && z > 0.15 * l && z < 0.85 * l {
                 n += 1.0;

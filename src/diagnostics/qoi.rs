@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 
 /// Running trackers of the thermal QoIs.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ThermalQoi {
     /// Highest nodal temperature seen.
     pub max_temperature: f64,
@@ -25,7 +25,8 @@ pub struct ThermalQoi {
     pub top_z: f64,
     /// Melting temperature used.
     pub melting_temperature: Option<f64>,
-    melted: bool,
+    /// Whether anything has melted (consolidation is tracked from then on).
+    pub melted: bool,
 }
 
 impl ThermalQoi {

@@ -1,15 +1,20 @@
-//! On-disk layout of a thermal run's checkpoint (on top of `meltpoint_io`'s root attributes).
-//!
-//! Every value that the run continues from is a checksummed column, so a flipped bit is
-//! detected (attributes carry no checksum):
+//! On-disk layout of a run's checkpoint (on top of `meltpoint_io`'s root attributes): the run
+//! state ([`super::driver::RunState`]) and the cloud it lives on, every value a named,
+//! checksummed column (attributes carry no checksum), no positional arrays.
 //!
 //! | column | type | content |
 //! | --- | --- | --- |
-//! | `nodes/gid` | u64 `[n]` | global node ids: each rank's owned nodes, ascending, in rank order |
-//! | `nodes/temperature` | f64 `[n]` | nodal θ, aligned with `nodes/gid` |
-//! | `state/scalars` | f64 `[SCALARS.len()]` | time, dt, energy totals, QoI trackers (NaN = none) |
-//! | `state/counters` | u64 `[COUNTERS.len()]` | step, Newton/KSP iterations, halvings, rays on |
-//! | `state/fingerprint` | u64 `[4]` | node count, point count, XXH64 of node / point data |
+//! | `nodes/{gid,temperature}` | u64 / f64 `[n]` | each rank's owned nodes, ascending gid, in rank order |
+//! | `nodes/position` | f64 `[n, 3]` | their positions |
+//! | `points/{gid,volume,mass}` | u64 / f64 `[p]` | each rank's owned material points |
+//! | `points/position` | f64 `[p, 3]` | their positions |
+//! | `state/{time_s,dt_s,emitted_J}` | f64 `[1]` | time, step length, laser energy emitted |
+//! | `state/{step,rays_on}` | u64 `[1]` | steps done; 1 when the `rays/` group exists |
+//! | `energy/{input,boundary_loss,stored_start,stored}_J` | f64 `[1]` | energy totals |
+//! | `qoi/{max_temperature_K,min_temperature_K,molten_volume_m3,melt_depth_m,consolidation_time_s,equilibrium_time_s}` | f64 `[1]` | QoI trackers (NaN = not reached) |
+//! | `qoi/melted` | u64 `[1]` | 1 once anything melted |
+//! | `counters/{newton_iterations,ksp_iterations,dt_halvings,line_search_backtracks}` | u64 `[1]` | work counters |
+//! | `state/fingerprint` | u64 `[4]` | node count, point count, XXH64 of the initial node / point data |
 //! | `state/scene` | text | the resolved scene TOML (also the root attribute `scene`) |
 //! | `rays/scalars` | f64 `[10]` | (sum, compensation) of emitted/absorbed/escaped/terminated, speed, max move |
 //! | `rays/counters` | u64 `[6]` | next level, rays created, reflections, terminated, escaped, rays in flight |
@@ -17,45 +22,35 @@
 //! | `rays/{energy,initial_energy}` | f64 `[r]` | |
 //! | `rays/{reflections,level,index}` | u64 `[r]` | |
 //!
-//! The `rays/` group exists when the scene traces rays (`state/counters[4] = 1`). The root
-//! attribute `scene_dir` is the directory relative scene paths are resolved against.
-//!
-//! The root attribute `state_version` is [`STATE_VERSION`]. The writer chunk table of
-//! `nodes/*` (`_meltpoint_io/chunks/nodes/*`: offset, count, hash per rank) is the partition
-//! of the run that wrote the file; a restart on any rank count reads every node by id.
+//! The root attribute `scene_dir` is the directory relative scene paths are resolved against,
+//! `state_version` is [`STATE_VERSION`]. The writer chunk tables of `nodes/*` and `points/*`
+//! (`_meltpoint_io/chunks/...`: offset, count, hash per rank) are the partition of the run that
+//! wrote the file; a restart on any rank count reads every node and point by id.
 
 use meltpoint_io::{AttrValue, IoError, ParFile};
 
-use super::driver::ThermalState;
+use super::driver::{Counters, EnergyTotals, ThermalState};
+use crate::diagnostics::qoi::ThermalQoi;
 use crate::rays::{CompensatedSum, RayCheckpoint, RayState, RayTotals};
 use crate::setup::Problem;
 
-/// Version of this layout (root attribute `state_version`).
-pub const STATE_VERSION: u32 = 3;
+/// Version of this layout (root attribute `state_version`): 4 = named columns with the cloud
+/// (3 had positional `state/scalars` and `state/counters` and no cloud).
+pub const STATE_VERSION: u32 = 4;
 
-/// Names of the entries of `state/scalars`, in order.
-pub const SCALARS: [&str; 13] = [
-    "time_s",
-    "dt_s",
-    "input_J",
-    "boundary_loss_J",
-    "stored_start_J",
-    "stored_J",
-    "max_temperature_K",
-    "molten_volume_m3",
-    "melt_depth_m",
-    "consolidation_time_s",
-    "equilibrium_time_s",
-    "emitted_J",
-    "min_temperature_K",
+/// Columns every checkpoint holds.
+pub const REQUIRED: [&str; 10] = [
+    "nodes/gid",
+    "nodes/temperature",
+    "nodes/position",
+    "points/gid",
+    "points/position",
+    "state/time_s",
+    "state/step",
+    "energy/stored_J",
+    "state/fingerprint",
+    "state/scene",
 ];
-
-/// Names of the entries of `state/counters`, in order.
-pub const COUNTERS: [&str; 5] = ["step", "newton_iterations", "ksp_iterations", "dt_halvings", "rays"];
-
-/// Columns every thermal checkpoint holds.
-pub const REQUIRED: [&str; 6] =
-    ["nodes/gid", "nodes/temperature", "state/scalars", "state/counters", "state/fingerprint", "state/scene"];
 
 /// Why a checkpoint cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -110,8 +105,45 @@ fn unflat3(v: &[f64]) -> Vec<[f64; 3]> {
     v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
 
+/// The replicated f64 scalars of a state, by column name.
+fn f64_scalars(s: &ThermalState, dt: f64) -> [(&'static str, f64); 15] {
+    let (e, q) = (&s.energy, &s.qoi);
+    [
+        ("state/time_s", s.time),
+        ("state/dt_s", dt),
+        ("state/emitted_J", s.emitted),
+        ("energy/input_J", e.input),
+        ("energy/boundary_loss_J", e.boundary_loss),
+        ("energy/stored_start_J", e.stored_start),
+        ("energy/stored_J", e.stored),
+        ("qoi/max_temperature_K", q.max_temperature),
+        ("qoi/min_temperature_K", q.min_temperature),
+        ("qoi/molten_volume_m3", q.molten_volume),
+        ("qoi/melt_depth_m", q.melt_depth),
+        ("qoi/consolidation_time_s", opt(q.consolidation_time)),
+        ("qoi/equilibrium_time_s", opt(q.equilibrium_time)),
+        // Written for readers of the file; a restart takes them from the scene.
+        ("qoi/top_z_m", q.top_z),
+        ("qoi/melting_temperature_K", opt(q.melting_temperature)),
+    ]
+}
+
+/// The replicated u64 scalars of a state, by column name.
+fn u64_scalars(s: &ThermalState) -> [(&'static str, u64); 7] {
+    let c = &s.counters;
+    [
+        ("state/step", s.step),
+        ("state/rays_on", u64::from(s.rays.is_some())),
+        ("qoi/melted", u64::from(s.qoi.melted)),
+        ("counters/newton_iterations", c.newton_iterations),
+        ("counters/ksp_iterations", c.ksp_iterations),
+        ("counters/dt_halvings", c.dt_halvings),
+        ("counters/line_search_backtracks", c.line_search_backtracks),
+    ]
+}
+
 /// Writes the state columns into an open checkpoint (collective over the file's communicator):
-/// every rank its owned nodes, `root` (one rank) the replicated scalars and rays.
+/// every rank its owned nodes and points, `root` (one rank) the replicated scalars and rays.
 pub fn write_state(
     f: &mut ParFile,
     s: &ThermalState,
@@ -123,26 +155,19 @@ pub fn write_state(
     f.set_attr("/", "state_version", &AttrValue::U32(STATE_VERSION))?;
     f.write_column("nodes/gid", 1, &s.node_gid)?;
     f.write_column("nodes/temperature", 1, &s.theta)?;
+    f.write_column("nodes/position", 3, &flat3(&s.node_position))?;
+    f.write_column("points/gid", 1, &s.point_gid)?;
+    f.write_column("points/position", 3, &flat3(&s.point_position))?;
+    f.write_column("points/volume", 1, &s.point_volume)?;
+    f.write_column("points/mass", 1, &s.point_mass)?;
     let only = |v: &[f64]| if root { v.to_vec() } else { Vec::new() };
     let only_u = |v: &[u64]| if root { v.to_vec() } else { Vec::new() };
-    let scalars = [
-        s.time,
-        dt,
-        s.input,
-        s.boundary_loss,
-        s.stored_start,
-        s.stored,
-        s.max_temperature,
-        s.molten_volume,
-        s.melt_depth,
-        opt(s.consolidation_time),
-        opt(s.equilibrium_time),
-        s.emitted,
-        s.min_temperature,
-    ];
-    f.write_column("state/scalars", 1, &only(&scalars))?;
-    let counters = [s.step, s.newton_iterations, s.ksp_iterations, s.halvings, u64::from(s.rays.is_some())];
-    f.write_column("state/counters", 1, &only_u(&counters))?;
+    for (name, v) in f64_scalars(s, dt) {
+        f.write_column(name, 1, &only(&[v]))?;
+    }
+    for (name, v) in u64_scalars(s) {
+        f.write_column(name, 1, &only_u(&[v]))?;
+    }
     f.write_column("state/fingerprint", 1, &only_u(&fingerprint))?;
     f.write_text("state/scene", scene)?;
     if let Some(r) = &s.rays {
@@ -226,16 +251,51 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
     })?;
     if v != u64::from(STATE_VERSION) {
         return Err(CheckpointError::Refused(format!(
-            "{}: state_version {v}, this build reads {STATE_VERSION}",
-            f.path().display()
+            "{}: state_version {v}, this build reads {STATE_VERSION}{}",
+            f.path().display(),
+            if v < u64::from(STATE_VERSION) {
+                " (written by an older meltpoint: rerun the scene from the start)"
+            } else {
+                " (written by a newer meltpoint)"
+            }
         )));
     }
     let node_gid = f.read_all::<u64>("nodes/gid")?;
-    let theta = exact(f.read_all::<f64>("nodes/temperature")?, node_gid.len(), "nodes/temperature")?;
-    let sc = exact(f.read_all::<f64>("state/scalars")?, SCALARS.len(), "state/scalars")?;
-    let ct = exact(f.read_all::<u64>("state/counters")?, COUNTERS.len(), "state/counters")?;
+    let n = node_gid.len();
+    let theta = exact(f.read_all::<f64>("nodes/temperature")?, n, "nodes/temperature")?;
+    let node_position = unflat3(&exact(f.read_all::<f64>("nodes/position")?, 3 * n, "nodes/position")?);
+    let point_gid = f.read_all::<u64>("points/gid")?;
+    let p = point_gid.len();
+    let point_position = unflat3(&exact(f.read_all::<f64>("points/position")?, 3 * p, "points/position")?);
+    let point_volume = exact(f.read_all::<f64>("points/volume")?, p, "points/volume")?;
+    let point_mass = exact(f.read_all::<f64>("points/mass")?, p, "points/mass")?;
+    let mut x = std::collections::BTreeMap::new();
+    // Names only: the values of a template state are ignored.
+    let template = ThermalState {
+        node_gid: Vec::new(),
+        node_position: Vec::new(),
+        theta: Vec::new(),
+        point_gid: Vec::new(),
+        point_position: Vec::new(),
+        point_volume: Vec::new(),
+        point_mass: Vec::new(),
+        time: 0.0,
+        step: 0,
+        energy: EnergyTotals::default(),
+        qoi: ThermalQoi::default(),
+        counters: Counters::default(),
+        emitted: 0.0,
+        rays: None,
+    };
+    for (name, _) in f64_scalars(&template, 0.0) {
+        x.insert(name, exact(f.read_all::<f64>(name)?, 1, name)?[0]);
+    }
+    let mut u = std::collections::BTreeMap::new();
+    for (name, _) in u64_scalars(&template) {
+        u.insert(name, exact(f.read_all::<u64>(name)?, 1, name)?[0]);
+    }
     let fp = exact(f.read_all::<u64>("state/fingerprint")?, 4, "state/fingerprint")?;
-    let rays = if ct[4] != 0 {
+    let rays = if u["state/rays_on"] != 0 {
         let s = exact(f.read_all::<f64>("rays/scalars")?, 10, "rays/scalars")?;
         let c = exact(f.read_all::<u64>("rays/counters")?, 6, "rays/counters")?;
         let n = usize::try_from(c[5])
@@ -261,26 +321,43 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
     } else {
         None
     };
+    let qoi = ThermalQoi {
+        max_temperature: x["qoi/max_temperature_K"],
+        min_temperature: x["qoi/min_temperature_K"],
+        molten_volume: x["qoi/molten_volume_m3"],
+        melt_depth: x["qoi/melt_depth_m"],
+        consolidation_time: unopt(x["qoi/consolidation_time_s"]),
+        equilibrium_time: unopt(x["qoi/equilibrium_time_s"]),
+        gap_indicator: None,
+        top_z: x["qoi/top_z_m"],
+        melting_temperature: unopt(x["qoi/melting_temperature_K"]),
+        melted: u["qoi/melted"] != 0,
+    };
     let state = ThermalState {
         node_gid,
+        node_position,
         theta,
-        time: sc[0],
-        step: ct[0],
-        input: sc[2],
-        boundary_loss: sc[3],
-        stored_start: sc[4],
-        stored: sc[5],
-        max_temperature: sc[6],
-        min_temperature: sc[12],
-        molten_volume: sc[7],
-        melt_depth: sc[8],
-        consolidation_time: unopt(sc[9]),
-        equilibrium_time: unopt(sc[10]),
-        newton_iterations: ct[1],
-        ksp_iterations: ct[2],
-        halvings: ct[3],
-        emitted: sc[11],
+        point_gid,
+        point_position,
+        point_volume,
+        point_mass,
+        time: x["state/time_s"],
+        step: u["state/step"],
+        energy: EnergyTotals {
+            input: x["energy/input_J"],
+            boundary_loss: x["energy/boundary_loss_J"],
+            stored_start: x["energy/stored_start_J"],
+            stored: x["energy/stored_J"],
+        },
+        qoi,
+        counters: Counters {
+            newton_iterations: u["counters/newton_iterations"],
+            ksp_iterations: u["counters/ksp_iterations"],
+            dt_halvings: u["counters/dt_halvings"],
+            line_search_backtracks: u["counters/line_search_backtracks"],
+        },
+        emitted: x["state/emitted_J"],
         rays,
     };
-    Ok((state, sc[1], [fp[0], fp[1], fp[2], fp[3]]))
+    Ok((state, x["state/dt_s"], [fp[0], fp[1], fp[2], fp[3]]))
 }

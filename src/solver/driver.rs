@@ -67,7 +67,7 @@ pub enum RunError {
 }
 
 /// Energy totals of a run [J].
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EnergyTotals {
     /// Σ input.
     pub input: f64,
@@ -94,6 +94,40 @@ impl EnergyTotals {
     }
 }
 
+/// Work counters of a run (checkpointed with the state).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Counters {
+    /// Newton updates in all.
+    pub newton_iterations: u64,
+    /// Krylov iterations in all.
+    pub ksp_iterations: u64,
+    /// Automatic dt halvings after Newton failures (logged).
+    pub dt_halvings: u64,
+    /// Line-search halvings of Newton updates.
+    pub line_search_backtracks: u64,
+}
+
+/// What a run evolves and owns. Everything else — supports, N, ∇N, influence domains,
+/// lumped masses and capacities, the stable step, laser depths, ray targets, the tangent
+/// pattern and the partition — is derived from the scene and the cloud and rebuilt, never
+/// stored: a checkpoint is this state (with the rays in flight and the emitted energy of the
+/// sources), read back by global id on any rank count.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunState {
+    /// Simulated time [s].
+    pub time: f64,
+    /// Steps done.
+    pub step: u64,
+    /// Nodal temperatures of the local nodes (owned, then ghosts) [K].
+    pub theta: Vec<f64>,
+    /// Energy totals.
+    pub energy: EnergyTotals,
+    /// QoI trackers.
+    pub qoi: ThermalQoi,
+    /// Work counters.
+    pub counters: Counters,
+}
+
 /// Stability data of the explicit scheme.
 #[derive(Debug, Clone, Copy)]
 pub struct StabilityInfo {
@@ -115,26 +149,10 @@ pub struct ThermalRun {
     problem: Arc<Problem>,
     dist: Decomposition,
     system: ThermalSystem,
-    /// Nodal temperatures of the local nodes (owned, then ghosts).
-    pub theta: Vec<f64>,
-    /// Simulated time.
-    pub time: f64,
-    /// Steps done.
-    pub step: u64,
-    /// Energy totals.
-    pub energy: EnergyTotals,
-    /// QoI trackers.
-    pub qoi: ThermalQoi,
+    /// What the run evolves: time, step, θ, energy totals, QoI trackers, work counters.
+    pub state: RunState,
     /// Explicit stability.
     pub stability: StabilityInfo,
-    /// Newton iterations, Krylov iterations, dt halvings (implicit).
-    pub newton_iterations: u64,
-    /// Krylov iterations in all.
-    pub ksp_iterations: u64,
-    /// Automatic dt halvings after Newton failures (logged).
-    pub halvings: u64,
-    /// Line-search halvings of Newton updates.
-    pub line_search_backtracks: u64,
     /// ‖F‖∞ of each Newton iterate of the last converged implicit (sub)step.
     pub last_newton_history: Vec<f64>,
     power: Vec<f64>,
@@ -221,16 +239,15 @@ impl ThermalRun {
             problem,
             dist,
             system,
-            theta,
-            time: 0.0,
-            step: 0,
-            energy: EnergyTotals { stored_start: stored, stored, ..Default::default() },
-            qoi,
+            state: RunState {
+                time: 0.0,
+                step: 0,
+                theta,
+                energy: EnergyTotals { stored_start: stored, stored, ..Default::default() },
+                qoi,
+                counters: Counters::default(),
+            },
             stability: StabilityInfo { gershgorin_dt, fried_rheinboldt_dt: fr, substeps },
-            newton_iterations: 0,
-            ksp_iterations: 0,
-            halvings: 0,
-            line_search_backtracks: 0,
             last_newton_history: Vec::new(),
             power: vec![0.0; np],
             global_power: vec![0.0; ng],
@@ -306,11 +323,11 @@ impl ThermalRun {
     /// One time step of length `dt` (explicit substeps or implicit with automatic halving).
     /// `petsc` is needed by implicit scenes only. Collective over the decomposition's ranks.
     pub fn step(&mut self, petsc: Option<&Petsc>, stages: &mut Stages) -> Result<(), RunError> {
-        let dt = self.scene.time.dt_s.min(self.scene.time.end_s - self.time).max(0.0);
+        let dt = self.scene.time.dt_s.min(self.scene.time.end_s - self.state.time).max(0.0);
         if dt <= 0.0 {
             return Ok(());
         }
-        let t0 = self.time;
+        let t0 = self.state.time;
         match self.scene.time.scheme {
             Scheme::Explicit => {
                 let n = self.stability.substeps;
@@ -323,10 +340,17 @@ impl ThermalRun {
                     stages.add("sources", t.elapsed());
                     let form = self.scene.physics.capacity;
                     let e = stages.time("explicit_update", || {
-                        self.system.explicit_step(&mut self.theta, h, &self.power, input_w, form, &self.dist)
+                        self.system.explicit_step(
+                            &mut self.state.theta,
+                            h,
+                            &self.power,
+                            input_w,
+                            form,
+                            &self.dist,
+                        )
                     })?;
-                    self.energy.input += e.input;
-                    self.energy.boundary_loss += e.boundary_loss;
+                    self.state.energy.input += e.input;
+                    self.state.energy.boundary_loss += e.boundary_loss;
                     stages.carve("explicit_update", "halo_exchange", self.dist.take_halo_time());
                 }
             }
@@ -345,7 +369,7 @@ impl ThermalRun {
                         self.system.implicit_step(
                             petsc,
                             &self.dist,
-                            &mut self.theta,
+                            &mut self.state.theta,
                             h_now,
                             &power,
                             input_w,
@@ -358,16 +382,16 @@ impl ThermalRun {
                     match outcome {
                         StepOutcome::Converged { newton, ksp, backtracks, history, .. } => {
                             self.last_newton_history = history;
-                            self.newton_iterations += newton as u64;
-                            self.ksp_iterations += ksp as u64;
-                            self.line_search_backtracks += backtracks as u64;
-                            self.energy.input += e.input;
-                            self.energy.boundary_loss += e.boundary_loss;
+                            self.state.counters.newton_iterations += newton as u64;
+                            self.state.counters.ksp_iterations += ksp as u64;
+                            self.state.counters.line_search_backtracks += backtracks as u64;
+                            self.state.energy.input += e.input;
+                            self.state.energy.boundary_loss += e.boundary_loss;
                             done += h_now;
                         }
                         StepOutcome::Diverged { reason } => {
                             halvings += 1;
-                            self.halvings += 1;
+                            self.state.counters.dt_halvings += 1;
                             if halvings > self.scene.solver.newton.max_dt_cuts {
                                 return Err(RunError::Diverged { t: t0 + done, halvings, reason });
                             }
@@ -382,20 +406,20 @@ impl ThermalRun {
                 }
             }
         }
-        self.time = t0 + dt;
-        self.step += 1;
+        self.state.time = t0 + dt;
+        self.state.step += 1;
         let no = self.dist.n_owned_nodes();
-        let bad = self.theta[..no].iter().enumerate().find(|(_, v)| !v.is_finite());
+        let bad = self.state.theta[..no].iter().enumerate().find(|(_, v)| !v.is_finite());
         if self.dist.any(bad.is_some()) {
             let (node, value) = match bad {
                 Some((i, v)) => (self.dist.nodes.global_ids[i] as usize, *v),
                 None => (usize::MAX, f64::NAN),
             };
-            return Err(RunError::NotFinite { node, value, t: self.time });
+            return Err(RunError::NotFinite { node, value, t: self.state.time });
         }
-        self.energy.stored = self.system.stored_energy(&self.theta, &self.dist);
-        point_fields(&self.problem.shape, &self.theta, &mut self.theta_p, &mut self.grad_p);
-        let over = self.heating_over(self.time);
+        self.state.energy.stored = self.system.stored_energy(&self.state.theta, &self.dist);
+        point_fields(&self.problem.shape, &self.state.theta, &mut self.theta_p, &mut self.grad_p);
+        let over = self.heating_over(self.state.time);
         self.update_qoi(over);
         Ok(())
     }
@@ -404,27 +428,27 @@ impl ThermalRun {
     fn update_qoi(&mut self, heating_over: bool) {
         let (no, np) = (self.dist.n_owned_nodes(), self.dist.n_owned_points());
         let p = QoiPartial::of(
-            &self.theta[..no],
+            &self.state.theta[..no],
             &self.theta_p[..np],
             &self.point_z[..np],
             &self.problem.cloud.point_volume[..np],
-            self.qoi.melting_temperature,
+            self.state.qoi.melting_temperature,
         );
         let d = &self.dist;
         let g =
             QoiPartial { lo: d.min(p.lo), hi: d.max(p.hi), volume: d.sum(p.volume), z_min: d.min(p.z_min) };
-        self.qoi.apply(self.time, &g, heating_over);
+        self.state.qoi.apply(self.state.time, &g, heating_over);
     }
 
     /// Replace the nodal temperatures (verification: initial profiles), resetting the energy
     /// audit to start from them.
     pub fn set_temperature(&mut self, f: impl Fn([f64; 3]) -> f64) {
-        for (t, x) in self.theta.iter_mut().zip(&self.problem.cloud.node_position) {
+        for (t, x) in self.state.theta.iter_mut().zip(&self.problem.cloud.node_position) {
             *t = f(*x);
         }
-        self.system.apply_fixed(&mut self.theta);
-        self.energy.stored_start = self.system.stored_energy(&self.theta, &self.dist);
-        self.energy.stored = self.energy.stored_start;
+        self.system.apply_fixed(&mut self.state.theta);
+        self.state.energy.stored_start = self.system.stored_energy(&self.state.theta, &self.dist);
+        self.state.energy.stored = self.state.energy.stored_start;
     }
 
     /// Finish: the gap indicator when the scene defines its box.
@@ -432,7 +456,7 @@ impl ThermalRun {
         let d = &self.scene.diagnostics;
         if let (Some(lo), Some(hi)) = (d.gap_box_min_m, d.gap_box_max_m) {
             let c = &self.global.cloud;
-            self.qoi.gap_indicator = Some(gap_indicator(lo, hi, &c.point_position, &c.point_volume));
+            self.state.qoi.gap_indicator = Some(gap_indicator(lo, hi, &c.point_position, &c.point_volume));
         }
     }
 
@@ -492,92 +516,118 @@ fn laser_off_time(scene: &Scene) -> f64 {
     p.power.off_after_s.unwrap_or(f64::INFINITY).min(track_end)
 }
 
-/// Everything a checkpoint holds to continue a thermal run exactly (the problem itself is
-/// rebuilt from the scene, which is deterministic).
+/// What a checkpoint holds: the run state of this rank's owned nodes and points (by global
+/// id), the replicated scalars of [`RunState`], and the sources' state. Everything derived
+/// (supports, shape functions, masses, the partition) is rebuilt from the scene and the cloud.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ThermalState {
-    /// Global ids of the nodes of `theta`: a rank's owned nodes when saved, every node of the
-    /// problem when read back.
+    /// Global ids of the nodes: a rank's owned nodes when saved, every node when read back.
     pub node_gid: Vec<u64>,
-    /// Nodal temperatures, aligned with `node_gid`.
+    /// Node positions, aligned with `node_gid` [m].
+    pub node_position: Vec<[f64; 3]>,
+    /// Nodal temperatures, aligned with `node_gid` [K].
     pub theta: Vec<f64>,
-    /// Simulated time.
+    /// Global ids of the material points (owned when saved, all when read back).
+    pub point_gid: Vec<u64>,
+    /// Point positions, aligned with `point_gid` [m].
+    pub point_position: Vec<[f64; 3]>,
+    /// Point volumes [m³].
+    pub point_volume: Vec<f64>,
+    /// Point masses [kg].
+    pub point_mass: Vec<f64>,
+    /// Simulated time [s].
     pub time: f64,
     /// Steps done.
     pub step: u64,
     /// Energy totals.
-    pub input: f64,
-    /// Σ boundary loss.
-    pub boundary_loss: f64,
-    /// Stored enthalpy at the start.
-    pub stored_start: f64,
-    /// Stored enthalpy now.
-    pub stored: f64,
-    /// QoI trackers: max temperature, molten volume, melt depth.
-    pub max_temperature: f64,
-    /// Lowest nodal temperature seen.
-    pub min_temperature: f64,
-    /// Largest molten volume seen.
-    pub molten_volume: f64,
-    /// Deepest melt seen.
-    pub melt_depth: f64,
-    /// Consolidation time, if reached.
-    pub consolidation_time: Option<f64>,
-    /// Equilibrium time, if reached.
-    pub equilibrium_time: Option<f64>,
-    /// Newton iterations.
-    pub newton_iterations: u64,
-    /// Krylov iterations.
-    pub ksp_iterations: u64,
-    /// dt halvings.
-    pub halvings: u64,
-    /// Laser energy emitted so far.
+    pub energy: EnergyTotals,
+    /// QoI trackers (their `top_z` and melting temperature come from the scene on restart).
+    pub qoi: ThermalQoi,
+    /// Work counters.
+    pub counters: Counters,
+    /// Laser energy emitted so far [J].
     pub emitted: f64,
     /// Ray tracer state, when rays are on.
     pub rays: Option<crate::rays::RayCheckpoint>,
 }
 
 impl ThermalRun {
-    /// The state to checkpoint: this rank's owned nodes and the (replicated) scalars.
+    /// The state to checkpoint: this rank's owned nodes and points and the (replicated)
+    /// scalars.
     pub fn save_state(&self) -> ThermalState {
-        let no = self.dist.n_owned_nodes();
+        let (no, np) = (self.dist.n_owned_nodes(), self.dist.n_owned_points());
+        let c = &self.problem.cloud;
         ThermalState {
-            node_gid: self.dist.nodes.owned().to_vec(),
-            theta: self.theta[..no].to_vec(),
-            time: self.time,
-            step: self.step,
-            input: self.energy.input,
-            boundary_loss: self.energy.boundary_loss,
-            stored_start: self.energy.stored_start,
-            stored: self.energy.stored,
-            max_temperature: self.qoi.max_temperature,
-            min_temperature: self.qoi.min_temperature,
-            molten_volume: self.qoi.molten_volume,
-            melt_depth: self.qoi.melt_depth,
-            consolidation_time: self.qoi.consolidation_time,
-            equilibrium_time: self.qoi.equilibrium_time,
-            newton_iterations: self.newton_iterations,
-            ksp_iterations: self.ksp_iterations,
-            halvings: self.halvings,
+            node_gid: c.node_gid[..no].to_vec(),
+            node_position: c.node_position[..no].to_vec(),
+            theta: self.state.theta[..no].to_vec(),
+            point_gid: c.point_gid[..np].to_vec(),
+            point_position: c.point_position[..np].to_vec(),
+            point_volume: c.point_volume[..np].to_vec(),
+            point_mass: c.point_mass[..np].to_vec(),
+            time: self.state.time,
+            step: self.state.step,
+            energy: self.state.energy,
+            qoi: self.state.qoi.clone(),
+            counters: self.state.counters,
             emitted: self.source.emitted,
             rays: self.source.rays.as_ref().map(|r| r.tracer.checkpoint()),
         }
     }
 
-    /// Continue from `s` (taken from a run of the same scene over the same problem, on any
-    /// rank count): `s` holds every node's temperature by global id.
-    pub fn restore_state(&mut self, s: ThermalState) -> Result<(), RunError> {
-        if s.theta.len() != self.global.cloud.n_nodes() || s.node_gid.len() != s.theta.len() {
-            return Err(RunError::Source(format!(
-                "checkpoint holds {} nodal temperatures ({} ids), the problem has {} nodes",
-                s.theta.len(),
+    /// Whether the stored cloud is the cloud this run was built on (by global id, bitwise):
+    /// `None` when it is, else what differs. A thermal run never moves its cloud, so a
+    /// difference means the checkpoint comes from a run whose points moved.
+    fn cloud_mismatch(&self, s: &ThermalState) -> Option<String> {
+        let c = &self.global.cloud;
+        if s.node_gid.len() != c.n_nodes() || s.point_gid.len() != c.n_points() {
+            return Some(format!(
+                "it holds {} nodes and {} points, the scene builds {} and {}",
                 s.node_gid.len(),
-                self.global.cloud.n_nodes()
+                s.point_gid.len(),
+                c.n_nodes(),
+                c.n_points()
+            ));
+        }
+        let node_ok = s
+            .node_gid
+            .iter()
+            .zip(&s.node_position)
+            .all(|(&g, x)| c.node_gid.get(g as usize) == Some(&g) && c.node_position[g as usize] == *x);
+        let point_ok = s.point_gid.iter().enumerate().all(|(k, &g)| {
+            let i = g as usize;
+            c.point_gid.get(i) == Some(&g)
+                && c.point_position[i] == s.point_position[k]
+                && c.point_volume[i] == s.point_volume[k]
+                && c.point_mass[i] == s.point_mass[k]
+        });
+        if node_ok && point_ok {
+            None
+        } else {
+            Some(
+                "its nodes or material points are not where the scene puts them (a moved cloud: \
+                 restarting one needs mechanics, which this build does not run)"
+                    .into(),
+            )
+        }
+    }
+
+    /// Continue from `s` (taken from a run of the same scene, on any rank count): `s` holds
+    /// every node and point by global id.
+    pub fn restore_state(&mut self, s: ThermalState) -> Result<(), RunError> {
+        if s.theta.len() != s.node_gid.len() {
+            return Err(RunError::Source(format!(
+                "checkpoint holds {} nodal temperatures for {} node ids",
+                s.theta.len(),
+                s.node_gid.len()
             )));
+        }
+        if let Some(why) = self.cloud_mismatch(&s) {
+            return Err(RunError::Source(format!("the checkpoint's cloud does not fit the scene: {why}")));
         }
         let mut by_gid: Vec<(u64, f64)> = s.node_gid.iter().copied().zip(s.theta.iter().copied()).collect();
         by_gid.sort_unstable_by_key(|e| e.0);
-        let mut theta = Vec::with_capacity(self.theta.len());
+        let mut theta = Vec::with_capacity(self.state.theta.len());
         for &g in &self.dist.nodes.global_ids {
             match by_gid.binary_search_by_key(&g, |e| e.0) {
                 Ok(i) => theta.push(by_gid[i].1),
@@ -626,39 +676,16 @@ impl ThermalRun {
                 ))
             }
         }
-        self.theta = theta;
-        self.time = s.time;
-        self.step = s.step;
-        self.energy = EnergyTotals {
-            input: s.input,
-            boundary_loss: s.boundary_loss,
-            stored_start: s.stored_start,
-            stored: s.stored,
-        };
-        let mut q = ThermalQoi::new(self.qoi.top_z, self.qoi.melting_temperature);
-        if s.molten_volume > 0.0 {
-            // Sets the private "something melted" flag of the trackers (it is set exactly
-            // when the molten volume became positive); the values are overwritten below.
-            let p = QoiPartial {
-                lo: f64::INFINITY,
-                hi: f64::NEG_INFINITY,
-                volume: s.molten_volume,
-                z_min: q.top_z,
-            };
-            q.apply(s.time, &p, false);
-        }
-        q.max_temperature = s.max_temperature;
-        q.min_temperature = s.min_temperature;
-        q.molten_volume = s.molten_volume;
-        q.melt_depth = s.melt_depth;
-        q.consolidation_time = s.consolidation_time;
-        q.equilibrium_time = s.equilibrium_time;
-        self.qoi = q;
-        self.newton_iterations = s.newton_iterations;
-        self.ksp_iterations = s.ksp_iterations;
-        self.halvings = s.halvings;
+        self.state.theta = theta;
+        self.state.time = s.time;
+        self.state.step = s.step;
+        self.state.energy = s.energy;
+        // The trackers continue; where the part's top and T_m are comes from the scene.
+        let (top_z, tm) = (self.state.qoi.top_z, self.state.qoi.melting_temperature);
+        self.state.qoi = ThermalQoi { top_z, melting_temperature: tm, gap_indicator: None, ..s.qoi };
+        self.state.counters = s.counters;
         self.source.emitted = s.emitted;
-        point_fields(&self.problem.shape, &self.theta, &mut self.theta_p, &mut self.grad_p);
+        point_fields(&self.problem.shape, &self.state.theta, &mut self.theta_p, &mut self.grad_p);
         Ok(())
     }
 

@@ -450,14 +450,14 @@ fn write_checkpoint<C: Communicator>(
 ) -> Result<PathBuf, Failure> {
     use crate::solver::checkpoint::write_state;
     if let Some((s, p)) = &log.last_checkpoint {
-        if *s == run.step {
+        if *s == run.state.step {
             return Ok(p.clone());
         }
     }
     let sc = &ctx.loaded.scene;
     let meta = meltpoint_io::CheckpointMeta {
-        step: run.step,
-        time: run.time,
+        step: run.state.step,
+        time: run.state.time,
         dt: sc.time.dt_s,
         seed: sc.laser.as_ref().and_then(|l| l.rays.as_ref()).map(|r| r.seed).unwrap_or(0),
         scene: ctx.loaded.resolved_toml.clone(),
@@ -473,10 +473,10 @@ fn write_checkpoint<C: Communicator>(
             write_state(p.file(), &state, sc.time.dt_s, fingerprint, &ctx.loaded.resolved_toml, root)?;
             p.commit()
         })
-        .map_err(|e| Failure::Output(format!("checkpoint at step {}: {e}", run.step)))?;
+        .map_err(|e| Failure::Output(format!("checkpoint at step {}: {e}", run.state.step)))?;
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-    log.checkpoints.push(serde_json::json!({"step": run.step, "bytes": bytes}));
-    log.last_checkpoint = Some((run.step, path.clone()));
+    log.checkpoints.push(serde_json::json!({"step": run.state.step, "bytes": bytes}));
+    log.last_checkpoint = Some((run.state.step, path.clone()));
     Ok(path)
 }
 
@@ -584,16 +584,16 @@ where
         let state = read_restart_state(world, &r.path, &problem, stages)?;
         run.restore_state(state)
             .map_err(|e| Failure::Restart(format!("cannot restart from {}: {e}", r.path.display())))?;
-        if run.time > sc.time.end_s {
+        if run.state.time > sc.time.end_s {
             return Err(Failure::Restart(format!(
                 "cannot restart from {}: it is at t = {:e} s, past time.end_s = {:e} s",
                 r.path.display(),
-                run.time,
+                run.state.time,
                 sc.time.end_s
             )));
         }
         if root {
-            println!("  restarted     : step {}, t = {:e} s", run.step, run.time);
+            println!("  restarted     : step {}, t = {:e} s", run.state.step, run.state.time);
         }
     }
     let s = run.stability;
@@ -632,7 +632,7 @@ where
         std::fs::create_dir_all(out).map_err(|e| Failure::Output(format!("{}: {e}", out.display())))?;
     }
     world.barrier();
-    let restart_step = ctx.restart.map(|_| run.step);
+    let restart_step = ctx.restart.map(|_| run.state.step);
     let mut table = match restart_step {
         Some(s) if csv_path.exists() => {
             meltpoint_io::QoiTable::append(root, &csv_path, &csv_cols, Some(s as f64))
@@ -655,18 +655,18 @@ where
             .map_err(|e| Failure::Output(e.to_string()))?;
     let mut log = OutputLog::default();
     let every = |n: u64, step: u64| n > 0 && step % n == 0;
-    let mut fields_sim = SimCadence::new(sc.output.fields_every_s, run.time);
-    let mut ckpt_sim = SimCadence::new(sc.output.checkpoint_every_s, run.time);
+    let mut fields_sim = SimCadence::new(sc.output.fields_every_s, run.state.time);
+    let mut ckpt_sim = SimCadence::new(sc.output.checkpoint_every_s, run.state.time);
     let mut last_ckpt_wall = Instant::now();
-    while run.step < total {
+    while run.state.step < total {
         run.step(Some(petsc), stages).map_err(|e| Failure::Failed(e.to_string()))?;
-        if run.step % sc.output.qoi_every_steps.max(1) == 0 || run.step == total {
-            let e = run.energy;
+        if run.state.step % sc.output.qoi_every_steps.max(1) == 0 || run.state.step == total {
+            let e = run.state.energy;
             table
                 .row(&[
-                    run.step as f64,
-                    run.time,
-                    run.qoi.max_temperature,
+                    run.state.step as f64,
+                    run.state.time,
+                    run.state.qoi.max_temperature,
                     e.input,
                     e.stored - e.stored_start,
                     e.boundary_loss,
@@ -674,36 +674,42 @@ where
                 ])
                 .map_err(|e| Failure::Output(e.to_string()))?;
         }
-        let fields_due = fields_sim.due(run.time);
-        if every(sc.output.fields_every_steps, run.step) || fields_due || run.step == total {
+        let fields_due = fields_sim.due(run.state.time);
+        if every(sc.output.fields_every_steps, run.state.step) || fields_due || run.state.step == total {
             write_fields(&mut series, ray_series.as_mut(), world, &run, stages, &mut log)?;
         }
         let wall_due =
             sc.output.checkpoint_wall_s.is_some_and(|w| last_ckpt_wall.elapsed().as_secs_f64() >= w);
         let (stop, wall_due) = agree_on_step(world, wall_due);
-        let sim_due = ckpt_sim.due(run.time);
+        let sim_due = ckpt_sim.due(run.state.time);
         // The last step's checkpoint is the final one, written once after the loop.
-        if (every(sc.output.checkpoint_every_steps, run.step) || sim_due || wall_due) && run.step < total {
+        if (every(sc.output.checkpoint_every_steps, run.state.step) || sim_due || wall_due)
+            && run.state.step < total
+        {
             write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
             if wall_due && root {
-                println!("checkpoint at step {} (wall-time cadence)", run.step);
+                println!("checkpoint at step {} (wall-time cadence)", run.state.step);
             }
             last_ckpt_wall = Instant::now();
         }
-        progress.update(run.step, run.time, &format!("θmax {:.1} K", run.qoi.max_temperature));
-        if run.step < total && stop {
+        progress.update(
+            run.state.step,
+            run.state.time,
+            &format!("θmax {:.1} K", run.state.qoi.max_temperature),
+        );
+        if run.state.step < total && stop {
             let p = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
             if root {
                 println!(
                     "stopped by signal at step {} (t = {:e} s): checkpoint {}",
-                    run.step,
-                    run.time,
+                    run.state.step,
+                    run.state.time,
                     p.display()
                 );
             }
             return Err(Failure::Stopped(format!(
                 "checkpoint at step {} written to {}; continue with `meltpoint run --restart {} --out {}`",
-                run.step,
+                run.state.step,
                 p.display(),
                 p.display(),
                 out.display()
@@ -723,12 +729,12 @@ where
         }
     }
     run.finish();
-    qoi.extend(run.qoi.to_map());
-    qoi.insert("absorbed_energy_J".into(), run.energy.input);
+    qoi.extend(run.state.qoi.to_map());
+    qoi.insert("absorbed_energy_J".into(), run.state.energy.input);
     if sc.laser.is_some() {
         qoi.insert("emitted_energy_J".into(), run.emitted_energy());
     }
-    let e = run.energy;
+    let e = run.state.energy;
     *energy = Energy {
         input_J: e.input,
         stored_J: e.stored - e.stored_start,
@@ -755,10 +761,10 @@ where
     x.insert("support_enlarged_points".into(), serde_json::json!(st.enlarged_points));
     x.insert("lme_retry_points".into(), serde_json::json!(st.lme_retry_points));
     x.insert("explicit_substeps".into(), serde_json::json!(s.substeps));
-    x.insert("newton_iterations".into(), serde_json::json!(run.newton_iterations));
-    x.insert("ksp_iterations".into(), serde_json::json!(run.ksp_iterations));
-    x.insert("dt_halvings".into(), serde_json::json!(run.halvings));
-    x.insert("line_search_backtracks".into(), serde_json::json!(run.line_search_backtracks));
+    x.insert("newton_iterations".into(), serde_json::json!(run.state.counters.newton_iterations));
+    x.insert("ksp_iterations".into(), serde_json::json!(run.state.counters.ksp_iterations));
+    x.insert("dt_halvings".into(), serde_json::json!(run.state.counters.dt_halvings));
+    x.insert("line_search_backtracks".into(), serde_json::json!(run.state.counters.line_search_backtracks));
     let mallocs = run.decomposition().gather_u64(run.assembly_mallocs()).into_iter().max().unwrap_or(0);
     x.insert("assembly_mallocs".into(), serde_json::json!(mallocs));
     x.insert("orphan_nodes".into(), serde_json::json!(orphans));
@@ -784,7 +790,7 @@ where
             e.relative_error()
         );
     }
-    Ok((run.step, run.time))
+    Ok((run.state.step, run.state.time))
 }
 
 /// Per-rank counts (nodes, points, ray steps done and ray targets held) and the imbalance of
@@ -832,7 +838,7 @@ fn write_fields<C: Communicator>(
     let nodes = fields::Owned {
         gid: &c.node_gid[..no],
         position: &c.node_position[..no],
-        temperature: &run.theta[..no],
+        temperature: &run.state.theta[..no],
     };
     let points = fields::Owned {
         gid: &c.point_gid[..np],
@@ -841,15 +847,23 @@ fn write_fields<C: Communicator>(
     };
     stages
         .time("io", || {
-            fields::write_step(series, world, run.step, run.time, &run.problem().material, nodes, points)
+            fields::write_step(
+                series,
+                world,
+                run.state.step,
+                run.state.time,
+                &run.problem().material,
+                nodes,
+                points,
+            )
         })
-        .map_err(|e| Failure::Output(format!("fields at step {}: {e}", run.step)))?;
+        .map_err(|e| Failure::Output(format!("fields at step {}: {e}", run.state.step)))?;
     if let Some(rs) = ray_series {
         let rays = run.rays_in_flight().map(crate::rays::RayOutput::from_state);
         let mine = if world.rank() == 0 { rays.as_ref() } else { None };
         stages
-            .time("io", || fields::write_rays(rs, world, run.step, run.time, mine))
-            .map_err(|e| Failure::Output(format!("rays at step {}: {e}", run.step)))?;
+            .time("io", || fields::write_rays(rs, world, run.state.step, run.state.time, mine))
+            .map_err(|e| Failure::Output(format!("rays at step {}: {e}", run.state.step)))?;
     }
     log.field_steps += 1;
     Ok(())
