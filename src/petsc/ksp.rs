@@ -67,6 +67,18 @@ impl<'p> Ksp<'p> {
         }
     }
 
+    /// New operators `a` (after its values changed, or another matrix). Unless the
+    /// preconditioner is reused ([`Ksp::set_reuse_preconditioner`]), the next solve rebuilds it.
+    pub fn set_operators(&mut self, a: &Mat<'_>) -> Result<(), PetscError> {
+        unsafe { check("KSPSetOperators", sys::KSPSetOperators(self.raw, a.raw, a.raw)) }
+    }
+
+    /// `KSPSetReusePreconditioner`: keep the preconditioner built for earlier operators.
+    pub fn set_reuse_preconditioner(&mut self, reuse: bool) -> Result<(), PetscError> {
+        let flag = if reuse { sys::PetscBool_PETSC_TRUE } else { sys::PetscBool_PETSC_FALSE };
+        unsafe { check("KSPSetReusePreconditioner", sys::KSPSetReusePreconditioner(self.raw, flag)) }
+    }
+
     /// Solve `A x = b` (collective).
     pub fn solve(&mut self, b: &Vector<'_>, x: &mut Vector<'_>) -> Result<KspOutcome, PetscError> {
         let mut reason: sys::KSPConvergedReason = 0;

@@ -611,6 +611,10 @@ pub struct Newton {
     /// Line search on each Newton update.
     #[serde(default)]
     pub line_search: LineSearch,
+    /// Keep the preconditioner of a step's first tangent for its later Newton iterations
+    /// (`KSPSetReusePreconditioner`; rebuilt when a solve fails with it).
+    #[serde(default)]
+    pub reuse_preconditioner: bool,
     /// Halvings of a line-search step at most.
     #[serde(default = "default_line_search_max_halvings")]
     pub line_search_max_halvings: u32,
@@ -628,6 +632,7 @@ impl Default for Newton {
             ksp_rtol: default_ksp_rtol(),
             ksp_max_iterations: default_ksp_max_iterations(),
             line_search: LineSearch::default(),
+            reuse_preconditioner: false,
             line_search_max_halvings: default_line_search_max_halvings(),
             max_dt_cuts: default_max_dt_cuts(),
         }

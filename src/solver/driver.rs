@@ -11,6 +11,7 @@ use crate::petsc::Petsc;
 use crate::physics::thermal::{fried_rheinboldt_dt, gershgorin_lambda_max, point_fields};
 use crate::scene::{OverLimit, Scene, Scheme};
 use crate::setup::Problem;
+use crate::solver::newton::LinearWorkspace;
 use crate::solver::thermal::{StepOutcome, SystemError, ThermalSystem};
 
 /// Why a run stopped.
@@ -141,7 +142,7 @@ pub struct StabilityInfo {
 
 /// A thermal run over a problem: on one rank the whole problem, on a rank of a distributed
 /// run its local part (see [`crate::parallel`]).
-pub struct ThermalRun {
+pub struct ThermalRun<'p> {
     scene: Scene,
     /// The whole problem (sources and rays are evaluated on it).
     global: Arc<Problem>,
@@ -149,6 +150,8 @@ pub struct ThermalRun {
     problem: Arc<Problem>,
     dist: Decomposition,
     system: ThermalSystem,
+    /// Matrix, vectors and KSP of the implicit steps, kept across Newton iterations and steps.
+    linear: Option<LinearWorkspace<'p>>,
     /// What the run evolves: time, step, θ, energy totals, QoI trackers, work counters.
     pub state: RunState,
     /// Explicit stability.
@@ -167,7 +170,7 @@ pub struct ThermalRun {
     point_z: Vec<f64>,
 }
 
-impl ThermalRun {
+impl<'p> ThermalRun<'p> {
     /// Set up a one-rank run (no MPI calls unless the scene is implicit).
     pub fn new(scene: &Scene, problem: Arc<Problem>) -> Result<Self, RunError> {
         let dist = Decomposition::serial(&problem);
@@ -237,6 +240,7 @@ impl ThermalRun {
             scene: scene.clone(),
             global,
             problem,
+            linear: None,
             dist,
             system,
             state: RunState {
@@ -322,7 +326,7 @@ impl ThermalRun {
 
     /// One time step of length `dt` (explicit substeps or implicit with automatic halving).
     /// `petsc` is needed by implicit scenes only. Collective over the decomposition's ranks.
-    pub fn step(&mut self, petsc: Option<&Petsc>, stages: &mut Stages) -> Result<(), RunError> {
+    pub fn step(&mut self, petsc: Option<&'p Petsc>, stages: &mut Stages) -> Result<(), RunError> {
         let dt = self.scene.time.dt_s.min(self.scene.time.end_s - self.state.time).max(0.0);
         if dt <= 0.0 {
             return Ok(());
@@ -358,6 +362,7 @@ impl ThermalRun {
                 let Some(petsc) = petsc else {
                     return Err(RunError::Source("an implicit step needs PETSc".into()));
                 };
+                let mut ws = self.linear.take().unwrap_or_else(|| LinearWorkspace::new(petsc));
                 let mut done = 0.0;
                 let mut h = dt;
                 let mut halvings = 0u32;
@@ -365,9 +370,10 @@ impl ThermalRun {
                     let h_now = h.min(dt - done);
                     let input_w = self.sources(t0 + done, t0 + done + h_now)?;
                     let power = std::mem::take(&mut self.power);
-                    let r = stages.time("ksp", || {
+                    let clock = std::time::Instant::now();
+                    let r = {
                         self.system.implicit_step(
-                            petsc,
+                            &mut ws,
                             &self.dist,
                             &mut self.state.theta,
                             h_now,
@@ -375,9 +381,16 @@ impl ThermalRun {
                             input_w,
                             &self.scene.solver.newton,
                         )
-                    });
+                    };
                     self.power = power;
-                    stages.carve("ksp", "halo_exchange", self.dist.take_halo_time());
+                    // KSP (PC set-up and solves) apart; assembly is the rest: residuals,
+                    // Jacobians, Mat assembly and Newton's updates, less the halo exchanges.
+                    let ksp_t = std::mem::take(&mut self.system.ksp_time);
+                    self.system.assembly_time = Default::default();
+                    let halo = self.dist.take_halo_time();
+                    stages.add("ksp", ksp_t);
+                    stages.add("halo_exchange", halo);
+                    stages.add("assembly", clock.elapsed().saturating_sub(ksp_t + halo));
                     let (outcome, e) = r?;
                     match outcome {
                         StepOutcome::Converged { newton, ksp, backtracks, history, .. } => {
@@ -404,6 +417,7 @@ impl ThermalRun {
                         }
                     }
                 }
+                self.linear = Some(ws);
             }
         }
         self.state.time = t0 + dt;
@@ -551,7 +565,7 @@ pub struct ThermalState {
     pub rays: Option<crate::rays::RayCheckpoint>,
 }
 
-impl ThermalRun {
+impl ThermalRun<'_> {
     /// The state to checkpoint: this rank's owned nodes and points and the (replicated)
     /// scalars.
     pub fn save_state(&self) -> ThermalState {

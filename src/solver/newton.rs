@@ -10,8 +10,10 @@
 //! those of a plain Newton method. Every decision uses all-reduced norms, so all ranks take
 //! the same branch.
 
+use std::time::{Duration, Instant};
+
 use crate::parallel::Decomposition;
-use crate::petsc::{Ksp, KspOutcome, Mat, PetscError, Vector};
+use crate::petsc::{Ksp, KspOutcome, Mat, Petsc, PetscError, Vector};
 use crate::scene::{LineSearch, Newton};
 use crate::solver::thermal::SystemError;
 
@@ -41,6 +43,55 @@ pub struct NewtonReport {
     pub backtracks: usize,
     /// ‖F‖∞ before each update and at the end (like `-snes_monitor`).
     pub history: Vec<f64>,
+    /// Wall time in residual and Jacobian evaluation and assembly.
+    pub assembly: Duration,
+    /// Wall time in KSP (preconditioner set-up and solves).
+    pub ksp: Duration,
+}
+
+/// The linear algebra of Newton solves, kept across iterations and steps: the matrix with
+/// its preallocated nonzero pattern, right-hand side and update vectors, and the KSP with its
+/// preconditioner. Built at the first solve; a new discretization needs a new workspace.
+pub struct LinearWorkspace<'p> {
+    petsc: &'p Petsc,
+    parts: Option<Parts<'p>>,
+}
+
+struct Parts<'p> {
+    rows: usize,
+    a: Mat<'p>,
+    b: Vector<'p>,
+    x: Vector<'p>,
+    ksp: Ksp<'p>,
+}
+
+impl<'p> LinearWorkspace<'p> {
+    /// An empty workspace over `petsc`.
+    pub fn new(petsc: &'p Petsc) -> Self {
+        Self { petsc, parts: None }
+    }
+
+    /// The parts for `dist`'s owned rows, created on first use (KSP options prefix `prefix`).
+    fn parts(
+        &mut self,
+        dist: &Decomposition,
+        params: &Newton,
+        prefix: &str,
+    ) -> Result<&mut Parts<'p>, PetscError> {
+        let no = dist.n_owned_nodes();
+        if self.parts.as_ref().is_none_or(|p| p.rows != no) {
+            let comm = dist.comm();
+            let pre = &dist.prealloc;
+            let a =
+                Mat::new_square(self.petsc, &comm, crate::petsc::MatKind::Aij, no, &pre.d_nnz, &pre.o_nnz)?;
+            let b = Vector::new(self.petsc, &comm, no)?;
+            let x = b.duplicate()?;
+            let mut ksp = Ksp::new(self.petsc, &comm, &a, prefix)?;
+            ksp.set_tolerances(params.ksp_rtol, 1e-300, params.ksp_max_iterations as usize)?;
+            self.parts = Some(Parts { rows: no, a, b, x, ksp });
+        }
+        Ok(self.parts.as_mut().expect("built above"))
+    }
 }
 
 /// How a Newton solve ended.
@@ -52,6 +103,8 @@ pub enum NewtonOutcome {
     Diverged {
         /// Why.
         reason: String,
+        /// The work done before giving up.
+        report: NewtonReport,
     },
 }
 
@@ -60,7 +113,7 @@ pub enum NewtonOutcome {
 /// `x` holds the solution (ghosts forwarded); otherwise it is unchanged.
 #[allow(clippy::too_many_arguments)]
 pub fn solve<S: NonlinearSystem>(
-    petsc: &crate::petsc::Petsc,
+    ws: &mut LinearWorkspace<'_>,
     dist: &Decomposition,
     system: &mut S,
     x: &mut [f64],
@@ -70,18 +123,16 @@ pub fn solve<S: NonlinearSystem>(
     mallocs: &mut u64,
 ) -> Result<NewtonOutcome, SystemError> {
     let no = dist.n_owned_nodes();
-    let comm = dist.comm();
-    let pre = &dist.prealloc;
-    let mut a = Mat::new_square(petsc, &comm, crate::petsc::MatKind::Aij, no, &pre.d_nnz, &pre.o_nnz)?;
-    let mut b = Vector::new(petsc, &comm, no)?;
-    let mut dxv = b.duplicate()?;
+    let Parts { a, b, x: dxv, ksp, .. } = ws.parts(dist, params, prefix)?;
     let mut th = x.to_vec();
     let mut f = vec![0.0; no];
+    let mut report = NewtonReport::default();
+    let clock = Instant::now();
     system.residual(&th, &mut f);
+    report.assembly += clock.elapsed();
     let mut fmax = dist.max(inf_norm(&f));
     let search = params.line_search == LineSearch::Backtrack;
     let mut f2 = if search { dist.sum(sq_norm(&f)).sqrt() } else { 0.0 };
-    let mut report = NewtonReport::default();
     let (mut e_first, mut e_last) = (0.0f64, f64::INFINITY);
     let mut trial = th.clone();
     let mut f_trial = vec![0.0; no];
@@ -89,35 +140,48 @@ pub fn solve<S: NonlinearSystem>(
         if !fmax.is_finite() {
             return Ok(NewtonOutcome::Diverged {
                 reason: format!("residual not finite at Newton iteration {it}"),
+                report,
             });
         }
         report.history.push(fmax);
         let energy_ok = params.energy_rtol > 0.0 && e_last <= params.energy_rtol * e_first;
         if it > 1 && (fmax <= params.rtol * scale || energy_ok) {
             if let Some(why) = system.inadmissible(&th, dist) {
-                return Ok(NewtonOutcome::Diverged { reason: why });
+                return Ok(NewtonOutcome::Diverged { reason: why, report });
             }
             x.copy_from_slice(&th);
             report.residual = fmax;
             return Ok(NewtonOutcome::Converged(report));
         }
+        let clock = Instant::now();
         a.zero()?;
-        system.jacobian(&mut a)?;
+        system.jacobian(a)?;
         a.assemble()?;
         *mallocs = (*mallocs).max(a.assembly_mallocs()?);
         let rhs: Vec<f64> = f.iter().map(|v| -v).collect();
         b.set_local(&rhs)?;
-        let mut ksp = Ksp::new(petsc, &comm, &a, prefix)?;
-        ksp.set_tolerances(params.ksp_rtol, 1e-300, params.ksp_max_iterations as usize)?;
-        match ksp.solve(&b, &mut dxv)? {
+        report.assembly += clock.elapsed();
+        let clock = Instant::now();
+        // The preconditioner of the step's first tangent serves its later iterations when
+        // asked; a solve that fails with a reused preconditioner is retried with a fresh one.
+        let reuse = params.reuse_preconditioner && it > 1;
+        ksp.set_reuse_preconditioner(reuse)?;
+        ksp.set_operators(a)?;
+        let mut outcome = ksp.solve(b, dxv)?;
+        if reuse && matches!(outcome, KspOutcome::Diverged { .. }) {
+            ksp.set_reuse_preconditioner(false)?;
+            ksp.set_operators(a)?;
+            outcome = ksp.solve(b, dxv)?;
+        }
+        report.ksp += clock.elapsed();
+        match outcome {
             KspOutcome::Converged { iterations, .. } => report.ksp_iterations += iterations,
-            KspOutcome::Diverged { reason, iterations } => {
-                return Ok(NewtonOutcome::Diverged {
-                    reason: format!(
+            KspOutcome::Diverged { reason, iterations } => return Ok(NewtonOutcome::Diverged {
+                reason: format!(
                     "KSP diverged (reason {reason}) after {iterations} iterations at Newton iteration {it}"
                 ),
-                })
-            }
+                report,
+            }),
         }
         let dx = dxv.to_local()?;
         // |δx·F|, the energy norm of this update (the seed's convergence measure).
@@ -134,7 +198,9 @@ pub fn solve<S: NonlinearSystem>(
                 trial[i] += alpha * dx[i];
             }
             dist.forward(&mut trial)?;
+            let clock = Instant::now();
             system.residual(&trial, &mut f_trial);
+            report.assembly += clock.elapsed();
             if !search {
                 break;
             }
@@ -154,6 +220,7 @@ pub fn solve<S: NonlinearSystem>(
     }
     Ok(NewtonOutcome::Diverged {
         reason: format!("Newton did not converge in {} iterations", params.max_iterations),
+        report,
     })
 }
 

@@ -442,7 +442,7 @@ struct OutputLog {
 fn write_checkpoint<C: Communicator>(
     world: &C,
     writer: &meltpoint_io::CheckpointWriter,
-    run: &crate::solver::driver::ThermalRun,
+    run: &crate::solver::driver::ThermalRun<'_>,
     ctx: &RunContext<'_>,
     fingerprint: [u64; 4],
     stages: &mut Stages,
@@ -828,7 +828,7 @@ fn write_fields<C: Communicator>(
     series: &mut meltpoint_io::XdmfSeries,
     ray_series: Option<&mut meltpoint_io::XdmfSeries>,
     world: &C,
-    run: &crate::solver::driver::ThermalRun,
+    run: &crate::solver::driver::ThermalRun<'_>,
     stages: &mut Stages,
     log: &mut OutputLog,
 ) -> Result<(), Failure> {

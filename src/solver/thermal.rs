@@ -15,13 +15,13 @@
 use std::sync::Arc;
 
 use crate::parallel::Decomposition;
-use crate::petsc::{Mat, Petsc, PetscError};
+use crate::petsc::{Mat, PetscError};
 pub use crate::physics::boundary::ThermalBoundary;
 use crate::physics::terms::{Conduction, PointFields, PointSource, Robin, ThermalTerm};
 use crate::physics::thermal::{for_each_chunk_entries, point_fields};
 use crate::scene::{CapacityForm, Newton};
 use crate::setup::Problem;
-use crate::solver::newton::{NewtonOutcome, NonlinearSystem};
+use crate::solver::newton::{LinearWorkspace, NewtonOutcome, NonlinearSystem};
 
 /// A failure of the distributed machinery under a step (not of the numerics).
 #[derive(Debug, thiserror::Error)]
@@ -86,6 +86,10 @@ pub struct ThermalSystem {
     rate: Vec<f64>,
     /// Largest `MatGetInfo` malloc count of an assembled tangent (0 with exact preallocation).
     pub assembly_mallocs: u64,
+    /// Wall time of implicit residual/Jacobian evaluation and assembly, not yet reported.
+    pub assembly_time: std::time::Duration,
+    /// Wall time of implicit KSP set-up and solves, not yet reported.
+    pub ksp_time: std::time::Duration,
     /// Row-compressed pattern of the tangent's owned rows, built at the first implicit step.
     tangent: Option<TangentRows>,
 }
@@ -148,6 +152,8 @@ impl ThermalSystem {
             entries: vec![0.0; sf.n.len()],
             rate: vec![0.0; n_nodes],
             assembly_mallocs: 0,
+            assembly_time: Default::default(),
+            ksp_time: Default::default(),
             tangent: None,
         }
     }
@@ -349,7 +355,7 @@ impl ThermalSystem {
     #[allow(clippy::too_many_arguments)]
     pub fn implicit_step(
         &mut self,
-        petsc: &Petsc,
+        ws: &mut LinearWorkspace<'_>,
         dist: &Decomposition,
         theta: &mut [f64],
         dt: f64,
@@ -370,7 +376,7 @@ impl ThermalSystem {
             let mut step =
                 ImplicitStep { sys: self, h_old: &h_old, dt, power_p, rows: &rows, theta: Vec::new() };
             crate::solver::newton::solve(
-                petsc,
+                ws,
                 dist,
                 &mut step,
                 &mut th,
@@ -381,6 +387,9 @@ impl ThermalSystem {
             )?
         };
         self.assembly_mallocs = mallocs;
+        let (NewtonOutcome::Converged(report) | NewtonOutcome::Diverged { report, .. }) = &outcome;
+        self.assembly_time += report.assembly;
+        self.ksp_time += report.ksp;
         match outcome {
             NewtonOutcome::Converged(r) => {
                 // The residual of the last iterate was evaluated at `th`: self.rate is R(θ^{n+1}).
@@ -397,7 +406,7 @@ impl ThermalSystem {
                     StepEnergy { input, boundary_loss },
                 ))
             }
-            NewtonOutcome::Diverged { reason } => {
+            NewtonOutcome::Diverged { reason, .. } => {
                 Ok((StepOutcome::Diverged { reason }, StepEnergy::default()))
             }
         }
