@@ -183,3 +183,52 @@ fn sphere_rays_absorbs_the_fresnel_fraction_and_audits_every_joule() {
     assert!((f(&e["rays_emitted_J"]) - 2.5e-4).abs() < 1e-15, "emitted must be ∫P dt = 0.25 mJ");
     assert!(f(&e["relative_error"]) <= 1e-10);
 }
+
+/// Issue #14's diagnostics on the README's scene: the coldest and hottest nodes are named
+/// with their body, support count, conduction row ratio and relative mass; the point
+/// temperatures are convex combinations of nodal ones (LME: N ≥ 0, Σ N = 1), so they lie
+/// within the nodal extremes; the count of nodes below θ0 − 1 K agrees with the minimum;
+/// `check` prints the row-ratio distribution per body and at contacts.
+#[test]
+fn extreme_nodes_and_conduction_rows_are_reported() {
+    let (code, s, _, se) = run_scene("tp-extremes", "jobs/scenes/two-particles-ci.toml", &[]);
+    assert_eq!(code, 0, "{se}");
+    let q = &s["qoi"];
+    let (lo, hi) = (f(&q["min_temperature_K"]), f(&q["max_temperature_K"]));
+    let (plo, phi) = (f(&q["point_min_temperature_K"]), f(&q["point_max_temperature_K"]));
+    assert!(plo >= lo && phi <= hi, "point extremes {plo}..{phi} outside nodal {lo}..{hi}");
+    let t0 = f(&s["scene"]["material"]["initial_temperature_K"]);
+    let below = f(&q["max_nodes_below_initial"]);
+    assert_eq!(below >= 1.0, lo < t0 - 1.0, "{below} nodes below, min {lo}");
+    let ex = &s["counts"]["extreme_nodes"];
+    for which in ["coldest", "hottest"] {
+        let n = &ex[which];
+        assert!(n["gid"].as_u64().is_some(), "{which}: {n}");
+        assert!(["plate", "p1", "p2"].contains(&n["body"].as_str().unwrap_or("")), "{which}: {n}");
+        assert!(f(&n["row_ratio"]) >= 1.0 - 1e-9, "{which}: a zero-sum row has ratio >= 1: {n}");
+        assert!(f(&n["mass_relative"]) > 0.0 && n["supports"].as_u64().unwrap_or(0) > 0, "{which}: {n}");
+    }
+    println!(
+        "two-particles-ci: nodal {lo:.1}..{hi:.1} K, points {plo:.4}..{phi:.1} K, {below} nodes below θ0 − 1 K; coldest {}",
+        ex["coldest"]
+    );
+    let csv = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("tp-extremes/qoi.csv"),
+    )
+    .unwrap();
+    let header = csv.lines().next().unwrap();
+    for col in
+        ["nodes_below_initial", "coldest_row_ratio", "hottest_mass_relative", "point_min_temperature_K"]
+    {
+        assert!(header.split(',').any(|c| c == col), "qoi.csv lacks {col}: {header}");
+    }
+    let o = std::process::Command::new(bin())
+        .current_dir(root())
+        .args(["check", "jobs/scenes/two-particles-ci.toml"])
+        .output()
+        .unwrap();
+    let (so, se) = text(&o);
+    assert!(o.status.success(), "{se}");
+    let contacts = so.lines().find(|l| l.contains("at contacts")).unwrap_or_else(|| panic!("{so}"));
+    assert!(contacts.contains("row ratio"), "{contacts}");
+}

@@ -43,6 +43,7 @@ pub fn run<C: Communicator>(world: &C, scene: &Path, set: &[String]) -> Result<(
             p.boundary.robin.len(),
             p.boundary.fixed.len()
         );
+        print!("{}", conduction_rows_report(&p));
         if loaded.scene.laser.as_ref().is_some_and(|l| l.source == crate::scene::SourceModel::Rays) {
             let top_z = p.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
             let sources = crate::solver::sources::Sources::new(&loaded.scene, &p, top_z)
@@ -54,4 +55,60 @@ pub fn run<C: Communicator>(world: &C, scene: &Path, set: &[String]) -> Result<(
     }
     println!("scene is valid");
     Ok(())
+}
+
+/// The conduction operator's distance from an M-matrix, row by row (geometry only, k = 1):
+/// Σ_{J≠I}|K_IJ|/K_II (1 for an M-matrix row) and the positive off-diagonal mass
+/// Σ_{J≠I} max(K_IJ, 0)/K_II, as median / 90th percentile / max per body (the first 8) and over
+/// the rows at contacts between bodies. Rows far above 1 are where Galerkin OTM conduction
+/// can undershoot (issue #14).
+fn conduction_rows_report(p: &crate::setup::Problem) -> String {
+    use rayon::prelude::*;
+    let c = &p.cloud;
+    let rows: Vec<crate::physics::thermal::ConductionRow> = (0..c.n_nodes())
+        .into_par_iter()
+        .map(|i| {
+            crate::physics::thermal::conduction_row(
+                &p.shape,
+                &p.influence,
+                &c.point_volume,
+                |_| 1.0,
+                &c.node_body,
+                i,
+            )
+        })
+        .collect();
+    let stats = |sel: &dyn Fn(usize) -> bool| -> Option<String> {
+        let mut r: Vec<f64> = (0..rows.len()).filter(|&i| sel(i)).map(|i| rows[i].row_ratio).collect();
+        let mut q: Vec<f64> = (0..rows.len()).filter(|&i| sel(i)).map(|i| rows[i].positive_offdiag).collect();
+        if r.is_empty() {
+            return None;
+        }
+        r.sort_by(f64::total_cmp);
+        q.sort_by(f64::total_cmp);
+        let at = |v: &[f64], f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
+        Some(format!(
+            "{:>6} rows, row ratio {:.2} / {:.2} / {:.2}, positive off-diagonal {:.3} / {:.3} / {:.3}",
+            r.len(),
+            at(&r, 0.5),
+            at(&r, 0.9),
+            at(&r, 1.0),
+            at(&q, 0.5),
+            at(&q, 0.9),
+            at(&q, 1.0)
+        ))
+    };
+    let mut out = String::from("  conduction    : rows of K (6.15), median / p90 / max (an M-matrix row has ratio 1, no positive off-diagonal)\n");
+    for (b, body) in p.bodies.iter().enumerate().take(8) {
+        if let Some(l) = stats(&|i| c.node_body[i] as usize == b && !rows[i].contact) {
+            out += &format!("    {:<12}: {l}\n", body.name);
+        }
+    }
+    if p.bodies.len() > 8 {
+        out += &format!("    ({} more bodies)\n", p.bodies.len() - 8);
+    }
+    if let Some(l) = stats(&|i| rows[i].contact) {
+        out += &format!("    {:<12}: {l}\n", "at contacts");
+    }
+    out
 }

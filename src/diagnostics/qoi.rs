@@ -27,6 +27,17 @@ pub struct ThermalQoi {
     pub melting_temperature: Option<f64>,
     /// Whether anything has melted (consolidation is tracked from then on).
     pub melted: bool,
+    /// Global id of the node that reached `min_temperature`.
+    pub coldest_node: Option<u64>,
+    /// Global id of the node that reached `max_temperature`.
+    pub hottest_node: Option<u64>,
+    /// Lowest material-point temperature θ_p = Σ N_I θ_I seen.
+    pub point_min_temperature: f64,
+    /// Highest material-point temperature seen.
+    pub point_max_temperature: f64,
+    /// Most nodes at once below the initial temperature minus 1 K (the discrete maximum
+    /// principle's violation count; heat sources never cool).
+    pub max_nodes_below_initial: u64,
 }
 
 impl ThermalQoi {
@@ -37,6 +48,8 @@ impl ThermalQoi {
             melting_temperature,
             max_temperature: f64::NEG_INFINITY,
             min_temperature: f64::INFINITY,
+            point_max_temperature: f64::NEG_INFINITY,
+            point_min_temperature: f64::INFINITY,
             ..Default::default()
         }
     }
@@ -82,6 +95,9 @@ impl ThermalQoi {
         let mut m = BTreeMap::new();
         m.insert("max_temperature_K".into(), self.max_temperature);
         m.insert("min_temperature_K".into(), self.min_temperature);
+        m.insert("point_max_temperature_K".into(), self.point_max_temperature);
+        m.insert("point_min_temperature_K".into(), self.point_min_temperature);
+        m.insert("max_nodes_below_initial".into(), self.max_nodes_below_initial as f64);
         m.insert("molten_volume_m3".into(), self.molten_volume);
         m.insert("melt_depth_m".into(), self.melt_depth);
         if let Some(t) = self.consolidation_time {

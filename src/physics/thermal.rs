@@ -150,3 +150,99 @@ pub fn gershgorin_lambda_max(
 pub fn fried_rheinboldt_dt(rho: f64, c: f64, k: f64, mean_volume: f64, c_factor: f64) -> f64 {
     c_factor * rho * c / k * mean_volume.cbrt().powi(2)
 }
+
+/// Row `i` of the conduction matrix K_IJ = Σ_p v_p k_p ∇N_I(x_p)·∇N_J(x_p) (6.15), summarised:
+/// how far the row is from that of an M-matrix (discrete maximum principle, (6.5)).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ConductionRow {
+    /// K_II.
+    pub diagonal: f64,
+    /// Σ_{J≠I} |K_IJ| / K_II (1 for an M-matrix row with zero row sum).
+    pub row_ratio: f64,
+    /// Σ_{J≠I} max(K_IJ, 0) / K_II: the positive off-diagonal mass an M-matrix row lacks.
+    pub positive_offdiag: f64,
+    /// Points whose support holds the node.
+    pub supports: usize,
+    /// Whether a column of the row belongs to another body than the node (the body's heat
+    /// exchange with a touching body runs through this row).
+    pub contact: bool,
+}
+
+/// Row `i` of K with the conductivity `k_p(p)` of each point (1 for the geometry alone), from
+/// the influence domain of node `i` (complete on owned nodes). `node_body` gives each local
+/// node's body.
+pub fn conduction_row(
+    sf: &ShapeFunctions,
+    infl: &Influence,
+    volume: &[f64],
+    k_p: impl Fn(usize) -> f64,
+    node_body: &[u32],
+    i: usize,
+) -> ConductionRow {
+    let offsets = &sf.supports.offsets;
+    let mut cols: Vec<(u32, f64)> = Vec::new();
+    let entries = &infl.entries[infl.offsets[i]..infl.offsets[i + 1]];
+    for &e in entries {
+        let e = e as usize;
+        let p = offsets.partition_point(|&o| o <= e) - 1;
+        let ga = sf.grad_n[e];
+        let vk = volume[p] * k_p(p);
+        for b in sf.range(p) {
+            let gb = sf.grad_n[b];
+            cols.push((sf.supports.nodes[b], vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2])));
+        }
+    }
+    cols.sort_unstable_by_key(|c| c.0);
+    let (mut diag, mut abs_off, mut pos_off, mut contact) = (0.0, 0.0, 0.0, false);
+    let mut k = 0;
+    while k < cols.len() {
+        let j = cols[k].0;
+        let mut v = 0.0;
+        while k < cols.len() && cols[k].0 == j {
+            v += cols[k].1;
+            k += 1;
+        }
+        if j as usize == i {
+            diag = v;
+        } else {
+            abs_off += v.abs();
+            pos_off += v.max(0.0);
+            contact |= node_body[j as usize] != node_body[i];
+        }
+    }
+    let d = if diag > 0.0 { diag } else { f64::NAN };
+    ConductionRow {
+        diagonal: diag,
+        row_ratio: abs_off / d,
+        positive_offdiag: pos_off / d,
+        supports: entries.len(),
+        contact,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::discretization::Cloud;
+
+    /// On a regular Kuhn cube the conduction rows have zero row sums (Σ_J ∇N_J = 0), so
+    /// K_II = −Σ_{J≠I} K_IJ; hence row ratio = 1 + 2 × positive off-diagonal mass, exactly.
+    #[test]
+    fn conduction_rows_have_zero_sums_and_the_ratio_counts_positive_offdiagonals() {
+        let mesh = crate::geometry::mesh_box_structured([0.0; 3], [4e-6; 3], 1e-6).unwrap();
+        let body = crate::discretization::Body { name: "b".into(), mesh, density: 8000.0 };
+        let cloud = Cloud::from_bodies(&[body]).unwrap();
+        let sf = cloud.initial_shape_functions(&Default::default()).unwrap();
+        let infl = Influence::build(&sf, &cloud.point_gid, cloud.n_nodes());
+        let mut any_positive = false;
+        for i in 0..cloud.n_nodes() {
+            let r = conduction_row(&sf, &infl, &cloud.point_volume, |_| 1.0, &cloud.node_body, i);
+            assert!(r.diagonal > 0.0 && r.supports > 0);
+            assert!((r.row_ratio - (1.0 + 2.0 * r.positive_offdiag)).abs() < 1e-9, "{r:?}");
+            assert!(!r.contact);
+            any_positive |= r.positive_offdiag > 1e-12;
+        }
+        // LME supports hold more than 7 nodes: some off-diagonals are positive.
+        assert!(any_positive);
+    }
+}

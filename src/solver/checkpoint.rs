@@ -12,7 +12,8 @@
 //! | `state/{step,rays_on}` | u64 `[1]` | steps done; 1 when the `rays/` group exists |
 //! | `energy/{input,boundary_loss,stored_start,stored}_J` | f64 `[1]` | energy totals |
 //! | `qoi/{max_temperature_K,min_temperature_K,molten_volume_m3,melt_depth_m,consolidation_time_s,equilibrium_time_s}` | f64 `[1]` | QoI trackers (NaN = not reached) |
-//! | `qoi/melted` | u64 `[1]` | 1 once anything melted |
+//! | `qoi/{point_max_temperature_K,point_min_temperature_K}` | f64 `[1]` | point-temperature extremes |
+//! | `qoi/{melted,coldest_node,hottest_node,max_nodes_below_initial}` | u64 `[1]` | 1 once anything melted; gids of the extreme nodes (2⁶⁴−1 = none); most nodes below θ0 − 1 K |
 //! | `counters/{newton_iterations,ksp_iterations,dt_halvings,line_search_backtracks}` | u64 `[1]` | work counters |
 //! | `state/fingerprint` | u64 `[4]` | node count, point count, XXH64 of the initial node / point data |
 //! | `state/scene` | text | the resolved scene TOML (also the root attribute `scene`) |
@@ -106,7 +107,7 @@ fn unflat3(v: &[f64]) -> Vec<[f64; 3]> {
 }
 
 /// The replicated f64 scalars of a state, by column name.
-fn f64_scalars(s: &ThermalState, dt: f64) -> [(&'static str, f64); 15] {
+fn f64_scalars(s: &ThermalState, dt: f64) -> [(&'static str, f64); 17] {
     let (e, q) = (&s.energy, &s.qoi);
     [
         ("state/time_s", s.time),
@@ -118,6 +119,8 @@ fn f64_scalars(s: &ThermalState, dt: f64) -> [(&'static str, f64); 15] {
         ("energy/stored_J", e.stored),
         ("qoi/max_temperature_K", q.max_temperature),
         ("qoi/min_temperature_K", q.min_temperature),
+        ("qoi/point_max_temperature_K", q.point_max_temperature),
+        ("qoi/point_min_temperature_K", q.point_min_temperature),
         ("qoi/molten_volume_m3", q.molten_volume),
         ("qoi/melt_depth_m", q.melt_depth),
         ("qoi/consolidation_time_s", opt(q.consolidation_time)),
@@ -129,12 +132,15 @@ fn f64_scalars(s: &ThermalState, dt: f64) -> [(&'static str, f64); 15] {
 }
 
 /// The replicated u64 scalars of a state, by column name.
-fn u64_scalars(s: &ThermalState) -> [(&'static str, u64); 7] {
+fn u64_scalars(s: &ThermalState) -> [(&'static str, u64); 10] {
     let c = &s.counters;
     [
         ("state/step", s.step),
         ("state/rays_on", u64::from(s.rays.is_some())),
         ("qoi/melted", u64::from(s.qoi.melted)),
+        ("qoi/coldest_node", s.qoi.coldest_node.unwrap_or(u64::MAX)),
+        ("qoi/hottest_node", s.qoi.hottest_node.unwrap_or(u64::MAX)),
+        ("qoi/max_nodes_below_initial", s.qoi.max_nodes_below_initial),
         ("counters/newton_iterations", c.newton_iterations),
         ("counters/ksp_iterations", c.ksp_iterations),
         ("counters/dt_halvings", c.dt_halvings),
@@ -332,6 +338,11 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         top_z: x["qoi/top_z_m"],
         melting_temperature: unopt(x["qoi/melting_temperature_K"]),
         melted: u["qoi/melted"] != 0,
+        coldest_node: Some(u["qoi/coldest_node"]).filter(|&g| g != u64::MAX),
+        hottest_node: Some(u["qoi/hottest_node"]).filter(|&g| g != u64::MAX),
+        point_max_temperature: x["qoi/point_max_temperature_K"],
+        point_min_temperature: x["qoi/point_min_temperature_K"],
+        max_nodes_below_initial: u["qoi/max_nodes_below_initial"],
     };
     let state = ThermalState {
         node_gid,

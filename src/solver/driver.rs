@@ -129,6 +129,25 @@ pub struct RunState {
     pub counters: Counters,
 }
 
+/// The coldest or hottest node of a run, as it is now (issue #14's diagnostics).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ExtremeNode {
+    /// Global node id.
+    pub gid: u64,
+    /// Position [m].
+    pub position: [f64; 3],
+    /// Name of its body.
+    pub body: String,
+    /// Points whose support holds it.
+    pub supports: u64,
+    /// Σ_{J≠I} |K_IJ| / K_II of its conduction row (1 for an M-matrix row).
+    pub row_ratio: f64,
+    /// Lumped mass m_I over the mean of its body's nodes.
+    pub mass_relative: f64,
+    /// Its temperature now [K].
+    pub temperature_now: f64,
+}
+
 /// Stability data of the explicit scheme.
 #[derive(Debug, Clone, Copy)]
 pub struct StabilityInfo {
@@ -158,6 +177,8 @@ pub struct ThermalRun<'p> {
     pub stability: StabilityInfo,
     /// ‖F‖∞ of each Newton iterate of the last converged implicit (sub)step.
     pub last_newton_history: Vec<f64>,
+    nodes_below_initial: u64,
+    body_mean_mass: Vec<f64>,
     power: Vec<f64>,
     global_power: Vec<f64>,
     total_volume: f64,
@@ -253,6 +274,8 @@ impl<'p> ThermalRun<'p> {
             },
             stability: StabilityInfo { gershgorin_dt, fried_rheinboldt_dt: fr, substeps },
             last_newton_history: Vec::new(),
+            nodes_below_initial: 0,
+            body_mean_mass: Vec::new(),
             power: vec![0.0; np],
             global_power: vec![0.0; ng],
             total_volume,
@@ -451,7 +474,90 @@ impl<'p> ThermalRun<'p> {
         let d = &self.dist;
         let g =
             QoiPartial { lo: d.min(p.lo), hi: d.max(p.hi), volume: d.sum(p.volume), z_min: d.min(p.z_min) };
-        self.state.qoi.apply(self.state.time, &g, heating_over);
+        // Which node set a new extreme: the smallest global id holding it (gids are exact
+        // in f64).
+        let gids = &self.problem.cloud.node_gid[..no];
+        let holder = |v: f64| {
+            let mine =
+                self.state.theta[..no].iter().zip(gids).find(|(t, _)| **t == v).map(|(_, &g)| g as f64);
+            d.min(mine.unwrap_or(f64::INFINITY)) as u64
+        };
+        let q = &mut self.state.qoi;
+        if g.lo < q.min_temperature {
+            q.coldest_node = Some(holder(g.lo));
+        }
+        if g.hi > q.max_temperature {
+            q.hottest_node = Some(holder(g.hi));
+        }
+        let (plo, phi) = self.theta_p[..np]
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &t| (lo.min(t), hi.max(t)));
+        q.point_min_temperature = q.point_min_temperature.min(d.min(plo));
+        q.point_max_temperature = q.point_max_temperature.max(d.max(phi));
+        let floor = self.scene.material.initial_temperature_K - 1.0;
+        let below = self.state.theta[..no].iter().filter(|&&t| t < floor).count() as u64;
+        self.nodes_below_initial = d.sum_u64(below);
+        q.max_nodes_below_initial = q.max_nodes_below_initial.max(self.nodes_below_initial);
+        q.apply(self.state.time, &g, heating_over);
+    }
+
+    /// Nodes below the initial temperature minus 1 K after the last step.
+    pub fn nodes_below_initial(&self) -> u64 {
+        self.nodes_below_initial
+    }
+
+    /// What the coldest (`coldest = true`) or hottest node seen is, now: position, body,
+    /// support count, conduction row ratio at the current k(θ_p), and lumped mass against its
+    /// body's mean. Collective (the owner computes, every rank gets it).
+    pub fn extreme_node(&mut self, coldest: bool) -> Option<ExtremeNode> {
+        let gid = if coldest { self.state.qoi.coldest_node } else { self.state.qoi.hottest_node }?;
+        let c = &self.problem.cloud;
+        let no = self.dist.n_owned_nodes();
+        if self.body_mean_mass.is_empty() {
+            let nb = self.global.bodies.len();
+            let (mut sum, mut count) = (vec![0.0; nb], vec![0.0; nb]);
+            for i in 0..no {
+                let b = c.node_body[i] as usize;
+                sum[b] += self.system.mass[i];
+                count[b] += 1.0;
+            }
+            self.body_mean_mass =
+                (0..nb).map(|b| self.dist.sum(sum[b]) / self.dist.sum(count[b]).max(1.0)).collect();
+        }
+        let mine = c.node_gid[..no].binary_search(&gid).ok();
+        let mut v = [0.0f64; 8];
+        if let Some(i) = mine {
+            let (m, th) = (&self.problem.material, &self.theta_p);
+            let r = crate::physics::thermal::conduction_row(
+                &self.problem.shape,
+                &self.problem.influence,
+                &c.point_volume,
+                |p| m.conductivity(th[p]),
+                &c.node_body,
+                i,
+            );
+            let b = c.node_body[i] as usize;
+            v = [
+                c.node_position[i][0],
+                c.node_position[i][1],
+                c.node_position[i][2],
+                b as f64,
+                r.supports as f64,
+                r.row_ratio,
+                self.system.mass[i] / self.body_mean_mass[b],
+                self.state.theta[i],
+            ];
+        }
+        let v: Vec<f64> = v.iter().map(|&x| self.dist.sum(x)).collect();
+        Some(ExtremeNode {
+            gid,
+            position: [v[0], v[1], v[2]],
+            body: self.global.bodies.get(v[3] as usize).map_or_else(String::new, |b| b.name.clone()),
+            supports: v[4] as u64,
+            row_ratio: v[5],
+            mass_relative: v[6],
+            temperature_now: v[7],
+        })
     }
 
     /// Replace the nodal temperatures (verification: initial profiles), resetting the energy

@@ -176,12 +176,14 @@ pub fn solve<S: NonlinearSystem>(
         report.ksp += clock.elapsed();
         match outcome {
             KspOutcome::Converged { iterations, .. } => report.ksp_iterations += iterations,
-            KspOutcome::Diverged { reason, iterations } => return Ok(NewtonOutcome::Diverged {
-                reason: format!(
+            KspOutcome::Diverged { reason, iterations } => {
+                return Ok(NewtonOutcome::Diverged {
+                    reason: format!(
                     "KSP diverged (reason {reason}) after {iterations} iterations at Newton iteration {it}"
                 ),
-                report,
-            }),
+                    report,
+                })
+            }
         }
         let dx = dxv.to_local()?;
         // |δx·F|, the energy norm of this update (the seed's convergence measure).

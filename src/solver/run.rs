@@ -626,6 +626,26 @@ where
         "stored_J",
         "boundary_loss_J",
         "energy_relative_error",
+        "min_temperature_K",
+        "point_max_temperature_K",
+        "point_min_temperature_K",
+        "nodes_below_initial",
+        "coldest_node_gid",
+        "coldest_x_m",
+        "coldest_y_m",
+        "coldest_z_m",
+        "coldest_body",
+        "coldest_supports",
+        "coldest_row_ratio",
+        "coldest_mass_relative",
+        "hottest_node_gid",
+        "hottest_x_m",
+        "hottest_y_m",
+        "hottest_z_m",
+        "hottest_body",
+        "hottest_supports",
+        "hottest_row_ratio",
+        "hottest_mass_relative",
     ];
     let csv_path = out.join("qoi.csv");
     if root {
@@ -662,17 +682,24 @@ where
         run.step(Some(petsc), stages).map_err(|e| Failure::Failed(e.to_string()))?;
         if run.state.step % sc.output.qoi_every_steps.max(1) == 0 || run.state.step == total {
             let e = run.state.energy;
-            table
-                .row(&[
-                    run.state.step as f64,
-                    run.state.time,
-                    run.state.qoi.max_temperature,
-                    e.input,
-                    e.stored - e.stored_start,
-                    e.boundary_loss,
-                    e.relative_error(),
-                ])
-                .map_err(|e| Failure::Output(e.to_string()))?;
+            let q = &run.state.qoi;
+            let mut row = vec![
+                run.state.step as f64,
+                run.state.time,
+                q.max_temperature,
+                e.input,
+                e.stored - e.stored_start,
+                e.boundary_loss,
+                e.relative_error(),
+                q.min_temperature,
+                q.point_max_temperature,
+                q.point_min_temperature,
+                run.nodes_below_initial() as f64,
+            ];
+            for coldest in [true, false] {
+                row.extend(extreme_columns(run.extreme_node(coldest), run.global_problem()));
+            }
+            table.row(&row).map_err(|e| Failure::Output(e.to_string()))?;
         }
         let fields_due = fields_sim.due(run.state.time);
         if every(sc.output.fields_every_steps, run.state.step) || fields_due || run.state.step == total {
@@ -730,6 +757,11 @@ where
     }
     run.finish();
     qoi.extend(run.state.qoi.to_map());
+    let extremes = serde_json::json!({
+        "coldest": run.extreme_node(true),
+        "hottest": run.extreme_node(false),
+    });
+    counts.extra.insert("extreme_nodes".into(), extremes);
     qoi.insert("absorbed_energy_J".into(), run.state.energy.input);
     if sc.laser.is_some() {
         qoi.insert("emitted_energy_J".into(), run.emitted_energy());
@@ -791,6 +823,24 @@ where
         );
     }
     Ok((run.state.step, run.state.time))
+}
+
+/// The CSV columns of an extreme node: gid, position, body index, supports, row ratio, mass
+/// relative to its body's mean (NaN when there is none yet).
+fn extreme_columns(n: Option<crate::solver::driver::ExtremeNode>, p: &crate::setup::Problem) -> [f64; 8] {
+    match n {
+        None => [f64::NAN; 8],
+        Some(n) => [
+            n.gid as f64,
+            n.position[0],
+            n.position[1],
+            n.position[2],
+            p.bodies.iter().position(|b| b.name == n.body).map_or(f64::NAN, |b| b as f64),
+            n.supports as f64,
+            n.row_ratio,
+            n.mass_relative,
+        ],
+    }
 }
 
 /// Per-rank counts (nodes, points, ray steps done and ray targets held) and the imbalance of
