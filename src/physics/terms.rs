@@ -37,8 +37,12 @@ pub trait ThermalTerm: Send + Sync {
     /// Adds the contributions of the points `points` to R_I of their support nodes, one value
     /// per support entry, in W: entry `e` of the cloud is `o[e − offsets[points.start]]`.
     fn add_point_rates(&self, _points: Range<usize>, _f: &PointFields<'_>, _o: &mut [f64]) {}
-    /// Adds point `p`'s block of −∂R_a/∂θ_b (row-major, len(sup)² values) in W/K.
-    fn add_point_tangent(&self, _p: usize, _f: &PointFields<'_>, _block: &mut [f64]) {}
+    /// Per-iteration preparation of the tangent (property slopes at θ_p), before any
+    /// `add_point_tangent_row` call at this iterate.
+    fn prepare_tangent(&mut self, _f: &PointFields<'_>) {}
+    /// Adds row `a` (the `a`-th node of point `p`'s support) of p's block of −∂R_a/∂θ_b:
+    /// `row[k]` for the k-th support node b, in W/K.
+    fn add_point_tangent_row(&self, _p: usize, _a: usize, _f: &PointFields<'_>, _row: &mut [f64]) {}
     /// Adds to the nodal rates R_I after the point contributions are summed.
     fn add_nodal_rate(&self, _theta: &[f64], _rate: &mut [f64]) {}
     /// Nodal diagonal entries of −∂R_I/∂θ_I: `(node, value)`.
@@ -61,12 +65,13 @@ pub trait ThermalTerm: Send + Sync {
 pub struct Conduction {
     material: Thermal,
     k_p: Vec<f64>,
+    dk_p: Vec<f64>,
 }
 
 impl Conduction {
     /// Conduction with the material's k(θ).
     pub fn new(material: Thermal, n_points: usize) -> Self {
-        Self { material, k_p: vec![0.0; n_points] }
+        Self { material, k_p: vec![0.0; n_points], dk_p: vec![0.0; n_points] }
     }
 
     /// k(θ_p) of the last [`ThermalTerm::prepare`].
@@ -98,21 +103,23 @@ impl ThermalTerm for Conduction {
         }
     }
 
-    fn add_point_tangent(&self, p: usize, f: &PointFields<'_>, block: &mut [f64]) {
+    fn prepare_tangent(&mut self, f: &PointFields<'_>) {
+        for (dk, &t) in self.dk_p.iter_mut().zip(f.theta_p) {
+            *dk = self.material.conductivity_slope(t);
+        }
+    }
+
+    fn add_point_tangent_row(&self, p: usize, a: usize, f: &PointFields<'_>, row: &mut [f64]) {
         let sf = f.sf;
         let r = sf.range(p);
         let vk = f.volume[p] * self.k_p[p];
-        let dk = f.volume[p] * self.material.conductivity_slope(f.theta_p[p]);
+        let dk = f.volume[p] * self.dk_p[p];
         let g = f.grad_p[p];
-        let mut k = 0;
-        for ea in r.clone() {
-            let ga = sf.grad_n[ea];
-            let ga_g = ga[0] * g[0] + ga[1] * g[1] + ga[2] * g[2];
-            for eb in r.clone() {
-                let gb = sf.grad_n[eb];
-                block[k] += vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2]) + dk * sf.n[eb] * ga_g;
-                k += 1;
-            }
+        let ga = sf.grad_n[r.start + a];
+        let ga_g = ga[0] * g[0] + ga[1] * g[1] + ga[2] * g[2];
+        for (k, eb) in r.enumerate() {
+            let gb = sf.grad_n[eb];
+            row[k] += vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2]) + dk * sf.n[eb] * ga_g;
         }
     }
 

@@ -14,6 +14,8 @@
 
 use std::sync::Arc;
 
+use rayon::prelude::*;
+
 use crate::parallel::Decomposition;
 use crate::petsc::{Mat, PetscError};
 pub use crate::physics::boundary::ThermalBoundary;
@@ -114,6 +116,8 @@ struct TangentRows {
     slot: Vec<u32>,
     /// Entry values of the current tangent.
     vals: Vec<f64>,
+    /// The point of each support entry.
+    entry_point: Vec<u32>,
 }
 
 impl ThermalSystem {
@@ -221,7 +225,13 @@ impl ThermalSystem {
             return Err(PetscError::BadOption(format!("{} tangent entries on one rank", cols.len())));
         }
         let vals = vec![0.0; cols.len()];
-        Ok(TangentRows { offsets, cols, diag, pair_offsets, slot, vals })
+        let mut entry_point = vec![0u32; sf.supports.nodes.len()];
+        for p in 0..sf.n_points() {
+            for e in sf.range(p) {
+                entry_point[e] = p as u32;
+            }
+        }
+        Ok(TangentRows { offsets, cols, diag, pair_offsets, slot, vals, entry_point })
     }
 
     /// Number of nodes.
@@ -427,25 +437,8 @@ impl ThermalSystem {
         }
         let mut t = self.tangent.take().expect("built above");
         let sf = &self.disc.shape;
+        let infl = &self.disc.influence;
         let no = self.n_owned;
-        t.vals.iter_mut().for_each(|v| *v = 0.0);
-        // Diagonal: the storage term's capacity, then the nodal terms (Robin); rows of
-        // fixed/orphan nodes are the identity.
-        for i in 0..no {
-            t.vals[t.diag[i]] += if self.assembles_row(i) {
-                self.mass[i] * self.disc.material.apparent_capacity(th[i])
-            } else {
-                1.0
-            };
-        }
-        for term in &self.terms {
-            for &(i, al) in term.nodal_tangent() {
-                let i = i as usize;
-                if self.assembles_row(i) {
-                    t.vals[t.diag[i]] += dt * al;
-                }
-            }
-        }
         let f = PointFields {
             sf,
             volume: &self.disc.cloud.point_volume,
@@ -453,23 +446,52 @@ impl ThermalSystem {
             grad_p: &self.grad_p,
             power_p: &[],
         };
-        let mut block = Vec::new();
-        for p in 0..sf.n_points() {
-            let m = sf.range(p).len();
-            block.clear();
-            block.resize(m * m, 0.0);
-            for term in &self.terms {
-                term.add_point_tangent(p, &f, &mut block);
+        for term in &mut self.terms {
+            term.prepare_tangent(&f);
+        }
+        // Row by row, in parallel: row i's diagonal gets the storage term's capacity, then
+        // the nodal terms (Robin); then every point of its influence domain adds its row of
+        // −Δt ∂R/∂θ, in ascending point id (on one rank, the order of a point-by-point loop,
+        // so the sums are those of summing point blocks). Rows of fixed/orphan nodes are the
+        // identity.
+        let TangentRows { offsets, diag, pair_offsets, slot, vals, entry_point, .. } = &mut t;
+        let mut rest = &mut vals[..];
+        let mut rows: Vec<(usize, &mut [f64])> = Vec::with_capacity(no);
+        for i in 0..no {
+            let (r, b) = rest.split_at_mut(offsets[i + 1] - offsets[i]);
+            rows.push((i, r));
+            rest = b;
+        }
+        let sys = &*self;
+        rows.into_par_iter().with_min_len(64).for_each_init(Vec::new, |buf: &mut Vec<f64>, (i, row)| {
+            row.iter_mut().for_each(|v| *v = 0.0);
+            let d = diag[i] - offsets[i];
+            if !sys.assembles_row(i) {
+                row[d] += 1.0;
+                return;
             }
-            let k0 = t.pair_offsets[p];
-            for (k, &v) in block.iter().enumerate() {
-                let slot = t.slot[k0 + k];
-                if slot != u32::MAX {
-                    // ghost rows are assembled by their owners
-                    t.vals[slot as usize] += dt * v;
+            row[d] += sys.mass[i] * sys.disc.material.apparent_capacity(th[i]);
+            for term in &sys.terms {
+                let nt = term.nodal_tangent();
+                if let Ok(k) = nt.binary_search_by_key(&(i as u32), |e| e.0) {
+                    row[d] += dt * nt[k].1;
                 }
             }
-        }
+            for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
+                let p = entry_point[e as usize] as usize;
+                let r = sf.range(p);
+                let (a, m) = (e as usize - r.start, r.len());
+                buf.clear();
+                buf.resize(m, 0.0);
+                for term in &sys.terms {
+                    term.add_point_tangent_row(p, a, &f, buf);
+                }
+                let k0 = pair_offsets[p] + a * m;
+                for (k, &v) in buf.iter().enumerate() {
+                    row[slot[k0 + k] as usize - offsets[i]] += dt * v;
+                }
+            }
+        });
         let mut result = Ok(());
         for i in 0..no {
             let e = t.offsets[i]..t.offsets[i + 1];
