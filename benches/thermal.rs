@@ -93,6 +93,7 @@ fn implicit() {
     let world = universe.world();
     let petsc = meltpoint::petsc::Petsc::init(&world, &[]).expect("PETSc");
     let (mut per_step, mut per_newton, mut newton, mut ksp) = (Vec::new(), Vec::new(), 0, 0);
+    let (mut assembly_it, mut ksp_it, mut ksp_share) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..3 {
         let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
         let mut st = Stages::new();
@@ -105,6 +106,10 @@ fn implicit() {
         ksp = run.state.counters.ksp_iterations;
         per_step.push(s / steps as f64);
         per_newton.push(s / newton.max(1) as f64);
+        let (a, k) = (st.seconds("assembly"), st.seconds("ksp"));
+        assembly_it.push(a / newton.max(1) as f64);
+        ksp_it.push(k / newton.max(1) as f64);
+        ksp_share.push(k / s);
     }
     println!(
         "implicit bench: two-particles-ci, {} nodes, {} points, {steps} steps, {newton} Newton / {ksp} KSP iterations",
@@ -115,5 +120,11 @@ fn implicit() {
         "  implicit step (median of 3 × {steps}): {:.3} ms, {:.3} ms per Newton iteration",
         median(per_step) * 1e3,
         median(per_newton) * 1e3
+    );
+    println!(
+        "  per Newton iteration: assembly (residual + tangent + Mat) {:.3} ms, KSP {:.3} ms; KSP share of the step {:.0} %",
+        median(assembly_it) * 1e3,
+        median(ksp_it) * 1e3,
+        median(ksp_share) * 100.0
     );
 }

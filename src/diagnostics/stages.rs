@@ -100,6 +100,11 @@ impl Stages {
         self.calls[j] += 1;
     }
 
+    /// Seconds measured on this rank under `name`.
+    pub fn seconds(&self, name: &str) -> f64 {
+        self.seconds[Self::index(name)]
+    }
+
     /// Min/max over ranks of every stage that ran somewhere (collective).
     pub fn reduce<C: Communicator>(&self, comm: &C) -> Vec<StageRow> {
         let n = STAGES.len();
