@@ -15,7 +15,17 @@ use std::time::{Duration, Instant};
 use crate::parallel::Decomposition;
 use crate::petsc::{Ksp, KspOutcome, Mat, Petsc, PetscError, Vector};
 use crate::scene::{LineSearch, Newton};
-use crate::solver::thermal::SystemError;
+
+/// A failure of the distributed machinery under a step (not of the numerics).
+#[derive(Debug, thiserror::Error)]
+pub enum SystemError {
+    /// A PETSc call failed.
+    #[error("petsc: {0}")]
+    Petsc(#[from] PetscError),
+    /// A halo exchange failed.
+    #[error("halo exchange: {0}")]
+    Halo(#[from] meltpoint_decomposition::DecompError),
+}
 
 /// A nonlinear system F(x) = 0 over the local unknowns of one rank (owned, then ghost
 /// copies); F is defined on the owned unknowns.

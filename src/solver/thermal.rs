@@ -23,18 +23,8 @@ use crate::physics::terms::{Conduction, PointFields, PointSource, Robin, Thermal
 use crate::physics::thermal::{for_each_chunk_entries, point_fields};
 use crate::scene::{CapacityForm, Newton};
 use crate::setup::Problem;
+pub use crate::solver::newton::SystemError;
 use crate::solver::newton::{LinearWorkspace, NewtonOutcome, NonlinearSystem};
-
-/// A failure of the distributed machinery under a step (not of the numerics).
-#[derive(Debug, thiserror::Error)]
-pub enum SystemError {
-    /// A PETSc call failed.
-    #[error("petsc: {0}")]
-    Petsc(#[from] PetscError),
-    /// A halo exchange failed.
-    #[error("halo exchange: {0}")]
-    Halo(#[from] meltpoint_decomposition::DecompError),
-}
 
 /// Energy bookkeeping of one step [J].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
