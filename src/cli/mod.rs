@@ -10,48 +10,11 @@ use std::path::PathBuf;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
-use crate::petsc::PetscError;
-use crate::scene::SceneError;
-
 pub use crate::solver::run::{EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_STOPPED};
 
-/// Everything that ends a command early.
-#[derive(Debug, thiserror::Error)]
-pub enum CliError {
-    /// The scene is invalid.
-    #[error("{0}")]
-    Scene(#[from] SceneError),
-    /// A PETSc call failed.
-    #[error("petsc: {0}")]
-    Petsc(#[from] PetscError),
-    /// Output could not be written.
-    #[error("output: {0}")]
-    Output(String),
-    /// A check the run performs on itself failed.
-    #[error("{0}")]
-    Failed(String),
-    /// A restart was refused (bad checkpoint, other discretization, bad usage).
-    #[error("{0}")]
-    Restart(String),
-    /// The run was stopped by a signal after writing a checkpoint (the message says where).
-    #[error("{0}")]
-    Stopped(String),
-    /// The run ended with a failure (its own exit status).
-    #[error("{0}")]
-    Run(#[from] crate::solver::run::Failure),
-}
-
-impl CliError {
-    /// The process exit code for this error.
-    pub fn exit_code(&self) -> i32 {
-        match self {
-            CliError::Scene(_) | CliError::Restart(_) => EXIT_BAD_INPUT,
-            CliError::Stopped(_) => EXIT_STOPPED,
-            CliError::Run(f) => f.exit_code(),
-            _ => EXIT_FAILURE,
-        }
-    }
-}
+/// Everything that ends a command early: the library's [`crate::solver::run::Failure`], whose
+/// `exit_code` is the process exit status.
+pub type CliError = crate::solver::run::Failure;
 
 #[derive(Parser, Debug)]
 #[command(name = "meltpoint", about = "OTM meshfree solver for selective laser melting")]
