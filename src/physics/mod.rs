@@ -1,4 +1,5 @@
 //! Physics terms as kernels over slices: one file per term.
 pub mod boundary;
+pub mod limiter;
 pub mod terms;
 pub mod thermal;

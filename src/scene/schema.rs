@@ -398,6 +398,21 @@ pub struct Physics {
     /// Energy form of the capacity term.
     #[serde(default)]
     pub capacity: CapacityForm,
+    /// Form of the conduction operator.
+    #[serde(default)]
+    pub conduction: ConductionForm,
+}
+
+/// The conduction operator (6.15).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ConductionForm {
+    /// K_IJ = Σ_p v_p k ∇N_I·∇N_J as it is (not an M-matrix: nodes can under- and overshoot).
+    #[default]
+    Galerkin,
+    /// Algebraic flux correction: the low-order M-matrix operator plus the antidiffusive
+    /// fluxes its bounds allow (a discrete maximum principle; implicit scheme only so far).
+    Limited,
 }
 
 impl Default for Physics {
@@ -407,6 +422,7 @@ impl Default for Physics {
             mechanics: Mechanics::default(),
             surface_tension_N_m: None,
             capacity: CapacityForm::default(),
+            conduction: ConductionForm::default(),
         }
     }
 }
@@ -611,6 +627,11 @@ pub struct Newton {
     /// Line search on each Newton update.
     #[serde(default)]
     pub line_search: LineSearch,
+    /// With `physics.conduction = "limited"`: residual evaluations of a step during which the
+    /// flux limiter follows the iterate; it is frozen after them, so Newton converges on a
+    /// smooth residual.
+    #[serde(default = "default_limiter_iterations")]
+    pub limiter_iterations: u32,
     /// Keep the preconditioner of a step's first tangent for its later Newton iterations
     /// (`KSPSetReusePreconditioner`; rebuilt when a solve fails with it).
     #[serde(default)]
@@ -633,6 +654,7 @@ impl Default for Newton {
             ksp_max_iterations: default_ksp_max_iterations(),
             line_search: LineSearch::default(),
             reuse_preconditioner: false,
+            limiter_iterations: default_limiter_iterations(),
             line_search_max_halvings: default_line_search_max_halvings(),
             max_dt_cuts: default_max_dt_cuts(),
         }
@@ -724,6 +746,9 @@ fn default_ksp_max_iterations() -> u32 {
 }
 fn default_line_search_max_halvings() -> u32 {
     8
+}
+fn default_limiter_iterations() -> u32 {
+    3
 }
 fn default_max_dt_cuts() -> u32 {
     12

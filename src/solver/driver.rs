@@ -207,8 +207,12 @@ impl<'p> ThermalRun<'p> {
         dist: Decomposition,
     ) -> Result<Self, RunError> {
         let no = dist.n_owned_nodes();
-        let system =
-            ThermalSystem::new(problem.clone(), no, scene.laser.is_some() || scene.heating.is_some());
+        let system = ThermalSystem::new(
+            problem.clone(),
+            no,
+            scene.laser.is_some() || scene.heating.is_some(),
+            scene.physics.conduction == crate::scene::ConductionForm::Limited,
+        );
         let n = system.n_nodes();
         let mut theta = vec![scene.material.initial_temperature_K; n];
         system.apply_fixed(&mut theta);

@@ -32,7 +32,7 @@ pub enum SystemError {
 pub trait NonlinearSystem {
     /// F at `x` (ghost copies current) into `f` (owned unknowns). Caches what the Jacobian
     /// needs at this `x`.
-    fn residual(&mut self, x: &[f64], f: &mut [f64]);
+    fn residual(&mut self, x: &[f64], f: &mut [f64]) -> Result<(), SystemError>;
     /// ∂F/∂x at the `x` of the last [`NonlinearSystem::residual`] call, assembled into `a`
     /// (owned rows, global numbering).
     fn jacobian(&mut self, a: &mut Mat<'_>) -> Result<(), PetscError>;
@@ -138,7 +138,7 @@ pub fn solve<S: NonlinearSystem>(
     let mut f = vec![0.0; no];
     let mut report = NewtonReport::default();
     let clock = Instant::now();
-    system.residual(&th, &mut f);
+    system.residual(&th, &mut f)?;
     report.assembly += clock.elapsed();
     let mut fmax = dist.max(inf_norm(&f));
     let search = params.line_search == LineSearch::Backtrack;
@@ -211,7 +211,7 @@ pub fn solve<S: NonlinearSystem>(
             }
             dist.forward(&mut trial)?;
             let clock = Instant::now();
-            system.residual(&trial, &mut f_trial);
+            system.residual(&trial, &mut f_trial)?;
             report.assembly += clock.elapsed();
             if !search {
                 break;

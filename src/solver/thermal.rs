@@ -84,6 +84,12 @@ pub struct ThermalSystem {
     pub ksp_time: std::time::Duration,
     /// Row-compressed pattern of the tangent's owned rows, built at the first implicit step.
     tangent: Option<TangentRows>,
+    /// Flux-corrected conduction ([`crate::physics::limiter`]) instead of Galerkin.
+    limited: bool,
+    /// Zalesak's R^± of the local nodes, and the correction of the owned rows.
+    r_plus: Vec<f64>,
+    r_minus: Vec<f64>,
+    correction: Vec<f64>,
 }
 
 /// The owned rows of the implicit tangent in row-compressed form: sorted global columns per
@@ -108,13 +114,19 @@ struct TangentRows {
     vals: Vec<f64>,
     /// The point of each support entry.
     entry_point: Vec<u32>,
+    /// Local node index of each entry's column.
+    col_local: Vec<u32>,
+    /// K_IJ of each entry at the last limited residual (flux correction only).
+    kvals: Vec<f64>,
+    /// α_IJ of each entry at the last limited residual (flux correction only).
+    alpha: Vec<f64>,
 }
 
 impl ThermalSystem {
     /// Build over a discretization (shape functions, influence domains, point volumes and
     /// masses, material, boundary sets); the first `n_owned` nodes are owned (all of them on
     /// one rank). `with_source`: the scene has a heat source (else no source term is built).
-    pub fn new(disc: Arc<Problem>, n_owned: usize, with_source: bool) -> Self {
+    pub fn new(disc: Arc<Problem>, n_owned: usize, with_source: bool, limited: bool) -> Self {
         let (sf, infl, point_mass, material) =
             (&disc.shape, &disc.influence, &disc.cloud.point_mass, &disc.material);
         let boundary = disc.boundary.clone();
@@ -149,6 +161,10 @@ impl ThermalSystem {
             assembly_time: Default::default(),
             ksp_time: Default::default(),
             tangent: None,
+            limited,
+            r_plus: vec![0.0; n_nodes],
+            r_minus: vec![0.0; n_nodes],
+            correction: vec![0.0; n_owned],
         }
     }
 
@@ -221,7 +237,35 @@ impl ThermalSystem {
                 entry_point[e] = p as u32;
             }
         }
-        Ok(TangentRows { offsets, cols, diag, pair_offsets, slot, vals, entry_point })
+        let mut col_local = vec![0u32; cols.len()];
+        for p in 0..sf.n_points() {
+            let r = sf.range(p);
+            let m = r.len();
+            for (a, ea) in r.clone().enumerate() {
+                if !self.assembles_row(sf.supports.nodes[ea] as usize) {
+                    continue;
+                }
+                for (b, eb) in r.clone().enumerate() {
+                    col_local[slot[pair_offsets[p] + a * m + b] as usize] = sf.supports.nodes[eb];
+                }
+            }
+        }
+        // Rows that are not assembled hold only their diagonal.
+        for i in 0..no {
+            col_local[diag[i]] = i as u32;
+        }
+        Ok(TangentRows {
+            offsets,
+            cols,
+            diag,
+            pair_offsets,
+            slot,
+            vals,
+            entry_point,
+            col_local,
+            kvals: Vec::new(),
+            alpha: Vec::new(),
+        })
     }
 
     /// Number of nodes.
@@ -312,6 +356,87 @@ impl ThermalSystem {
         dist.sum(robin + fixed)
     }
 
+    /// Replaces the conduction part of `self.rate` (Galerkin, from [`Self::rates`] at `theta`)
+    /// on the owned rows by the flux-corrected one ([`crate::physics::limiter`]): assembles
+    /// K_IJ at k(θ_p) row by row, computes Zalesak's ratios, forwards them to the ghost copies
+    /// and adds the correction −Σ_J (1 − α_IJ) f_IJ. Collective.
+    fn limit(
+        &mut self,
+        theta: &[f64],
+        dist: &Decomposition,
+        rows_of: &[u64],
+        frozen: bool,
+    ) -> Result<(), SystemError> {
+        if self.tangent.is_none() {
+            self.tangent = Some(self.tangent_rows(rows_of)?);
+        }
+        let mut t = self.tangent.take().expect("built above");
+        let sf = &self.disc.shape;
+        let infl = &self.disc.influence;
+        let (volume, material, theta_p) = (&self.disc.cloud.point_volume, &self.disc.material, &self.theta_p);
+        t.kvals.resize(t.cols.len(), 0.0);
+        t.alpha.resize(t.cols.len(), 1.0);
+        let TangentRows { offsets, pair_offsets, slot, entry_point, kvals, .. } = &mut t;
+        let mut rest = &mut kvals[..];
+        let mut rows: Vec<(usize, &mut [f64])> = Vec::with_capacity(self.n_owned);
+        for i in 0..self.n_owned {
+            let (r, b) = rest.split_at_mut(offsets[i + 1] - offsets[i]);
+            rows.push((i, r));
+            rest = b;
+        }
+        let sys = &*self;
+        rows.into_par_iter().with_min_len(64).for_each(|(i, row)| {
+            row.iter_mut().for_each(|v| *v = 0.0);
+            if !sys.assembles_row(i) {
+                return;
+            }
+            for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
+                let p = entry_point[e as usize] as usize;
+                let r = sf.range(p);
+                let (a, m) = (e as usize - r.start, r.len());
+                let vk = volume[p] * material.conductivity(theta_p[p]);
+                let ga = sf.grad_n[e as usize];
+                for (b, eb) in r.enumerate() {
+                    let gb = sf.grad_n[eb];
+                    row[slot[pair_offsets[p] + a * m + b] as usize - offsets[i]] +=
+                        vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2]);
+                }
+            }
+        });
+        let is_fixed = &self.is_fixed;
+        let free = |j: usize| !is_fixed[j];
+        let owned_offsets = &t.offsets[..=self.n_owned];
+        if !frozen {
+            crate::physics::limiter::zalesak_ratios(
+                owned_offsets,
+                &t.col_local,
+                &t.kvals,
+                theta,
+                &free,
+                &mut self.r_plus,
+                &mut self.r_minus,
+            );
+            dist.forward(&mut self.r_plus)?;
+            dist.forward(&mut self.r_minus)?;
+        }
+        let ratios = (!frozen).then_some((&self.r_plus[..], &self.r_minus[..]));
+        crate::physics::limiter::limited_correction(
+            owned_offsets,
+            &t.col_local,
+            &t.kvals,
+            theta,
+            &free,
+            ratios,
+            &mut t.alpha,
+            &mut self.correction,
+        );
+        for (r, c) in self.rate.iter_mut().zip(&self.correction) {
+            *r += c;
+        }
+        self.tangent = Some(t);
+        Ok(())
+    }
+
     /// One forward Euler step (6.9). In enthalpy form H_I += Δt R_I and θ_I = h⁻¹(H_I/m_I);
     /// in the seed's form θ_I += Δt R_I / (m_I (c + c_L)(θ_I)). Owned nodes are updated, then
     /// forwarded to their ghost copies. `input_w` is the total source power of all ranks.
@@ -373,8 +498,17 @@ impl ThermalSystem {
         let rows = dist.dofs.rows.clone();
         let mut mallocs = self.assembly_mallocs;
         let outcome = {
-            let mut step =
-                ImplicitStep { sys: self, h_old: &h_old, dt, power_p, rows: &rows, theta: Vec::new() };
+            let mut step = ImplicitStep {
+                sys: self,
+                dist,
+                h_old: &h_old,
+                dt,
+                power_p,
+                rows: &rows,
+                theta: Vec::new(),
+                evaluations: 0,
+                limiter_evaluations: newton.limiter_iterations,
+            };
             crate::solver::newton::solve(
                 ws,
                 dist,
@@ -444,7 +578,9 @@ impl ThermalSystem {
         // −Δt ∂R/∂θ, in ascending point id (on one rank, the order of a point-by-point loop,
         // so the sums are those of summing point blocks). Rows of fixed/orphan nodes are the
         // identity.
-        let TangentRows { offsets, diag, pair_offsets, slot, vals, entry_point, .. } = &mut t;
+        let TangentRows {
+            offsets, diag, pair_offsets, slot, vals, entry_point, col_local, kvals, alpha, ..
+        } = &mut t;
         let mut rest = &mut vals[..];
         let mut rows: Vec<(usize, &mut [f64])> = Vec::with_capacity(no);
         for i in 0..no {
@@ -481,6 +617,19 @@ impl ThermalSystem {
                     row[slot[k0 + k] as usize - offsets[i]] += dt * v;
                 }
             }
+            if sys.limited {
+                // The limited part with α frozen at the residual's iterate: each limited pair
+                // takes (1 − α) K⁺ off the Galerkin coupling.
+                for (k, e) in (offsets[i]..offsets[i + 1]).enumerate() {
+                    let j = col_local[e] as usize;
+                    let kij = kvals[e];
+                    if j != i && kij > 0.0 && !sys.is_fixed[j] {
+                        let w = dt * (1.0 - alpha[e]) * kij;
+                        row[d] += w;
+                        row[k] -= w;
+                    }
+                }
+            }
         });
         let mut result = Ok(());
         for i in 0..no {
@@ -498,18 +647,30 @@ impl ThermalSystem {
 /// One backward Euler step as the nonlinear system Newton solves.
 struct ImplicitStep<'s> {
     sys: &'s mut ThermalSystem,
+    dist: &'s Decomposition,
     h_old: &'s [f64],
     dt: f64,
     power_p: &'s [f64],
     rows: &'s [u64],
     /// The iterate of the last residual (the tangent is taken there).
     theta: Vec<f64>,
+    /// Residual evaluations so far in this step.
+    evaluations: u32,
+    /// Evaluations during which the limiter is recomputed (`solver.newton.limiter_iterations`).
+    limiter_evaluations: u32,
 }
 
 impl NonlinearSystem for ImplicitStep<'_> {
-    fn residual(&mut self, x: &[f64], f: &mut [f64]) {
+    fn residual(&mut self, x: &[f64], f: &mut [f64]) -> Result<(), SystemError> {
         let s = &mut *self.sys;
         s.rates(x, self.power_p);
+        if s.limited {
+            // The limiter follows the iterate for the first evaluations of a step, then is
+            // frozen so that Newton converges on a smooth residual.
+            self.evaluations += 1;
+            let frozen = self.evaluations > self.limiter_evaluations;
+            s.limit(x, self.dist, self.rows, frozen)?;
+        }
         for (i, fi) in f.iter_mut().enumerate() {
             *fi = if s.is_fixed[i] || s.mass[i] <= 0.0 {
                 0.0
@@ -519,6 +680,7 @@ impl NonlinearSystem for ImplicitStep<'_> {
         }
         self.theta.clear();
         self.theta.extend_from_slice(x);
+        Ok(())
     }
 
     fn jacobian(&mut self, a: &mut Mat<'_>) -> Result<(), PetscError> {
