@@ -9,6 +9,7 @@ PACKAGES=(
   gmsh
   paraview python3-paraview xvfb xauth
   fonts-dejavu-core libfontconfig1-dev libfreetype6-dev
+  slurm-wlm munge
 )
 
 missing=()
