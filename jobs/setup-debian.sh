@@ -1,7 +1,20 @@
 #!/usr/bin/env bash
 # Installs everything meltpoint needs on a fresh Debian 12 machine. Idempotent: packages that
 # are already installed are skipped, and nothing is downloaded when all are present.
+#
+#   bash jobs/setup-debian.sh           # what the build, the tests and the plots need
+#   bash jobs/setup-debian.sh --peer    # also the peer benchmark's FEniCSx stack (jobs/bench-peer.sh):
+#                                       # python3-dolfinx python3-matplotlib python3-scipy
+#                                       # (or MELTPOINT_PEER=1). The default set-up never installs them.
 set -euo pipefail
+
+PEER=${MELTPOINT_PEER:-0}
+for a in "$@"; do
+  case "$a" in
+    --peer) PEER=1 ;;
+    *) echo "setup-debian: unknown option $a (known: --peer)" >&2; exit 2 ;;
+  esac
+done
 
 PACKAGES=(
   petsc-dev libopenmpi-dev openmpi-bin libhdf5-openmpi-dev hdf5-tools
@@ -10,6 +23,12 @@ PACKAGES=(
   paraview python3-paraview xvfb xauth
   fonts-dejavu-core libfontconfig1-dev libfreetype6-dev
 )
+# Optional: the FEM peer (FEniCSx/dolfinx 0.5 on bookworm), the plot and the quadrature of
+# jobs/bench-peer.sh. They are Debian's Python 3 modules, for /usr/bin/python3.
+PEER_PACKAGES=(python3-dolfinx python3-matplotlib python3-scipy)
+if [ "$PEER" = 1 ]; then
+  PACKAGES+=("${PEER_PACKAGES[@]}")
+fi
 
 missing=()
 for p in "${PACKAGES[@]}"; do
