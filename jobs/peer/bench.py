@@ -17,6 +17,9 @@ writes the error against the exact solution next to the wall time.
   its own interpolant); the CSV says which.
 - Errors are in % of the exact peak rise (T_peak - T0) of the reference they are measured
   against: rms over the probes and the peak, and the largest.
+- Wall time: each configuration's fastest of --repeat interleaved runs of the whole process;
+  the CSV also has all of them (walls_s) and, from the last run, the time inside the process
+  (in_process_s) and in the linear solves (solve_s).
 - Both codes run on one core each: `mpirun -n 1` binds the rank to a core and
   RAYON_NUM_THREADS=1 keeps meltpoint to one thread. Both use the same dt and spot position
   (the centre at each step's midpoint, as meltpoint does). Linear solvers: each code's own
@@ -213,7 +216,7 @@ def main():
                 shutil.rmtree(d)
             cmd = ["mpirun", "-n", str(n), a.bin, "run", a.scene, "--out", str(d), "--set", f"geometry.edge_length_m={h!r}", "--set", f"time.dt_s={prob.dt!r}"]
             walls.setdefault(tag, []).append(run(cmd, out / f"{tag}.log"))
-        print(f"  repetition {rep + 1}/{a.repeat}: " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in walls.items()))
+        print(f"  repetition {rep + 1}/{a.repeat} (load average {os.getloadavg()[0]:.1f}): " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in walls.items()))
     for n, h, dt in fx_runs:
         tag = f"fenicsx-n{n}-h{h:.4g}" + ("" if dt == prob.dt else f"-dt{dt:.3g}")
         r = json.loads((out / f"{tag}.json").read_text())
@@ -267,7 +270,7 @@ def main():
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharex=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.0), sharex=True)
     series = [("fenicsx", "5.4", "FEniCSx P1 vs exact (5.4)", "C0", "o", "-"),
               ("meltpoint", "5.4", "meltpoint vs exact (5.4), the problem posed", "C3", "s", "-"),
               ("meltpoint", "5.5", "meltpoint vs exact (5.5), its own profile", "C3", "s", "--"),
@@ -299,13 +302,15 @@ def main():
         ax.set_xlabel("wall time of the whole run [s] (1 core per rank)")
         ax.set_ylabel(f"{kind} probe error [% of exact peak rise]")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle(f"Peer benchmark: moving Gaussian on an insulated half-space, dt = {prob.dt:g} s, {prob.steps} steps", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     png = out / "pareto.png"
     fig.savefig(png, dpi=110)
     if a.docs_png:
-        shutil.copy(png, a.docs_png)
+        fig.savefig(a.docs_png, dpi=80)
+    print(f"machine: {os.cpu_count()} cores, load average (1 min) {os.getloadavg()[0]:.1f} at the end: other work on the machine slows some repetitions")
     print(f"\nCSV: {out / 'peer.csv'} (per run), {out / 'probes.csv'} (per probe); plot: {png}; total {time.perf_counter() - t_bench:.0f} s")
 
 
