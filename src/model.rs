@@ -1,13 +1,13 @@
 //! The model a scene implies: which terms are active and how many dofs a node carries.
 //! The solver builds exactly these terms and nothing else.
 
-use crate::scene::{CapacityForm, Mechanics, Scene, Scheme, SourceModel};
+use crate::scene::{CapacityForm, ConductionForm, Mechanics, Scene, Scheme, SourceModel};
 
 /// One active term of the model.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Term {
-    /// Heat conduction (6.3).
-    Conduction,
+    /// Heat conduction (6.3), Galerkin or flux-corrected.
+    Conduction(ConductionForm),
     /// Latent heat of melting and vaporization (4.10), in the given capacity form.
     LatentHeat(CapacityForm),
     /// A volumetric or surface laser source (chapter 5).
@@ -27,7 +27,10 @@ pub enum Term {
 impl std::fmt::Display for Term {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Term::Conduction => write!(f, "conduction (6.3)"),
+            Term::Conduction(ConductionForm::Galerkin) => write!(f, "conduction (6.3), Galerkin"),
+            Term::Conduction(ConductionForm::Limited) => {
+                write!(f, "conduction (6.3), flux-corrected (discrete maximum principle)")
+            }
             Term::LatentHeat(CapacityForm::Enthalpy) => write!(f, "latent heat, enthalpy form"),
             Term::LatentHeat(CapacityForm::Seed) => write!(f, "latent heat, apparent capacity (6.4)"),
             Term::LaserSource(s) => write!(f, "laser source {s:?}"),
@@ -54,7 +57,8 @@ pub struct Model {
 impl Model {
     /// The terms `scene` needs.
     pub fn of(scene: &Scene) -> Self {
-        let mut terms = vec![Term::Conduction, Term::LatentHeat(scene.physics.capacity)];
+        let mut terms =
+            vec![Term::Conduction(scene.physics.conduction), Term::LatentHeat(scene.physics.capacity)];
         if let Some(l) = &scene.laser {
             terms.push(if l.source == SourceModel::Rays { Term::Rays } else { Term::LaserSource(l.source) });
         }

@@ -85,6 +85,9 @@ pub fn split_petsc_args(args: &[String]) -> (Vec<String>, Vec<String>) {
 
 /// Entry point: returns the process exit code. MPI is finalized before this returns.
 pub fn main() -> i32 {
+    // The stop flag's handlers go in first (a SIGUSR1 before them would kill the process) and
+    // again after MPI and PETSc start (so that they win).
+    crate::solver::run::install_stop_handlers();
     let args: Vec<String> = std::env::args().collect();
     let (rest, petsc_args) = split_petsc_args(&args);
     let parsed = Cli::command()

@@ -123,7 +123,7 @@ extern "C" {
 
 /// Installs the SIGUSR1 / SIGTERM handlers (after MPI and PETSc, so that they win). The
 /// handler only stores an atomic flag, which is async-signal-safe.
-fn install_stop_handlers() {
+pub(crate) fn install_stop_handlers() {
     #[cfg(unix)]
     for s in STOP_SIGNALS {
         // SAFETY: `on_stop_signal` only performs an atomic store.

@@ -1,0 +1,65 @@
+//! Flux-corrected conduction (issue #14): `physics.conduction = "limited"` on the README's
+//! two-particle scene (22 W Gusarov track, implicit Δt = 2e-6 s, 10 µm edges, 0.3 ms) keeps
+//! every node at or above the initial temperature − 1 K where Galerkin OTM undershoots by
+//! more than 1000 K, never exceeds the Galerkin maximum, keeps the energy audit, and gives
+//! the same answer on 1 and 2 ranks. Figures print with `--nocapture`.
+
+mod common;
+use common::*;
+use std::time::Duration;
+
+fn run(name: &str, ranks: usize, conduction: &str) -> serde_json::Value {
+    let out = scratch(name);
+    let mut c = meltpoint_on(ranks);
+    c.current_dir(root()).args(["run", "jobs/scenes/two-particles-ci.toml", "--out"]).arg(&out).args([
+        "--set",
+        "time.end_s=3e-4",
+        "--set",
+        "time.dt_s=2e-6",
+        "--set",
+        &format!("physics.conduction={conduction}"),
+    ]);
+    let o = run_limited(c, Duration::from_secs(900));
+    let (so, se) = text(&o);
+    assert!(o.status.success(), "{name}:\n{so}\n{se}");
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+#[test]
+fn limited_conduction_keeps_the_maximum_principle_on_two_particles() {
+    let g = run("limiter-galerkin", 1, "galerkin");
+    let l = run("limiter-limited", 1, "limited");
+    let l2 = run("limiter-limited-2", 2, "limited");
+    let t0 = f(&l["scene"]["material"]["initial_temperature_K"]);
+    let q = |s: &serde_json::Value, k: &str| f(&s["qoi"][k]);
+    println!(
+        "two-particles 10 µm, 0.3 ms: Galerkin θ {:.1} .. {:.1} K ({} nodes below θ0 − 1 K), {} Newton; limited θ {:.3} .. {:.1} K, {} Newton, audit {:.2e}; 2 ranks max |Δ| of θmax {:.2e}",
+        q(&g, "min_temperature_K"),
+        q(&g, "max_temperature_K"),
+        q(&g, "max_nodes_below_initial"),
+        g["counts"]["newton_iterations"],
+        q(&l, "min_temperature_K"),
+        q(&l, "max_temperature_K"),
+        l["counts"]["newton_iterations"],
+        f(&l["energy"]["relative_error"]),
+        (q(&l, "max_temperature_K") - q(&l2, "max_temperature_K")).abs()
+    );
+    assert!(
+        q(&g, "min_temperature_K") < t0 - 100.0,
+        "the Galerkin baseline no longer undershoots: {}",
+        g["qoi"]
+    );
+    assert!(q(&l, "min_temperature_K") >= t0 - 1.0, "limited undershoots: {}", l["qoi"]);
+    assert_eq!(q(&l, "max_nodes_below_initial"), 0.0);
+    assert!(q(&l, "max_temperature_K") <= q(&g, "max_temperature_K"), "{} vs {}", l["qoi"], g["qoi"]);
+    assert!(f(&l["energy"]["relative_error"]) <= 1e-11, "{}", l["energy"]);
+    for k in ["max_temperature_K", "min_temperature_K", "melt_depth_m", "molten_volume_m3"] {
+        let (a, b) = (q(&l, k), q(&l2, k));
+        assert!((a - b).abs() <= 1e-10 * a.abs().max(1e-30), "{k}: 1 rank {a}, 2 ranks {b}");
+    }
+    assert!(f(&l2["energy"]["relative_error"]) <= 1e-11, "{}", l2["energy"]);
+}
