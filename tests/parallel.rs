@@ -144,6 +144,11 @@ fn two_particles_implicit_same_on_1_2_3_ranks() {
 }
 
 #[test]
+fn peer_halfspace_same_on_1_2_3_ranks() {
+    one_two_three("jobs/scenes/peer-halfspace-ci.toml", "peer-halfspace");
+}
+
+#[test]
 fn cube_rays_same_on_1_2_3_ranks() {
     one_two_three("jobs/scenes/cube-rays-ci.toml", "cube-rays");
 }
@@ -160,6 +165,7 @@ fn every_ci_scene_is_covered() {
         "conduction-erf-ci",
         "cube-rays-ci",
         "cube-uniform-ci",
+        "peer-halfspace-ci",
         "plate-track-ci",
         "sphere-beer-lambert-ci",
         "sphere-rays-ci",
