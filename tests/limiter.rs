@@ -9,16 +9,17 @@ use common::*;
 use std::time::Duration;
 
 fn run(name: &str, ranks: usize, conduction: &str) -> serde_json::Value {
+    run_with(name, ranks, conduction, &["--set", "time.end_s=3e-4", "--set", "time.dt_s=2e-6"])
+}
+
+fn run_with(name: &str, ranks: usize, conduction: &str, set: &[&str]) -> serde_json::Value {
     let out = scratch(name);
     let mut c = meltpoint_on(ranks);
-    c.current_dir(root()).args(["run", "jobs/scenes/two-particles-ci.toml", "--out"]).arg(&out).args([
-        "--set",
-        "time.end_s=3e-4",
-        "--set",
-        "time.dt_s=2e-6",
-        "--set",
-        &format!("physics.conduction={conduction}"),
-    ]);
+    c.current_dir(root())
+        .args(["run", "jobs/scenes/two-particles-ci.toml", "--out"])
+        .arg(&out)
+        .args(set)
+        .args(["--set", &format!("physics.conduction={conduction}")]);
     let o = run_limited(c, Duration::from_secs(900));
     let (so, se) = text(&o);
     assert!(o.status.success(), "{name}:\n{so}\n{se}");
@@ -62,4 +63,37 @@ fn limited_conduction_keeps_the_maximum_principle_on_two_particles() {
         assert!((a - b).abs() <= 1e-10 * a.abs().max(1e-30), "{k}: 1 rank {a}, 2 ranks {b}");
     }
     assert!(f(&l2["energy"]["relative_error"]) <= 1e-11, "{}", l2["energy"]);
+}
+
+/// The explicit scheme (forward Euler at Δt = 2e-8 s, 40 µs of the same track): Galerkin
+/// undershoots by tens of kelvin already; the limited rate keeps every node at or above θ0,
+/// the maximum not above Galerkin's, the audit exact; 1 and 2 ranks agree.
+#[test]
+fn limited_conduction_explicit() {
+    let set = ["--set", "time.scheme=explicit", "--set", "time.dt_s=2e-8", "--set", "time.end_s=4e-5"];
+    let g = run_with("limiter-explicit-galerkin", 1, "galerkin", &set);
+    let l = run_with("limiter-explicit-limited", 1, "limited", &set);
+    let l2 = run_with("limiter-explicit-limited-2", 2, "limited", &set);
+    let t0 = f(&l["scene"]["material"]["initial_temperature_K"]);
+    let q = |s: &serde_json::Value, k: &str| f(&s["qoi"][k]);
+    println!(
+        "two-particles explicit 40 µs: Galerkin θ {:.1} .. {:.1} K; limited θ {:.3} .. {:.1} K, audit {:.2e}",
+        q(&g, "min_temperature_K"),
+        q(&g, "max_temperature_K"),
+        q(&l, "min_temperature_K"),
+        q(&l, "max_temperature_K"),
+        f(&l["energy"]["relative_error"])
+    );
+    assert!(
+        q(&g, "min_temperature_K") < t0 - 10.0,
+        "the Galerkin baseline no longer undershoots: {}",
+        g["qoi"]
+    );
+    assert!(q(&l, "min_temperature_K") >= t0 - 1.0, "limited undershoots: {}", l["qoi"]);
+    assert!(q(&l, "max_temperature_K") <= q(&g, "max_temperature_K"));
+    assert!(f(&l["energy"]["relative_error"]) <= 1e-11, "{}", l["energy"]);
+    for k in ["max_temperature_K", "min_temperature_K"] {
+        let (a, b) = (q(&l, k), q(&l2, k));
+        assert!((a - b).abs() <= 1e-10 * a.abs(), "{k}: 1 rank {a}, 2 ranks {b}");
+    }
 }

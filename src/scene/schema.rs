@@ -411,7 +411,7 @@ pub enum ConductionForm {
     #[default]
     Galerkin,
     /// Algebraic flux correction: the low-order M-matrix operator plus the antidiffusive
-    /// fluxes its bounds allow (a discrete maximum principle; implicit scheme only so far).
+    /// fluxes its bounds allow (a discrete maximum principle), explicit and implicit.
     Limited,
 }
 

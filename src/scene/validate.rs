@@ -67,12 +67,6 @@ impl Scene {
         }
         self.boundary.validate(&self.body_names())?;
         self.physics.validate()?;
-        if self.physics.conduction == ConductionForm::Limited && self.time.scheme == Scheme::Explicit {
-            return Err(SceneError::new(
-                "physics.conduction",
-                "\"limited\" is built for time.scheme = \"implicit\" only so far (explicit: \"galerkin\")",
-            ));
-        }
         let t = &self.time;
         positive("time.end_s", t.end_s, "s")?;
         positive("time.dt_s", t.dt_s, "s")?;

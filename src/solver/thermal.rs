@@ -450,6 +450,9 @@ impl ThermalSystem {
         dist: &Decomposition,
     ) -> Result<StepEnergy, SystemError> {
         self.rates(theta, power_p);
+        if self.limited {
+            self.limit(theta, dist, &dist.dofs.rows, false)?;
+        }
         let input = dt * input_w;
         let boundary_loss = dt * self.boundary_power(theta, dist);
         for i in 0..self.n_owned {
