@@ -377,13 +377,10 @@ impl ThermalSystem {
         t.kvals.resize(t.cols.len(), 0.0);
         t.alpha.resize(t.cols.len(), 1.0);
         let TangentRows { offsets, pair_offsets, slot, entry_point, kvals, .. } = &mut t;
-        let mut rest = &mut kvals[..];
-        let mut rows: Vec<(usize, &mut [f64])> = Vec::with_capacity(self.n_owned);
-        for i in 0..self.n_owned {
-            let (r, b) = rest.split_at_mut(offsets[i + 1] - offsets[i]);
-            rows.push((i, r));
-            rest = b;
-        }
+        let rows = split_rows(kvals, offsets, self.n_owned);
+        // v_p k(θ_p) once per point, not once per (row, point) pair.
+        let vk: Vec<f64> =
+            theta_p.iter().zip(volume).map(|(&th, &v)| v * material.conductivity(th)).collect();
         let sys = &*self;
         rows.into_par_iter().with_min_len(64).for_each(|(i, row)| {
             row.iter_mut().for_each(|v| *v = 0.0);
@@ -394,7 +391,7 @@ impl ThermalSystem {
                 let p = entry_point[e as usize] as usize;
                 let r = sf.range(p);
                 let (a, m) = (e as usize - r.start, r.len());
-                let vk = volume[p] * material.conductivity(theta_p[p]);
+                let vk = vk[p];
                 let ga = sf.grad_n[e as usize];
                 for (b, eb) in r.enumerate() {
                     let gb = sf.grad_n[eb];
@@ -584,13 +581,7 @@ impl ThermalSystem {
         let TangentRows {
             offsets, diag, pair_offsets, slot, vals, entry_point, col_local, kvals, alpha, ..
         } = &mut t;
-        let mut rest = &mut vals[..];
-        let mut rows: Vec<(usize, &mut [f64])> = Vec::with_capacity(no);
-        for i in 0..no {
-            let (r, b) = rest.split_at_mut(offsets[i + 1] - offsets[i]);
-            rows.push((i, r));
-            rest = b;
-        }
+        let rows = split_rows(vals, offsets, no);
         let sys = &*self;
         rows.into_par_iter().with_min_len(64).for_each_init(Vec::new, |buf: &mut Vec<f64>, (i, row)| {
             row.iter_mut().for_each(|v| *v = 0.0);
@@ -645,6 +636,19 @@ impl ThermalSystem {
         self.tangent = Some(t);
         result
     }
+}
+
+/// The first `n` rows of a row-compressed value array, each as its own mutable slice (row
+/// `i` is `vals[offsets[i]..offsets[i + 1]]`), so that rows can be filled in parallel.
+fn split_rows<'v>(vals: &'v mut [f64], offsets: &[usize], n: usize) -> Vec<(usize, &'v mut [f64])> {
+    let mut rest = vals;
+    let mut rows = Vec::with_capacity(n);
+    for i in 0..n {
+        let (r, b) = std::mem::take(&mut rest).split_at_mut(offsets[i + 1] - offsets[i]);
+        rows.push((i, r));
+        rest = b;
+    }
+    rows
 }
 
 /// One backward Euler step as the nonlinear system Newton solves.
