@@ -49,14 +49,42 @@ fn last_field_file(dir: &Path) -> (u64, PathBuf) {
 /// of this file run on parallel threads; CI saw "bad X server connection. DISPLAY=:99").
 static XVFB: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn pvpython_check(xdmf: &Path, png: &Path, expected: f64) -> (Option<i32>, String, String) {
-    let _x = XVFB.lock().unwrap_or_else(|e| e.into_inner());
+/// `xvfb-run -a` starting its display search at a number no earlier call of this process
+/// used: a display released a moment ago can still have its socket while the server shuts
+/// down, and a new server on it fails ("bad X server connection", seen in CI).
+fn xvfb_run() -> Command {
+    static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let k = NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let n = 100 + (std::process::id() % 400) * 8 + k;
     let mut c = Command::new("xvfb-run");
-    c.current_dir(root()).args(["-a", "pvpython"]).arg(root().join(SCRIPT)).arg(xdmf).arg(png);
+    c.args(["-a", "-n", &n.to_string()]);
+    c
+}
+
+fn pvpython_check(xdmf: &Path, png: &Path, expected: f64) -> (Option<i32>, String, String) {
+    pvpython_check_attempt(xdmf, png, expected, 1)
+}
+
+fn pvpython_check_attempt(
+    xdmf: &Path,
+    png: &Path,
+    expected: f64,
+    attempt: u32,
+) -> (Option<i32>, String, String) {
+    let _x = XVFB.lock().unwrap_or_else(|e| e.into_inner());
+    let mut c = xvfb_run();
+    c.current_dir(root()).arg("pvpython").arg(root().join(SCRIPT)).arg(xdmf).arg(png);
     // `{:?}` is Rust's shortest round-trip form: the script parses back the same f64.
     c.arg(format!("{expected:?}"));
     let o = run_limited(c, Duration::from_secs(180));
     let (so, se) = text(&o);
+    // Xvfb under load sometimes refuses pvpython's render window ("bad X server
+    // connection"): that is the display, not the output under test; try a fresh server.
+    if o.status.code() != Some(0) && se.contains("bad X server connection") && attempt < 3 {
+        eprintln!("note: Xvfb refused the connection (attempt {attempt}); retrying on a new display");
+        drop(_x);
+        return pvpython_check_attempt(xdmf, png, expected, attempt + 1);
+    }
     (o.status.code(), so, se)
 }
 
@@ -212,8 +240,8 @@ fn paraview_reads_the_ray_series() {
     let list = |c: &[usize]| c.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(",");
     let check = |counts: &str| {
         let _x = XVFB.lock().unwrap_or_else(|e| e.into_inner());
-        let mut c = Command::new("xvfb-run");
-        c.current_dir(root()).args(["-a", "pvpython", "tests/paraview/check_rays.py"]);
+        let mut c = xvfb_run();
+        c.current_dir(root()).args(["pvpython", "tests/paraview/check_rays.py"]);
         c.arg(fields.join("rays.xdmf")).arg(counts);
         let o = run_limited(c, Duration::from_secs(180));
         (o.status.code(), text(&o))
