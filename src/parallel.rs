@@ -128,6 +128,20 @@ impl Decomposition {
         }
     }
 
+    /// Owner → ghost copy of a nodal field of `width` values per node (timed like
+    /// [`Self::forward`]).
+    pub fn forward_width(&self, data: &mut [f64], width: usize) -> Result<(), DecompError> {
+        match &self.comm {
+            Some(c) if self.size > 1 => {
+                let t = std::time::Instant::now();
+                let r = meltpoint_decomposition::forward(c, &self.node_plan, data, width);
+                self.halo_time.set(self.halo_time.get() + t.elapsed());
+                r
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Wall time spent in halo exchanges since the last call.
     pub fn take_halo_time(&self) -> std::time::Duration {
         self.halo_time.take()

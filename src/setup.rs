@@ -212,3 +212,22 @@ pub fn boundary(scene: &Scene, bodies: &[MeshedBody]) -> ThermalBoundary {
         fixed: fixed.into_iter().collect(),
     }
 }
+
+/// Prescribed displacement components of `[[mechanics.fixed]]`: `(node, component, ū)` in
+/// ascending node and component order (a later entry for the same node and component wins).
+pub fn fixed_displacements(scene: &Scene, bodies: &[MeshedBody]) -> Vec<(u32, usize, f64)> {
+    use std::collections::BTreeMap;
+    let mut fixed: BTreeMap<(u32, usize), f64> = BTreeMap::new();
+    for f in scene.mechanics.iter().flat_map(|m| &m.fixed) {
+        let comps: Vec<usize> = f.components.chars().filter_map(|c| "xyz".find(c)).collect();
+        for b in named(bodies, &f.body) {
+            let sel = SurfaceSelect::from_face(f.face.as_deref(), &b.mesh);
+            for v in surface_vertices(&b.mesh, sel) {
+                for &c in &comps {
+                    fixed.insert(((b.first_node + v as u64) as u32, c), f.displacement_m[c]);
+                }
+            }
+        }
+    }
+    fixed.into_iter().map(|((i, c), u)| (i, c, u)).collect()
+}

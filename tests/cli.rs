@@ -162,11 +162,15 @@ fn cli_on(cmd: &str, scene: &std::path::Path, set: &[&str], name: &str) -> (i32,
 }
 
 /// Physics that is not built is refused by `check` and `run` alike, before any setup:
-/// `mechanics = "thermo-elastic"`, the former boolean, surface tension and thermal = false.
+/// `mechanics = "thermo-elastic"` without its table, the former boolean, surface tension and
+/// thermal = false.
 #[test]
 fn unbuilt_physics_exits_2() {
     let cases = [
-        ("mechanics = \"thermo-elastic\"", "error: physics.mechanics: \"thermo-elastic\" is not built yet"),
+        (
+            "mechanics = \"thermo-elastic\"",
+            "error: mechanics: physics.mechanics = \"thermo-elastic\" needs a [mechanics] table",
+        ),
         (
             "mechanics = true",
             "error: physics.mechanics: is a choice, not a switch: expected \"off\" | \"thermo-elastic\"",

@@ -121,3 +121,65 @@ pub fn write_step<C: mpi::traits::Communicator>(
     ];
     series.write_step(comm, step, time, &grids)
 }
+
+/// Thermo-elastic fields of one step (one rank holds everything for now).
+#[derive(Debug, Clone, Copy)]
+pub struct MechanicalFields<'a> {
+    /// Nodal displacement u [m].
+    pub displacement: &'a [[f64; 3]],
+    /// Nodal velocity v [m/s].
+    pub velocity: &'a [[f64; 3]],
+    /// det F of each point.
+    pub det_f: &'a [f64],
+    /// Pressure −tr σ / 3 of each point [Pa].
+    pub pressure: &'a [f64],
+    /// von Mises stress of each point [Pa].
+    pub von_mises: &'a [f64],
+}
+
+/// Writes one thermo-elastic step: the arrays of [`write_step`] plus `displacement [n, 3]`,
+/// `velocity [n, 3]` on the nodes (at their current positions) and `det_F [p]`,
+/// `pressure [p]`, `von_mises [p]` on the points (ParaView: "Warp By Vector" needs none —
+/// the positions are the current ones).
+#[allow(clippy::too_many_arguments)]
+pub fn write_mechanical_step<C: mpi::traits::Communicator>(
+    series: &mut XdmfSeries,
+    comm: &C,
+    step: u64,
+    time: f64,
+    material: &Thermal,
+    nodes: Owned<'_>,
+    points: Owned<'_>,
+    m: MechanicalFields<'_>,
+) -> Result<PathBuf, IoError> {
+    let node_x: Vec<f64> = nodes.position.iter().flatten().copied().collect();
+    let point_x: Vec<f64> = points.position.iter().flatten().copied().collect();
+    let u: Vec<f64> = m.displacement.iter().flatten().copied().collect();
+    let v: Vec<f64> = m.velocity.iter().flatten().copied().collect();
+    let phase: Vec<u8> = points.temperature.iter().map(|&t| phase_code(material.phase(t))).collect();
+    let grids = [
+        PointGrid {
+            name: "nodes",
+            positions: &node_x,
+            arrays: vec![
+                PointArray { name: "temperature", width: 1, data: ArrayData::F64(nodes.temperature) },
+                PointArray { name: "displacement", width: 3, data: ArrayData::F64(&u) },
+                PointArray { name: "velocity", width: 3, data: ArrayData::F64(&v) },
+                PointArray { name: "gid", width: 1, data: ArrayData::U64(nodes.gid) },
+            ],
+        },
+        PointGrid {
+            name: "points",
+            positions: &point_x,
+            arrays: vec![
+                PointArray { name: "temperature", width: 1, data: ArrayData::F64(points.temperature) },
+                PointArray { name: "phase", width: 1, data: ArrayData::U8(&phase) },
+                PointArray { name: "det_F", width: 1, data: ArrayData::F64(m.det_f) },
+                PointArray { name: "pressure", width: 1, data: ArrayData::F64(m.pressure) },
+                PointArray { name: "von_mises", width: 1, data: ArrayData::F64(m.von_mises) },
+                PointArray { name: "gid", width: 1, data: ArrayData::U64(points.gid) },
+            ],
+        },
+    ];
+    series.write_step(comm, step, time, &grids)
+}

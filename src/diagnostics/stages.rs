@@ -15,6 +15,7 @@ pub const STAGES: &[&str] = &[
     "decomposition",
     "assembly",
     "ksp",
+    "point_update",
     "sources",
     "explicit_update",
     "rays",

@@ -29,6 +29,10 @@ pub struct Scene {
     /// Which terms are active.
     #[serde(default)]
     pub physics: Physics,
+    /// The thermo-elastic solid and its mechanical boundary conditions; required by, and
+    /// only allowed with, `physics.mechanics = "thermo-elastic"`.
+    #[serde(default)]
+    pub mechanics: Option<MechanicsParams>,
     /// Time integration.
     pub time: Time,
     /// Output cadence.
@@ -427,6 +431,52 @@ impl Default for Physics {
     }
 }
 
+/// The Neo-Hooke thermo-elastic solid (4.21)–(4.23) and the mechanical terms of (6.13).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(non_snake_case)]
+pub struct MechanicsParams {
+    /// Compression modulus K (the seed's perfectly elastic solid: 130 MPa).
+    pub bulk_modulus_Pa: f64,
+    /// Poisson's ratio ν, μ = 3K(1 − 2ν)/(2(1 + ν)) (8.4).
+    #[serde(default = "default_poisson")]
+    pub poisson_ratio: f64,
+    /// Thermal expansion coefficient α_θ of J_θ = exp(3 α_θ (θ − θ0)) (4.2).
+    pub expansion_1_K: f64,
+    /// Stress-free reference temperature θ0 (4.2).
+    #[serde(default = "default_ambient")]
+    pub reference_temperature_K: f64,
+    /// Inertia M a with Newmark γ = 0.5, β = 0.25 (6.20); `false` solves each step
+    /// quasi-statically (no M a term: a body needs enough fixed components then).
+    #[serde(default = "yes")]
+    pub inertia: bool,
+    /// Penalty ε_s of the stabilization (6.35) (table 8.2: 1e-8 N); 0 turns it off.
+    #[serde(default = "default_stabilization")]
+    pub stabilization_N: f64,
+    /// Body force per unit mass b̂ (gravity) (6.16).
+    #[serde(default)]
+    pub gravity_m_s2: [f64; 3],
+    /// Prescribed displacement components on faces or whole surfaces.
+    #[serde(default)]
+    pub fixed: Vec<FixedDisplacement>,
+}
+
+/// u_i = ū_i for the components `components` of the nodes of a body's face or surface.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FixedDisplacement {
+    /// Body.
+    pub body: String,
+    /// Face of a box: `"x-" "x+" "y-" "y+" "z-" "z+"`; absent = the whole surface.
+    pub face: Option<String>,
+    /// Which components are fixed: any of `x`, `y`, `z` (default all three).
+    #[serde(default = "default_components")]
+    pub components: String,
+    /// The prescribed displacement ū (only the fixed components are read).
+    #[serde(default)]
+    pub displacement_m: [f64; 3],
+}
+
 /// The mechanical model, `physics.mechanics` (kebab-case in scenes).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -434,7 +484,7 @@ pub enum Mechanics {
     /// Thermal only: one dof (θ) per node.
     #[default]
     Off,
-    /// Thermo-elasticity (6.13)–(6.21): four dofs (ux uy uz θ) per node. Not built yet.
+    /// Thermo-elasticity (6.13)–(6.21): four dofs (ux uy uz θ) per node, implicit, one rank.
     ThermoElastic,
 }
 
@@ -716,6 +766,15 @@ fn default_max_enlarge() -> u32 {
 }
 fn default_ambient() -> f64 {
     300.0
+}
+fn default_poisson() -> f64 {
+    0.25
+}
+fn default_stabilization() -> f64 {
+    1e-8
+}
+fn default_components() -> String {
+    "xyz".to_owned()
 }
 fn default_qoi_every() -> u64 {
     10

@@ -157,14 +157,14 @@ fn every_shipped_scene_is_valid() {
 }
 
 #[test]
-fn mechanics_is_a_choice_and_only_off_is_built() {
+fn mechanics_is_a_choice_with_its_own_table() {
     let s = parse(GOOD, &["physics.mechanics=\"off\"".into()]).unwrap().scene;
     assert_eq!(s.physics.mechanics, Mechanics::Off);
     assert_eq!(crate::model::Model::of(&s).dofs_per_node, 1);
     assert_eq!(parse(GOOD, &[]).unwrap().scene.physics.mechanics, Mechanics::Off);
     let e = err(GOOD, &["physics.mechanics=thermo-elastic"]);
-    assert_eq!(e.path, "physics.mechanics");
-    assert!(e.reason.contains("\"thermo-elastic\" is not built yet"), "{e}");
+    assert_eq!(e.path, "mechanics");
+    assert!(e.reason.contains("needs a [mechanics] table"), "{e}");
     // The former boolean, in the file and by --set.
     for text in
         [format!("{GOOD}[physics]\nmechanics = true\n"), format!("{GOOD}[physics]\nmechanics = false\n")]
@@ -179,6 +179,50 @@ fn mechanics_is_a_choice_and_only_off_is_built() {
     let e = err(GOOD, &["physics.mechanics=elastic"]);
     assert_eq!(e.path, "physics.mechanics");
     assert!(e.reason.contains("unknown variant `elastic`, expected `off` or `thermo-elastic`"), "{e}");
+}
+
+/// A thermo-elastic variant of GOOD: implicit, volumetric laser, plate bottom fixed.
+fn thermo_elastic() -> String {
+    format!(
+        "{GOOD}[physics]\nmechanics = \"thermo-elastic\"\n[mechanics]\nbulk_modulus_Pa = 130e6\n\
+         expansion_1_K = 1.5e-5\n[[mechanics.fixed]]\nbody = \"plate\"\nface = \"z-\"\n"
+    )
+    .replace("dt_s = 1e-8", "dt_s = 1e-8\nscheme = \"implicit\"")
+}
+
+#[test]
+fn the_mechanics_table_is_checked_key_by_key() {
+    let s = parse(&thermo_elastic(), &[]).expect("valid").scene;
+    let m = s.mechanics.as_ref().unwrap();
+    assert_eq!((m.poisson_ratio, m.reference_temperature_K, m.stabilization_N), (0.25, 300.0, 1e-8));
+    assert!(m.inertia);
+    assert_eq!(m.fixed[0].components, "xyz");
+    assert_eq!(crate::model::Model::of(&s).dofs_per_node, 4);
+    let text = thermo_elastic();
+    for (set, path, why) in [
+        ("mechanics.bulk_modulus_Pa=0", "mechanics.bulk_modulus_Pa", "must be > 0"),
+        ("mechanics.bulk_modulus_Pa=nan", "mechanics.bulk_modulus_Pa", "finite"),
+        ("mechanics.poisson_ratio=0.5", "mechanics.poisson_ratio", "(-1, 0.5)"),
+        ("mechanics.expansion_1_K=-1e-5", "mechanics.expansion_1_K", ">= 0"),
+        ("mechanics.expansion_1_K=0.1", "mechanics.expansion_1_K", "at most 1e-3"),
+        ("mechanics.stabilization_N=inf", "mechanics.stabilization_N", "finite"),
+        ("mechanics.gravity_m_s2=[0,0,nan]", "mechanics.gravity_m_s2.2", "finite"),
+        ("mechanics.fixed.0.body=\"nope\"", "mechanics.fixed.0.body", "no body named `nope`"),
+        ("mechanics.fixed.0.face=\"w+\"", "mechanics.fixed.0.face", "not one of"),
+        ("mechanics.fixed.0.components=\"xw\"", "mechanics.fixed.0.components", "combination of x, y, z"),
+        ("time.scheme=\"explicit\"", "time.scheme", "implicit"),
+        ("laser.source=\"rays\";laser.rays.r_abs_m=5e-6", "laser.source", "not built yet"),
+        ("physics.conduction=\"limited\"", "physics.conduction", "not built for thermo-elastic"),
+        ("physics.mechanics=\"off\"", "mechanics", "needs physics.mechanics"),
+    ] {
+        let sets: Vec<&str> = set.split(';').collect();
+        let e = err(&text, &sets);
+        assert_eq!(e.path, path, "{set}: {e}");
+        assert!(e.reason.contains(why), "{set}: {e}");
+    }
+    let quasi = text.replace("[[mechanics.fixed]]\nbody = \"plate\"\nface = \"z-\"\n", "inertia = false\n");
+    let e = err(&quasi, &[]);
+    assert_eq!(e.path, "mechanics.inertia");
 }
 
 #[test]

@@ -67,6 +67,7 @@ impl Scene {
         }
         self.boundary.validate(&self.body_names())?;
         self.physics.validate()?;
+        self.validate_mechanics()?;
         let t = &self.time;
         positive("time.end_s", t.end_s, "s")?;
         positive("time.dt_s", t.dt_s, "s")?;
@@ -381,22 +382,13 @@ fn ray_error(e: crate::rays::RayError) -> SceneError {
 }
 
 impl Physics {
-    /// Only what is built passes: heat transfer on, no mechanics, no surface tension.
+    /// Only what is built passes: heat transfer on, no surface tension.
     fn validate(&self) -> R {
         if !self.thermal {
             return Err(SceneError::new(
                 "physics.thermal",
                 "false leaves nothing to solve: meltpoint is thermal-only (mechanics is not built), \
                  so heat transfer stays on (remove the key or set it true)",
-            ));
-        }
-        if self.mechanics != Mechanics::Off {
-            return Err(SceneError::new(
-                "physics.mechanics",
-                format!(
-                    "\"{}\" is not built yet (thermal-only runs: \"off\", the default)",
-                    self.mechanics.name()
-                ),
             ));
         }
         if let Some(g) = self.surface_tension_N_m {
@@ -430,6 +422,93 @@ impl Boundary {
             known(format!("boundary.fixed.{i}.body"), &f.body)?;
             positive(&format!("boundary.fixed.{i}.temperature_K"), f.temperature_K, "K")?;
             check_face(&format!("boundary.fixed.{i}.face"), f.face.as_deref())?;
+        }
+        Ok(())
+    }
+}
+
+impl Scene {
+    /// The `[mechanics]` table: present exactly when `physics.mechanics = "thermo-elastic"`,
+    /// every value finite and in range, and only what the thermo-elastic run supports.
+    fn validate_mechanics(&self) -> R {
+        let on = self.physics.mechanics == Mechanics::ThermoElastic;
+        let Some(m) = &self.mechanics else {
+            if on {
+                return Err(SceneError::new(
+                    "mechanics",
+                    "physics.mechanics = \"thermo-elastic\" needs a [mechanics] table \
+                     (bulk_modulus_Pa, expansion_1_K, ...)",
+                ));
+            }
+            return Ok(());
+        };
+        if !on {
+            return Err(SceneError::new(
+                "mechanics",
+                "a [mechanics] table needs physics.mechanics = \"thermo-elastic\" (it would be ignored)",
+            ));
+        }
+        positive("mechanics.bulk_modulus_Pa", m.bulk_modulus_Pa, "Pa")?;
+        finite("mechanics.poisson_ratio", m.poisson_ratio, "(dimensionless)")?;
+        if !(m.poisson_ratio > -1.0 && m.poisson_ratio < 0.5) {
+            return Err(SceneError::new(
+                "mechanics.poisson_ratio",
+                format!("must be in (-1, 0.5), got {}", m.poisson_ratio),
+            ));
+        }
+        non_negative("mechanics.expansion_1_K", m.expansion_1_K, "1/K")?;
+        if m.expansion_1_K > 1e-3 {
+            return Err(SceneError::new(
+                "mechanics.expansion_1_K",
+                format!("must be at most 1e-3 1/K (metals: ~1e-5), got {}", m.expansion_1_K),
+            ));
+        }
+        positive("mechanics.reference_temperature_K", m.reference_temperature_K, "K")?;
+        non_negative("mechanics.stabilization_N", m.stabilization_N, "N")?;
+        all_finite("mechanics.gravity_m_s2", &m.gravity_m_s2, "m/s^2")?;
+        let bodies = self.body_names();
+        for (i, f) in m.fixed.iter().enumerate() {
+            if !bodies.iter().any(|n| n == &f.body || (f.body == "powder" && n.starts_with("powder"))) {
+                return Err(SceneError::new(
+                    format!("mechanics.fixed.{i}.body"),
+                    format!("no body named `{}` (bodies: {})", f.body, bodies.join(", ")),
+                ));
+            }
+            check_face(&format!("mechanics.fixed.{i}.face"), f.face.as_deref())?;
+            let c = &f.components;
+            if c.is_empty() || !c.chars().all(|ch| "xyz".contains(ch)) {
+                return Err(SceneError::new(
+                    format!("mechanics.fixed.{i}.components"),
+                    format!("must be a non-empty combination of x, y, z, got `{c}`"),
+                ));
+            }
+            all_finite(&format!("mechanics.fixed.{i}.displacement_m"), &f.displacement_m, "m")?;
+        }
+        if self.time.scheme != Scheme::Implicit {
+            return Err(SceneError::new(
+                "time.scheme",
+                "thermo-elastic runs are implicit (6.20): set time.scheme = \"implicit\"",
+            ));
+        }
+        if !m.inertia && m.fixed.is_empty() {
+            return Err(SceneError::new(
+                "mechanics.inertia",
+                "a quasi-static body (inertia = false) needs [[mechanics.fixed]] components to remove \
+                 its rigid-body motions",
+            ));
+        }
+        if self.laser.as_ref().is_some_and(|l| l.source == SourceModel::Rays) {
+            return Err(SceneError::new(
+                "laser.source",
+                "ray tracing on a moving cloud is not built yet (thermo-elastic runs take the \
+                 volumetric sources or [heating])",
+            ));
+        }
+        if self.physics.conduction == ConductionForm::Limited {
+            return Err(SceneError::new(
+                "physics.conduction",
+                "the flux-corrected conduction is not built for thermo-elastic runs yet (use \"galerkin\")",
+            ));
         }
         Ok(())
     }

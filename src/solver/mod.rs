@@ -1,6 +1,7 @@
 //! Time steppers and the PETSc-backed solves.
 pub mod checkpoint;
 pub mod driver;
+pub mod mechanics;
 pub mod newton;
 pub mod run;
 pub mod sources;

@@ -38,6 +38,14 @@ pub trait NonlinearSystem {
     fn jacobian(&mut self, a: &mut Mat<'_>) -> Result<(), PetscError>;
     /// Why a converged `x` is not acceptable (an unphysical root), if it is not.
     fn inadmissible(&self, x: &[f64], dist: &Decomposition) -> Option<String>;
+    /// Unknowns per node (1: θ; 4: ux uy uz θ). Unknown `b` of local node `i` is `x[bs i + b]`.
+    fn block_size(&self) -> usize {
+        1
+    }
+    /// Why the last residual was not finite (e.g. an inverted material point), if known.
+    fn not_finite_reason(&self) -> Option<String> {
+        None
+    }
 }
 
 /// Work counts of one Newton solve.
@@ -69,6 +77,7 @@ pub struct LinearWorkspace<'p> {
 
 struct Parts<'p> {
     rows: usize,
+    block: usize,
     a: Mat<'p>,
     b: Vector<'p>,
     x: Vector<'p>,
@@ -82,23 +91,27 @@ impl<'p> LinearWorkspace<'p> {
     }
 
     /// The parts for `dist`'s owned rows, created on first use (KSP options prefix `prefix`).
+    /// The parts for `dist`'s owned nodes with `block` unknowns each (AIJ for 1, BAIJ with
+    /// that block size otherwise; the preallocation is the node pattern, in blocks).
     fn parts(
         &mut self,
         dist: &Decomposition,
         params: &Newton,
         prefix: &str,
+        block: usize,
     ) -> Result<&mut Parts<'p>, PetscError> {
         let no = dist.n_owned_nodes();
-        if self.parts.as_ref().is_none_or(|p| p.rows != no) {
+        if self.parts.as_ref().is_none_or(|p| p.rows != no || p.block != block) {
             let comm = dist.comm();
             let pre = &dist.prealloc;
-            let a =
-                Mat::new_square(self.petsc, &comm, crate::petsc::MatKind::Aij, no, &pre.d_nnz, &pre.o_nnz)?;
-            let b = Vector::new(self.petsc, &comm, no)?;
+            let kind =
+                if block == 1 { crate::petsc::MatKind::Aij } else { crate::petsc::MatKind::Baij(block) };
+            let a = Mat::new_square(self.petsc, &comm, kind, no, &pre.d_nnz, &pre.o_nnz)?;
+            let b = Vector::new(self.petsc, &comm, no * block)?;
             let x = b.duplicate()?;
             let mut ksp = Ksp::new(self.petsc, &comm, &a, prefix)?;
             ksp.set_tolerances(params.ksp_rtol, 1e-300, params.ksp_max_iterations as usize)?;
-            self.parts = Some(Parts { rows: no, a, b, x, ksp });
+            self.parts = Some(Parts { rows: no, block, a, b, x, ksp });
         }
         Ok(self.parts.as_mut().expect("built above"))
     }
@@ -132,8 +145,9 @@ pub fn solve<S: NonlinearSystem>(
     prefix: &str,
     mallocs: &mut u64,
 ) -> Result<NewtonOutcome, SystemError> {
-    let no = dist.n_owned_nodes();
-    let Parts { a, b, x: dxv, ksp, .. } = ws.parts(dist, params, prefix)?;
+    let bs = system.block_size();
+    let no = dist.n_owned_nodes() * bs;
+    let Parts { a, b, x: dxv, ksp, .. } = ws.parts(dist, params, prefix, bs)?;
     let mut th = x.to_vec();
     let mut f = vec![0.0; no];
     let mut report = NewtonReport::default();
@@ -148,8 +162,9 @@ pub fn solve<S: NonlinearSystem>(
     let mut f_trial = vec![0.0; no];
     for it in 1..=params.max_iterations as usize {
         if !fmax.is_finite() {
+            let why = system.not_finite_reason().map(|w| format!(": {w}")).unwrap_or_default();
             return Ok(NewtonOutcome::Diverged {
-                reason: format!("residual not finite at Newton iteration {it}"),
+                reason: format!("residual not finite at Newton iteration {it}{why}"),
                 report,
             });
         }
@@ -209,7 +224,7 @@ pub fn solve<S: NonlinearSystem>(
             for i in 0..no {
                 trial[i] += alpha * dx[i];
             }
-            dist.forward(&mut trial)?;
+            dist.forward_width(&mut trial, bs)?;
             let clock = Instant::now();
             system.residual(&trial, &mut f_trial)?;
             report.assembly += clock.elapsed();

@@ -29,6 +29,8 @@ use crate::scene::{LoadedScene, SceneError};
 
 use crate::diagnostics::fields;
 
+mod tm;
+
 /// Exit status of a failure during the run.
 pub const EXIT_FAILURE: i32 = 1;
 /// Exit status of bad input (scene, usage, refused checkpoint).
@@ -302,6 +304,10 @@ where
             )));
         }
         ("stack-test".to_owned(), 1u64, 0.0)
+    } else if sc.physics.mechanics == crate::scene::Mechanics::ThermoElastic {
+        let ctx = RunContext { loaded: &loaded, scene_dir: &scene_dir, out, restart: restart.as_ref() };
+        let r = tm::run(&petsc, world, &ctx, &mut stages, &mut qoi, &mut counts, &mut energy)?;
+        ("thermo-elastic".to_owned(), r.0, r.1)
     } else {
         let ctx = RunContext { loaded: &loaded, scene_dir: &scene_dir, out, restart: restart.as_ref() };
         let r = thermal_run(&petsc, world, &ctx, &mut stages, &mut qoi, &mut counts, &mut energy)?;
