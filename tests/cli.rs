@@ -245,3 +245,37 @@ fn edge_length_larger_than_the_body_exits_2() {
         "error: geometry.sphere.1.edge_length_m: 0.00005 m exceeds the diameter of sphere `p2` (0.00004 m)",
     );
 }
+
+/// A thermo-elastic run from the CLI: exit 0, mode and mechanical QoIs in summary.json, the
+/// mechanical columns in qoi.csv and displacement / stress arrays in the ParaView fields.
+#[test]
+fn thermo_elastic_run_writes_its_fields_and_qois() {
+    let out = scratch("cli-thermo-elastic");
+    let mut c = std::process::Command::new(bin());
+    c.current_dir(root()).args(["run", "jobs/scenes/cube-expansion-ci.toml", "--out"]).arg(&out);
+    let o = run_limited(c, Duration::from_secs(300));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    assert!(so.contains("solid         : Neo-Hooke thermo-elastic"), "{so}");
+    let s = summary_of(&out);
+    assert_eq!(s["mode"], "thermo-elastic");
+    let vr = s["qoi"]["volume_ratio"].as_f64().unwrap();
+    assert!(vr > 1.004 && vr < 1.006, "volume ratio {vr}");
+    assert_eq!(s["counts"]["assembly_mallocs"].as_u64(), Some(0));
+    assert!(s["energy"]["relative_error"].as_f64().unwrap() < 1e-12);
+    let csv = std::fs::read_to_string(out.join("qoi.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    for col in
+        ["max_displacement_m", "max_von_mises_Pa", "volume_ratio", "momentum_x_kg_m_s", "newton_iterations"]
+    {
+        assert!(header.split(',').any(|h| h == col), "{col} missing from {header}");
+    }
+    let last = csv.lines().last().unwrap();
+    assert_eq!(last.split(',').next().unwrap().parse::<f64>().unwrap(), 10.0, "the last step's row: {last}");
+    let h5 = out.join("fields/field_000010.h5");
+    let u = h5_f64(&h5, "/nodes/displacement");
+    let x = h5_f64(&h5, "/nodes/positions");
+    assert_eq!(u.len(), x.len());
+    assert!(u.iter().any(|&v| v > 1e-8), "the cube expanded");
+    assert_eq!(h5_f64(&h5, "/points/det_F").len(), h5_f64(&h5, "/points/von_mises").len());
+}

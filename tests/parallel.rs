@@ -158,6 +158,21 @@ fn sphere_rays_same_on_1_2_3_ranks() {
     one_two_three("jobs/scenes/sphere-rays-ci.toml", "sphere-rays");
 }
 
+/// Points migrating between ranks is not built: a thermo-elastic scene under `mpirun -n 2`
+/// is refused with exit 2 naming the key, on every rank, before any setup.
+#[test]
+fn thermo_elastic_scenes_refuse_more_than_one_rank() {
+    for scene in ["cube-expansion-ci", "cube-constrained-ci", "two-particles-tm-ci"] {
+        let out = scratch(&format!("parallel-{scene}-n2"));
+        let mut c = meltpoint_on(2);
+        c.current_dir(root()).arg("run").arg(format!("jobs/scenes/{scene}.toml")).arg("--out").arg(&out);
+        let o = run_limited(c, LIMIT);
+        let (so, se) = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{scene}:\n{so}\n{se}");
+        assert!(se.contains("error: physics.mechanics: thermo-elastic runs take one rank for now"), "{se}");
+    }
+}
+
 #[test]
 fn every_ci_scene_is_covered() {
     // A new CI scene must get a cross-rank test above.
@@ -171,6 +186,10 @@ fn every_ci_scene_is_covered() {
         "sphere-rays-ci",
         "two-particles-ci",
         "stack-test", // not a thermal scene: its own MPI tests are in tests/mpi.rs
+        // Thermo-elastic scenes run on one rank for now; more ranks are refused (below).
+        "cube-constrained-ci",
+        "cube-expansion-ci",
+        "two-particles-tm-ci",
     ];
     for e in std::fs::read_dir(root().join("jobs/scenes")).unwrap() {
         let name = e.unwrap().path().file_stem().unwrap().to_string_lossy().into_owned();

@@ -376,7 +376,7 @@ impl TmRun {
         let mut step = TmStep {
             p: &self.problem,
             solid: &self.solid,
-            f_n: &f_n,
+            f_n,
             mass: &self.mass,
             v_n: &self.mech.v,
             a_n: &self.mech.a,
@@ -497,7 +497,23 @@ impl TmRun {
         self.rebuild_enlargements += shape.enlargements.iter().map(|&e| e as u64).sum::<u64>();
         self.problem.influence = Influence::build(&shape, &c.point_gid, c.n_nodes());
         self.problem.shape = shape;
+        let old_mass = std::mem::take(&mut self.mass);
         self.mass = self.lumped_mass();
+        // Re-lumping changes M_I; the nodal momentum M_I v_I and inertial force M_I a_I are
+        // carried over instead of v_I and a_I, so that Σ M v is conserved across the rebuild
+        // and Σ M a_n stays the net external force the next Newmark step starts from.
+        if self.params.inertia {
+            for i in 0..self.mass.len() {
+                let (m0, m1) = (old_mass[i], self.mass[i]);
+                if m0 > 0.0 && m1 > 0.0 {
+                    let r = m0 / m1;
+                    for a in 0..3 {
+                        self.mech.v[i][a] *= r;
+                        self.mech.a[i][a] *= r;
+                    }
+                }
+            }
+        }
         Ok(())
     }
 
@@ -570,30 +586,21 @@ impl TmRun {
         cauchy_stress(&self.solid, &Matrix3::from_row_slice(&self.mech.f[p]), th[p])
     }
 
-    /// The scaled residual and its tangent at the state's increments `x` for a step `dt` —
-    /// for tests of the tangent against finite differences. Returns (F(x), dense J(x)).
-    pub fn residual_and_tangent_for_test(
-        &mut self,
-        petsc: &Petsc,
-        dt: f64,
-        x: &[f64],
-    ) -> Result<(Vec<f64>, Vec<f64>), SystemError> {
+    /// The system of a step `dt` from the current state with no constrained rows (tests).
+    fn test_step(&self, dt: f64) -> TmStep<'_> {
         let nn = self.problem.cloud.n_nodes();
-        let mut f = vec![0.0; 4 * nn];
         let mat = &self.problem.material;
-        let h_n: Vec<f64> = self.state.theta.iter().map(|&t| mat.enthalpy(t)).collect();
-        let f_n: Vec<Matrix3<f64>> = self.mech.f.iter().map(|f| Matrix3::from_row_slice(f)).collect();
         let mean_v =
             self.problem.cloud.point_volume.iter().sum::<f64>() / self.problem.cloud.n_points().max(1) as f64;
         let len = mean_v.cbrt();
-        let mut step = TmStep {
+        TmStep {
             p: &self.problem,
             solid: &self.solid,
-            f_n: &f_n,
+            f_n: Vec::new(),
             mass: &self.mass,
             v_n: &self.mech.v,
             a_n: &self.mech.a,
-            h_n,
+            h_n: self.state.theta.iter().map(|&t| mat.enthalpy(t)).collect(),
             newmark: self.params.inertia.then(|| Newmark::trapezoidal(dt)),
             dt,
             power: &self.power,
@@ -607,7 +614,24 @@ impl TmRun {
             x: Vec::new(),
             bad: None,
             entries: Vec::new(),
-        };
+        }
+        .with_f_n(&self.mech.f)
+    }
+
+    /// The scaled residual at increments `x` (Δu_x, Δu_y, Δu_z, θ per node) of a step `dt`
+    /// from the current state, with no constrained rows: for tests of the tangent.
+    pub fn residual_for_test(&self, dt: f64, x: &[f64]) -> Result<Vec<f64>, SystemError> {
+        let mut f = vec![0.0; x.len()];
+        self.test_step(dt).residual(x, &mut f)?;
+        Ok(f)
+    }
+
+    /// The assembled tangent of [`Self::residual_for_test`] at `x`, as a dense row-major
+    /// matrix (columns by `MatMult` with unit vectors).
+    pub fn tangent_for_test(&self, petsc: &Petsc, dt: f64, x: &[f64]) -> Result<Vec<f64>, SystemError> {
+        let nn = self.problem.cloud.n_nodes();
+        let mut step = self.test_step(dt);
+        let mut f = vec![0.0; x.len()];
         step.residual(x, &mut f)?;
         let dist = Decomposition::serial(&self.problem);
         let comm = dist.comm();
@@ -621,20 +645,21 @@ impl TmRun {
         )?;
         step.jacobian(&mut a)?;
         a.assemble()?;
-        let mut dense = vec![0.0; 16 * nn * nn];
-        let mut e = crate::petsc::Vector::new(petsc, &comm, 4 * nn)?;
+        let n = 4 * nn;
+        let mut dense = vec![0.0; n * n];
+        let mut e = crate::petsc::Vector::new(petsc, &comm, n)?;
         let mut col = e.duplicate()?;
-        for j in 0..4 * nn {
-            let mut unit = vec![0.0; 4 * nn];
+        let mut unit = vec![0.0; n];
+        for j in 0..n {
             unit[j] = 1.0;
             e.set_local(&unit)?;
+            unit[j] = 0.0;
             a.mult(&e, &mut col)?;
-            let c = col.to_local()?;
-            for i in 0..4 * nn {
-                dense[i * 4 * nn + j] = c[i];
+            for (i, v) in col.to_local()?.into_iter().enumerate() {
+                dense[i * n + j] = v;
             }
         }
-        Ok((f, dense))
+        Ok(dense)
     }
 
     /// Set the temperature of every node from a function of its position (tests, studies).
@@ -666,7 +691,7 @@ enum Solved {
 struct TmStep<'a> {
     p: &'a Problem,
     solid: &'a ElasticSolid,
-    f_n: &'a [Matrix3<f64>],
+    f_n: Vec<Matrix3<f64>>,
     mass: &'a [f64],
     v_n: &'a [[f64; 3]],
     a_n: &'a [[f64; 3]],
@@ -712,6 +737,12 @@ fn point_kinematics(
 }
 
 impl TmStep<'_> {
+    /// With the deformation gradients F_n of the points (row-major).
+    fn with_f_n(mut self, f: &[[f64; 9]]) -> Self {
+        self.f_n = f.iter().map(|f| Matrix3::from_row_slice(f)).collect();
+        self
+    }
+
     /// The stabilization operator of point `p` (6.33)–(6.35), into `a`, `w`.
     fn stabilization(&self, p: usize, xs: &mut Vec<[f64; 3]>, a: &mut Vec<f64>, w: &mut Vec<f64>) {
         let sf = &self.p.shape;
