@@ -213,21 +213,49 @@ pub fn boundary(scene: &Scene, bodies: &[MeshedBody]) -> ThermalBoundary {
     }
 }
 
-/// Prescribed displacement components of `[[mechanics.fixed]]`: `(node, component, ū)` in
-/// ascending node and component order (a later entry for the same node and component wins).
-pub fn fixed_displacements(scene: &Scene, bodies: &[MeshedBody]) -> Vec<(u32, usize, f64)> {
+/// A prescribed displacement component: ū(t) = ū · min(1, t / ramp) (ramp 0: ū from t = 0).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FixedComponent {
+    /// Node (global index).
+    pub node: u32,
+    /// Component 0, 1, 2 = x, y, z.
+    pub component: usize,
+    /// Final value ū [m].
+    pub value: f64,
+    /// Ramp time [s] (0 = none).
+    pub ramp_s: f64,
+}
+
+impl FixedComponent {
+    /// ū(t).
+    pub fn at(&self, t: f64) -> f64 {
+        if self.ramp_s > 0.0 {
+            self.value * (t / self.ramp_s).min(1.0)
+        } else {
+            self.value
+        }
+    }
+}
+
+/// Prescribed displacement components of `[[mechanics.fixed]]` in ascending node and
+/// component order (a later entry for the same node and component wins).
+pub fn fixed_displacements(scene: &Scene, bodies: &[MeshedBody]) -> Vec<FixedComponent> {
     use std::collections::BTreeMap;
-    let mut fixed: BTreeMap<(u32, usize), f64> = BTreeMap::new();
+    let mut fixed: BTreeMap<(u32, usize), (f64, f64)> = BTreeMap::new();
     for f in scene.mechanics.iter().flat_map(|m| &m.fixed) {
         let comps: Vec<usize> = f.components.chars().filter_map(|c| "xyz".find(c)).collect();
         for b in named(bodies, &f.body) {
             let sel = SurfaceSelect::from_face(f.face.as_deref(), &b.mesh);
             for v in surface_vertices(&b.mesh, sel) {
                 for &c in &comps {
-                    fixed.insert(((b.first_node + v as u64) as u32, c), f.displacement_m[c]);
+                    let key = ((b.first_node + v as u64) as u32, c);
+                    fixed.insert(key, (f.displacement_m[c], f.ramp_s.unwrap_or(0.0)));
                 }
             }
         }
     }
-    fixed.into_iter().map(|((i, c), u)| (i, c, u)).collect()
+    fixed
+        .into_iter()
+        .map(|((node, component), (value, ramp_s))| FixedComponent { node, component, value, ramp_s })
+        .collect()
 }

@@ -279,3 +279,32 @@ fn thermo_elastic_run_writes_its_fields_and_qois() {
     assert!(u.iter().any(|&v| v > 1e-8), "the cube expanded");
     assert_eq!(h5_f64(&h5, "/points/det_F").len(), h5_f64(&h5, "/points/von_mises").len());
 }
+
+/// An inverted material point is caught and named; a step that inverts points is retried
+/// with half the step (logged) and the run finishes; when the halvings run out the run exits
+/// 1 naming the point.
+#[test]
+fn inverted_points_are_named_and_recovered_from() {
+    let scene = root().join("tests/scenes/cube-crush.toml");
+    let out = scratch("cli-crush");
+    let mut c = std::process::Command::new(bin());
+    c.current_dir(root()).arg("run").arg(&scene).arg("--out").arg(&out);
+    let o = run_limited(c, Duration::from_secs(300));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    assert!(se.contains("is inverted (det ΔF or det F <= 0); retrying with dt ="), "{se}");
+    let s = summary_of(&out);
+    assert!(s["counts"]["dt_halvings"].as_u64().unwrap() >= 1);
+    let vr = s["qoi"]["volume_ratio"].as_f64().unwrap();
+    assert!(vr > 0.6 && vr < 0.9, "compressed to half its height: volume ratio {vr}");
+    // No ramp: the whole 20 µm at once inverts points at every halving.
+    let (code, err) = cli_on(
+        "run",
+        &scene,
+        &["mechanics.fixed.3.ramp_s=1e-12", "solver.newton.max_dt_cuts=2"],
+        "cli-crush-fail",
+    );
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("failed after 3 halvings of dt"), "{err}");
+    assert!(err.lines().last().unwrap().contains("material point") && err.contains("is inverted"), "{err}");
+}

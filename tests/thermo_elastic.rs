@@ -148,6 +148,34 @@ fn constrained(petsc: &Petsc) {
         q.max_displacement_m
     );
     assert!(rel <= 0.02, "mean pressure off by {rel:e}");
+    // The cause, (9.13): c_I = Σ_p ∇N_I v_p at inner nodes, relative to the nodal area L².
+    for h in ["10e-6", "7e-6", "5e-6"] {
+        let sc = load(
+            std::path::Path::new("jobs/scenes/cube-constrained-ci.toml"),
+            &[format!("geometry.edge_length_m={h}")],
+        )
+        .unwrap()
+        .scene;
+        let p = build(&sc, std::path::Path::new("jobs/scenes")).unwrap();
+        let mut cv = vec![[0.0; 3]; p.cloud.n_nodes()];
+        meltpoint::physics::mechanics::integration_constraint(&p.shape, &p.cloud.point_volume, &mut cv);
+        let l2 = (p.cloud.point_volume.iter().sum::<f64>() / p.cloud.n_points() as f64).powf(2.0 / 3.0);
+        let inner: Vec<f64> = p
+            .cloud
+            .node_position
+            .iter()
+            .zip(&cv)
+            .filter(|(x, _)| x.iter().all(|&v| v > 1e-9 && v < 40e-6 - 1e-9))
+            .map(|(_, c)| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt() / l2)
+            .collect();
+        let max = inner.iter().fold(0.0f64, |m, &v| m.max(v));
+        let rms = (inner.iter().map(|v| v * v).sum::<f64>() / inner.len() as f64).sqrt();
+        println!(
+            "(9.13) at h = {h} m: {} inner nodes, |Σ ∇N_I v_p| / L² max {max:.3}, rms {rms:.3}",
+            inner.len()
+        );
+        assert!(max > 1e-3, "OTM violates (9.13); a zero would mean the measure is broken");
+    }
     assert!(q.max_displacement_m < 1e-3 * 40e-6 * 3.0 * s.expansion * dtheta * 1e3);
 }
 

@@ -202,6 +202,27 @@ pub fn stabilization_operator(
     }
 }
 
+/// The integration constraint (9.13) at every node: c_I = Σ_p ∇N_I(x_p) v_p, which must
+/// vanish at inner nodes (and equal n da at outer ones) for a constant stress to be in
+/// equilibrium. OTM's one-point nodal integration of LME functions violates it (§9.3); the
+/// internal force of a constant stress σ at an inner node is exactly σ c_I. `c` (n_nodes)
+/// is overwritten.
+pub fn integration_constraint(
+    sf: &crate::discretization::ShapeFunctions,
+    volume: &[f64],
+    c: &mut [[f64; 3]],
+) {
+    c.iter_mut().for_each(|v| *v = [0.0; 3]);
+    for p in 0..sf.n_points() {
+        for e in sf.range(p) {
+            let i = sf.supports.nodes[e] as usize;
+            for k in 0..3 {
+                c[i][k] += sf.grad_n[e][k] * volume[p];
+            }
+        }
+    }
+}
+
 /// Newmark constants (γ, β) for a step Δt (6.20): a_{n+1} = α1 (Δu) − α2 v_n − α3 a_n,
 /// v_{n+1} = v_n + Δt ((1 − γ) a_n + γ a_{n+1}).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -475,6 +475,9 @@ pub struct FixedDisplacement {
     /// The prescribed displacement ū (only the fixed components are read).
     #[serde(default)]
     pub displacement_m: [f64; 3],
+    /// Reach ū linearly over this time from t = 0 (absent: held from the first step), so that
+    /// a halved step also halves the imposed increment.
+    pub ramp_s: Option<f64>,
 }
 
 /// The mechanical model, `physics.mechanics` (kebab-case in scenes).

@@ -483,6 +483,9 @@ impl Scene {
                 ));
             }
             all_finite(&format!("mechanics.fixed.{i}.displacement_m"), &f.displacement_m, "m")?;
+            if let Some(r) = f.ramp_s {
+                positive(&format!("mechanics.fixed.{i}.ramp_s"), r, "s")?;
+            }
         }
         if self.time.scheme != Scheme::Implicit {
             return Err(SceneError::new(

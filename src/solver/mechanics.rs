@@ -106,8 +106,8 @@ pub struct TmRun {
     pub mech: MechState,
     /// Lumped nodal masses Σ_p N_I m_p (6.14) on the current supports.
     mass: Vec<f64>,
-    /// Prescribed components `(node, component, ū)`.
-    fixed_u: Vec<(u32, usize, f64)>,
+    /// Prescribed displacement components.
+    fixed_u: Vec<crate::setup::FixedComponent>,
     /// Initial point volumes v_p⁰.
     volume0: Vec<f64>,
     source: crate::solver::sources::Sources,
@@ -244,7 +244,7 @@ impl TmRun {
             let h_now = h.min(dt - done);
             let ta = t0 + done;
             let input_w = stages.time("sources", || self.sources(ta, ta + h_now))?;
-            match self.solve(petsc, h_now, stages)? {
+            match self.solve(petsc, ta + h_now, h_now, stages)? {
                 Solved::Converged { x, newton, ksp, history } => {
                     report.newton.push(newton);
                     report.ksp += ksp;
@@ -337,8 +337,8 @@ impl TmRun {
         b.robin.iter().map(|&(i, a)| a * (x[4 * i as usize + 3] - b.ambient)).sum()
     }
 
-    /// Newton on (Δu, θ) for a step of `dt` from the current state.
-    fn solve(&mut self, petsc: &Petsc, dt: f64, stages: &mut Stages) -> Result<Solved, RunError> {
+    /// Newton on (Δu, θ) for a step of `dt` from the current state to time `t1`.
+    fn solve(&mut self, petsc: &Petsc, t1: f64, dt: f64, stages: &mut Stages) -> Result<Solved, RunError> {
         let nn = self.problem.cloud.n_nodes();
         let dist = Decomposition::serial(&self.problem);
         let mut ws = LinearWorkspace::new(petsc);
@@ -348,10 +348,10 @@ impl TmRun {
             x[4 * i + 3] = self.state.theta[i];
         }
         let mut constrained = vec![false; 4 * nn];
-        for &(i, c, ub) in &self.fixed_u {
-            let i = i as usize;
+        for fc in &self.fixed_u {
+            let (i, c) = (fc.node as usize, fc.component);
             constrained[4 * i + c] = true;
-            x[4 * i + c] = ub - self.mech.u[i][c];
+            x[4 * i + c] = fc.at(t1) - self.mech.u[i][c];
         }
         for &(i, t) in &self.problem.boundary.fixed {
             constrained[4 * i as usize + 3] = true;
