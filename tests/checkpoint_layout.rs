@@ -1,8 +1,9 @@
 //! The checkpoint layout documented in `io/README.md` is the one `h5dump` shows (issue #7).
 //!
-//! Three real checkpoints are written: `plate-track-ci` (no rays) on one rank and under
-//! `mpirun -n 2`, and `cube-rays-ci` stopped at step 1000, inside the irradiation, so that rays
-//! are in flight and every `rays/` column exists. `h5dump -H` lists their groups, datasets and
+//! Four real checkpoints are written: `plate-track-ci` (no rays) on one rank and under
+//! `mpirun -n 2`, `cube-rays-ci` stopped at step 1000, inside the irradiation, so that rays
+//! are in flight and every `rays/` column exists, and the thermo-elastic
+//! `tests/scenes/cube-free-laser.toml` with its mechanical columns. `h5dump -H` lists their groups, datasets and
 //! attributes; the README's tables are parsed at test time, so editing either side alone makes
 //! a test fail:
 //!
@@ -20,7 +21,7 @@
 //!   "The solver adds the groups `a/`, `b/` ...", plus any table of the "Checkpoints" section
 //!   whose first column is `path`, `column` or `dataset`): every group and column of a
 //!   checkpoint outside `_meltpoint_io/` is documented, and every documented group or column
-//!   exists in at least one of the three checkpoints.
+//!   exists in at least one of the four checkpoints.
 
 mod common;
 use common::*;
@@ -352,6 +353,9 @@ struct Readme {
     file_attrs: Vec<AttrDoc>,
     /// The "Root attributes" table: name → (types, description).
     root_attrs: BTreeMap<String, BTreeSet<String>>,
+    /// Root attributes whose meaning starts with "thermo-elastic runs only": required in the
+    /// thermo-elastic checkpoint alone.
+    mechanics_attrs: BTreeSet<String>,
     /// Groups the Checkpoints section says the solver adds.
     solver_groups: BTreeSet<String>,
     /// Solver column rows of the Checkpoints section (a table whose first header cell is
@@ -384,12 +388,16 @@ fn readme() -> Readme {
 
     let chk = section(&secs, "Checkpoints");
     let mut root_attrs = BTreeMap::new();
+    let mut mechanics_attrs = BTreeSet::new();
     let mut solver_datasets = Vec::new();
     for t in tables(chk) {
         let h0 = t.header.first().map(|h| h.to_lowercase()).unwrap_or_default();
         if h0 == "attribute" {
             for r in &t.rows {
                 for n in backticked(&r[0]) {
+                    if r.get(2).is_some_and(|m| m.starts_with("thermo-elastic runs only")) {
+                        mechanics_attrs.insert(n.clone());
+                    }
                     root_attrs.insert(n, type_words(r.get(1).map_or("", |s| s.as_str())));
                 }
             }
@@ -419,7 +427,7 @@ fn readme() -> Readme {
     for d in &solver_datasets {
         solver_groups.insert(d.pattern.split('/').next().unwrap().to_owned());
     }
-    Readme { file_datasets, file_attrs, root_attrs, solver_groups, solver_datasets }
+    Readme { file_datasets, file_attrs, root_attrs, mechanics_attrs, solver_groups, solver_datasets }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -467,7 +475,11 @@ fn checkpoints() -> &'static [Checkpoint] {
             ],
             1,
         );
+        // A thermo-elastic run checkpointed after motion: the mechanical columns.
+        let tm = dir.join("tm");
+        run(&["tests/scenes/cube-free-laser.toml", "--out", tm.to_str().unwrap()], 1);
         [
+            ("thermo-elastic cube-free-laser (moved cloud)", tm.join("checkpoints/latest.h5")),
             ("plate-track-ci, 1 rank", one.join("checkpoints/latest.h5")),
             ("plate-track-ci, mpirun -n 2", two.join("checkpoints/latest.h5")),
             ("cube-rays-ci at step 1000 (rays in flight)", rays.join("checkpoints/chk_001000.h5")),
@@ -629,7 +641,9 @@ fn root_attributes_table_matches_the_checkpoints() {
         let root: BTreeMap<&String, &Object> =
             c.layout.attrs.iter().filter(|((o, _), _)| o.is_empty()).map(|((_, n), a)| (n, a)).collect();
         for (name, types) in &doc.root_attrs {
+            let optional = doc.mechanics_attrs.contains(name) && !c.what.starts_with("thermo-elastic");
             match root.get(name) {
+                None if optional => {}
                 None => problems.push(format!("{}: documented root attribute `{name}` is missing", c.what)),
                 Some(a) if !types.is_empty() && !types.contains(&a.ty) => problems
                     .push(format!("{}: root attribute `{name}` is {}, documented {types:?}", c.what, a.ty)),

@@ -308,3 +308,42 @@ fn inverted_points_are_named_and_recovered_from() {
     assert!(err.contains("failed after 3 halvings of dt"), "{err}");
     assert!(err.lines().last().unwrap().contains("material point") && err.contains("is inverted"), "{err}");
 }
+
+/// A thermo-elastic run restarted from a checkpoint after motion (step 3 of 5) ends bitwise
+/// where the uninterrupted run ends: the moved cloud, its supports and shape functions, u, v,
+/// a, F and θ come from the file.
+#[test]
+fn thermo_elastic_restart_after_motion_is_bitwise() {
+    let straight = scratch("cli-tm-straight");
+    let resumed = scratch("cli-tm-resumed");
+    let mut c = std::process::Command::new(bin());
+    c.current_dir(root())
+        .args([
+            "run",
+            "tests/scenes/cube-free-laser.toml",
+            "--set",
+            "output.checkpoint_every_steps=3",
+            "--out",
+        ])
+        .arg(&straight);
+    let o = run_limited(c, Duration::from_secs(300));
+    assert_eq!(o.status.code(), Some(0), "{:?}", text(&o));
+    let mut c = std::process::Command::new(bin());
+    c.current_dir(root()).arg("run").arg("--restart").arg(straight.join("checkpoints/chk_000003.h5"));
+    c.arg("--out").arg(&resumed);
+    let o = run_limited(c, Duration::from_secs(300));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    assert!(so.contains("restarted     : step 3"), "{so}");
+    let (a, b) = (straight.join("fields/field_000005.h5"), resumed.join("fields/field_000005.h5"));
+    for set in
+        ["/nodes/displacement", "/nodes/velocity", "/nodes/temperature", "/nodes/positions", "/points/det_F"]
+    {
+        let (x, y) = (h5_f64(&a, set), h5_f64(&b, set));
+        assert_eq!(x.len(), y.len());
+        assert!(x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()), "{set} differs after restart");
+    }
+    let (sa, sb) = (summary_of(&straight), summary_of(&resumed));
+    assert_eq!(sa["energy"]["input_J"], sb["energy"]["input_J"]);
+    assert_eq!(sa["counts"]["newton_histogram"], sb["counts"]["newton_histogram"]);
+}

@@ -372,3 +372,131 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
     };
     Ok((state, x["state/dt_s"], [fp[0], fp[1], fp[2], fp[3]]))
 }
+
+/// Version of the mechanical columns (root attribute `mechanics_state`), present only in
+/// checkpoints of thermo-elastic runs.
+pub const MECHANICS_VERSION: u32 = 1;
+
+/// What a thermo-elastic checkpoint holds beyond the thermal columns. A moved cloud's
+/// supports, N, ∇N and λ are stored with it: each support search starts from the previous
+/// support (6.36) and each LME solve from the previous λ, so they depend on the path of the
+/// run, not on the positions alone, and storing them makes a restart continue bitwise.
+///
+/// | column | type | content |
+/// | --- | --- | --- |
+/// | `nodes/{displacement,velocity,acceleration}` | f64 `[n, 3]` | u, v, a |
+/// | `points/deformation_gradient` | f64 `[p, 9]` | F (row-major) |
+/// | `points/initial_volume` | f64 `[p]` | v_p⁰ |
+/// | `points/lambda` | f64 `[p, 3]` | the LME multiplier λ_p (6.40) |
+/// | `points/support_size` | u64 `[p]` | nodes in each support |
+/// | `shape/node_gid` | u64 `[s]` | the supports, concatenated in point order |
+/// | `shape/n`, `shape/grad_n` | f64 `[s]`, `[s, 3]` | N_I(x_p), ∇N_I(x_p) |
+/// | `mechanics/scalars` | f64 `[1]` | enthalpy moved by re-lumping [J] |
+/// | `mechanics/counters` | u64 `[2 + 2k]` | support enlargements, assembly mallocs, then (Newton iterations, steps) pairs |
+#[derive(Debug, Clone, PartialEq)]
+pub struct MechanicsState {
+    /// u_I.
+    pub displacement: Vec<[f64; 3]>,
+    /// v_I.
+    pub velocity: Vec<[f64; 3]>,
+    /// a_I.
+    pub acceleration: Vec<[f64; 3]>,
+    /// F_p row-major.
+    pub deformation_gradient: Vec<[f64; 9]>,
+    /// v_p⁰.
+    pub initial_volume: Vec<f64>,
+    /// λ_p.
+    pub lambda: Vec<[f64; 3]>,
+    /// Support sizes.
+    pub support_size: Vec<u64>,
+    /// Support node gids, concatenated.
+    pub support_gid: Vec<u64>,
+    /// N.
+    pub n: Vec<f64>,
+    /// ∇N.
+    pub grad_n: Vec<[f64; 3]>,
+    /// Re-lumping energy [J].
+    pub relumping_j: f64,
+    /// Support enlargements over all rebuilds.
+    pub enlargements: u64,
+    /// Assembly mallocs.
+    pub mallocs: u64,
+    /// Newton iterations → steps.
+    pub newton_histogram: Vec<(u64, u64)>,
+}
+
+/// Writes the mechanical columns (one rank holds everything: thermo-elastic runs are serial).
+pub fn write_mechanics(f: &mut ParFile, m: &MechanicsState) -> Result<(), IoError> {
+    f.set_attr("/", "mechanics_state", &AttrValue::U32(MECHANICS_VERSION))?;
+    f.write_column("nodes/displacement", 3, &flat3(&m.displacement))?;
+    f.write_column("nodes/velocity", 3, &flat3(&m.velocity))?;
+    f.write_column("nodes/acceleration", 3, &flat3(&m.acceleration))?;
+    let fl: Vec<f64> = m.deformation_gradient.iter().flatten().copied().collect();
+    f.write_column("points/deformation_gradient", 9, &fl)?;
+    f.write_column("points/initial_volume", 1, &m.initial_volume)?;
+    f.write_column("points/lambda", 3, &flat3(&m.lambda))?;
+    f.write_column("points/support_size", 1, &m.support_size)?;
+    f.write_column("shape/node_gid", 1, &m.support_gid)?;
+    f.write_column("shape/n", 1, &m.n)?;
+    f.write_column("shape/grad_n", 3, &flat3(&m.grad_n))?;
+    f.write_column("mechanics/scalars", 1, &[m.relumping_j])?;
+    let mut c = vec![m.enlargements, m.mallocs];
+    for &(k, v) in &m.newton_histogram {
+        c.extend([k, v]);
+    }
+    f.write_column("mechanics/counters", 1, &c)
+}
+
+/// Reads what [`write_mechanics`] wrote, for `n` nodes and `p` points; refuses a checkpoint
+/// without mechanical columns (a thermal run's) or of another version.
+pub fn read_mechanics(f: &mut ParFile, n: usize, p: usize) -> Result<MechanicsState, CheckpointError> {
+    let v = f.attr_u64("/", "mechanics_state").map_err(|_| {
+        CheckpointError::Refused(format!(
+            "{}: no mechanical state (a thermal run's checkpoint cannot continue a thermo-elastic scene)",
+            f.path().display()
+        ))
+    })?;
+    if v != u64::from(MECHANICS_VERSION) {
+        return Err(CheckpointError::Refused(format!(
+            "{}: mechanics_state {v}, this build reads {MECHANICS_VERSION}",
+            f.path().display()
+        )));
+    }
+    let v3 = |f: &mut ParFile, name: &str, k: usize| -> Result<Vec<[f64; 3]>, CheckpointError> {
+        Ok(unflat3(&exact(f.read_all::<f64>(name)?, 3 * k, name)?))
+    };
+    let displacement = v3(f, "nodes/displacement", n)?;
+    let velocity = v3(f, "nodes/velocity", n)?;
+    let acceleration = v3(f, "nodes/acceleration", n)?;
+    let fl = exact(f.read_all::<f64>("points/deformation_gradient")?, 9 * p, "points/deformation_gradient")?;
+    let deformation_gradient =
+        fl.chunks_exact(9).map(|c| std::array::from_fn(|i| c[i])).collect::<Vec<[f64; 9]>>();
+    let initial_volume = exact(f.read_all::<f64>("points/initial_volume")?, p, "points/initial_volume")?;
+    let lambda = v3(f, "points/lambda", p)?;
+    let support_size = exact(f.read_all::<u64>("points/support_size")?, p, "points/support_size")?;
+    let s = support_size.iter().sum::<u64>() as usize;
+    let support_gid = exact(f.read_all::<u64>("shape/node_gid")?, s, "shape/node_gid")?;
+    let nn = exact(f.read_all::<f64>("shape/n")?, s, "shape/n")?;
+    let grad_n = v3(f, "shape/grad_n", s)?;
+    let sc = exact(f.read_all::<f64>("mechanics/scalars")?, 1, "mechanics/scalars")?;
+    let c = f.read_all::<u64>("mechanics/counters")?;
+    if c.len() < 2 || c.len() % 2 != 0 {
+        return Err(CheckpointError::Refused("mechanics/counters: bad length".into()));
+    }
+    Ok(MechanicsState {
+        displacement,
+        velocity,
+        acceleration,
+        deformation_gradient,
+        initial_volume,
+        lambda,
+        support_size,
+        support_gid,
+        n: nn,
+        grad_n,
+        relumping_j: sc[0],
+        enlargements: c[0],
+        mallocs: c[1],
+        newton_histogram: c[2..].chunks_exact(2).map(|w| (w[0], w[1])).collect(),
+    })
+}

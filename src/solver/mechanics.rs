@@ -662,6 +662,107 @@ impl TmRun {
         Ok(dense)
     }
 
+    /// The state to checkpoint: the thermal columns (current positions and volumes) and the
+    /// mechanical ones, with the supports, N, ∇N and λ of the moved cloud.
+    pub fn save(&self) -> (crate::solver::driver::ThermalState, crate::solver::checkpoint::MechanicsState) {
+        let c = &self.problem.cloud;
+        let sf = &self.problem.shape;
+        let thermal = crate::solver::driver::ThermalState {
+            node_gid: c.node_gid.clone(),
+            node_position: c.node_position.clone(),
+            theta: self.state.theta.clone(),
+            point_gid: c.point_gid.clone(),
+            point_position: c.point_position.clone(),
+            point_volume: c.point_volume.clone(),
+            point_mass: c.point_mass.clone(),
+            time: self.state.time,
+            step: self.state.step,
+            energy: self.state.energy,
+            qoi: self.state.qoi.clone(),
+            counters: self.state.counters,
+            emitted: self.source.emitted,
+            rays: None,
+        };
+        let mech = crate::solver::checkpoint::MechanicsState {
+            displacement: self.mech.u.clone(),
+            velocity: self.mech.v.clone(),
+            acceleration: self.mech.a.clone(),
+            deformation_gradient: self.mech.f.clone(),
+            initial_volume: self.volume0.clone(),
+            lambda: sf.lambda.clone(),
+            support_size: (0..sf.n_points()).map(|p| sf.range(p).len() as u64).collect(),
+            support_gid: sf.node_gid.clone(),
+            n: sf.n.clone(),
+            grad_n: sf.grad_n.clone(),
+            relumping_j: self.relumping_J,
+            enlargements: self.rebuild_enlargements,
+            mallocs: self.assembly_mallocs,
+            newton_histogram: self.newton_histogram.iter().map(|(&k, &v)| (k as u64, v)).collect(),
+        };
+        (thermal, mech)
+    }
+
+    /// Continues from a checkpoint of this scene: the cloud moves to the stored positions and
+    /// volumes, the stored shape functions replace the initial ones, and what derives from
+    /// them (influence domains, lumped masses) is rebuilt. Fails naming what does not fit.
+    pub fn restore(
+        &mut self,
+        t: crate::solver::driver::ThermalState,
+        m: crate::solver::checkpoint::MechanicsState,
+    ) -> Result<(), String> {
+        let c = &mut self.problem.cloud;
+        if t.node_gid != c.node_gid || t.point_gid != c.point_gid {
+            return Err("the stored node or point ids are not this scene's".into());
+        }
+        if t.point_mass != c.point_mass {
+            return Err("the stored point masses are not this scene's".into());
+        }
+        let np = c.n_points();
+        let mut offsets = Vec::with_capacity(np + 1);
+        offsets.push(0usize);
+        for &k in &m.support_size {
+            offsets.push(offsets.last().copied().unwrap_or(0) + k as usize);
+        }
+        let nodes: Vec<u32> = m
+            .support_gid
+            .iter()
+            .map(|&g| c.node_index(g).ok_or_else(|| format!("support node {g} is not in the cloud")))
+            .collect::<Result<_, _>>()?;
+        c.node_position = t.node_position;
+        c.point_position = t.point_position;
+        c.point_volume = t.point_volume;
+        self.problem.shape = crate::discretization::ShapeFunctions {
+            supports: crate::discretization::Supports { offsets, nodes },
+            node_gid: m.support_gid,
+            n: m.n,
+            grad_n: m.grad_n,
+            lambda: m.lambda,
+            r_p: vec![f64::NAN; np],
+            beta: vec![f64::NAN; np],
+            alpha_ext: vec![f64::NAN; np],
+            newton_iterations: vec![0; np],
+            fallback: vec![false; np],
+            enlargements: vec![0; np],
+            lme_retries: vec![0; np],
+        };
+        self.problem.influence = Influence::build(&self.problem.shape, &c.point_gid, c.n_nodes());
+        self.mass = self.lumped_mass();
+        self.mech =
+            MechState { u: m.displacement, v: m.velocity, a: m.acceleration, f: m.deformation_gradient };
+        self.volume0 = m.initial_volume;
+        self.state.theta = t.theta;
+        self.state.time = t.time;
+        self.state.step = t.step;
+        self.state.energy = t.energy;
+        self.state.counters = t.counters;
+        self.source.emitted = t.emitted;
+        self.relumping_J = m.relumping_j;
+        self.rebuild_enlargements = m.enlargements;
+        self.assembly_mallocs = m.mallocs;
+        self.newton_histogram = m.newton_histogram.into_iter().map(|(k, v)| (k as usize, v)).collect();
+        Ok(())
+    }
+
     /// Set the temperature of every node from a function of its position (tests, studies).
     pub fn set_temperature(&mut self, f: impl Fn([f64; 3]) -> f64) {
         for (t, x) in self.state.theta.iter_mut().zip(&self.problem.cloud.node_position) {

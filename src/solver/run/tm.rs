@@ -1,9 +1,11 @@
-//! The thermo-elastic run's loop (one rank): set-up, steps, QoI table, fields, summary.
-//! Checkpoints of a moving cloud are not written yet (the run says so at start); a stop
-//! signal ends the run at the end of the current step, after its fields.
+//! The thermo-elastic run's loop (one rank): set-up or restart, steps, QoI table, fields,
+//! checkpoints of the moved cloud (the cadences of `output.*`, a final one, and one on a stop
+//! signal), summary.
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::sync::atomic::Ordering;
+use std::time::Instant;
 
 use mpi::traits::*;
 
@@ -65,12 +67,10 @@ where
             ),
         )));
     }
-    if ctx.restart.is_some() {
-        return Err(Failure::Restart("restart of a thermo-elastic run is not built yet".into()));
-    }
     let problem = stages
         .time("shape_functions", || crate::setup::build(sc, ctx.scene_dir))
         .map_err(|e| Failure::Failed(format!("setup: {e}")))?;
+    let fingerprint = crate::solver::checkpoint::fingerprint(&problem);
     let st = problem.shape.stats();
     println!("  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
     println!("  supports/LME  : {st}");
@@ -89,16 +89,56 @@ where
         m.gravity_m_s2,
         crate::setup::fixed_displacements(sc, &run.problem().bodies).len()
     );
-    println!(
-        "  checkpoints   : not written for thermo-elastic runs yet (restart of a moved cloud is not built)"
-    );
+    if let Some(r) = ctx.restart {
+        let refuse = |e: &dyn std::fmt::Display| {
+            Failure::Restart(format!("cannot restart from {}: {e}", r.path.display()))
+        };
+        let (t, m, fp) = stages.time("io", || -> Result<_, Failure> {
+            use crate::solver::checkpoint::{read_mechanics, read_state, REQUIRED};
+            let mut reader =
+                meltpoint_io::CheckpointReader::open(world, &r.path, &REQUIRED).map_err(|e| refuse(&e))?;
+            let (t, _dt, fp) = read_state(reader.file()).map_err(|e| refuse(&e))?;
+            let m =
+                read_mechanics(reader.file(), t.node_gid.len(), t.point_gid.len()).map_err(|e| refuse(&e))?;
+            reader.close().map_err(|e| refuse(&e))?;
+            Ok((t, m, fp))
+        })?;
+        if fp != fingerprint {
+            return Err(refuse(&"the scene does not rebuild the run's initial cloud (fingerprint differs)"));
+        }
+        run.restore(t, m).map_err(|e| refuse(&e))?;
+        if run.state.time > sc.time.end_s {
+            return Err(refuse(&format!(
+                "it is at t = {:e} s, past time.end_s = {:e} s",
+                run.state.time, sc.time.end_s
+            )));
+        }
+        println!(
+            "  restarted     : step {}, t = {:e} s (moved cloud, stored supports and shape functions)",
+            run.state.step, run.state.time
+        );
+    }
     std::fs::create_dir_all(out).map_err(|e| Failure::Output(format!("{}: {e}", out.display())))?;
-    let mut table = meltpoint_io::QoiTable::create(true, out.join("qoi.csv"), &TM_COLUMNS)
-        .map_err(|e| Failure::Output(e.to_string()))?;
-    let mut series = fields::series(&out.join("fields"), None).map_err(|e| Failure::Output(e.to_string()))?;
+    let restart_step = ctx.restart.map(|_| run.state.step);
+    let csv_path = out.join("qoi.csv");
+    let mut table = match restart_step {
+        Some(s) if csv_path.exists() => {
+            meltpoint_io::QoiTable::append(true, &csv_path, &TM_COLUMNS, Some(s as f64))
+        }
+        _ => meltpoint_io::QoiTable::create(true, &csv_path, &TM_COLUMNS),
+    }
+    .map_err(|e| Failure::Output(e.to_string()))?;
+    let mut series =
+        fields::series(&out.join("fields"), restart_step).map_err(|e| Failure::Output(e.to_string()))?;
+    let writer =
+        meltpoint_io::CheckpointWriter::new(out.join("checkpoints"), sc.output.keep_checkpoints as usize)
+            .map_err(|e| Failure::Output(e.to_string()))?;
+    let mut checkpoints = Vec::new();
+    let mut ckpt_sim = SimCadence::new(sc.output.checkpoint_every_s, run.state.time);
+    let mut last_ckpt_wall = Instant::now();
     let total = run.total_steps();
     let mut progress = Progress::new(total, sc.output.progress_every_s, world.rank());
-    let mut fields_sim = SimCadence::new(sc.output.fields_every_s, 0.0);
+    let mut fields_sim = SimCadence::new(sc.output.fields_every_s, run.state.time);
     let every = |n: u64, step: u64| n > 0 && step % n == 0;
     let mut field_steps = 0u64;
     let q0 = run.qoi();
@@ -155,16 +195,39 @@ where
                 q.theta_max_K, q.max_displacement_m, run.last.newton
             ),
         );
-        if stop && run.state.step < total {
-            return Err(Failure::Stopped(format!(
-                "stopped by a signal at step {} (t = {:e} s); fields up to it are in {} (thermo-elastic \
-                 runs write no checkpoint yet, so the run cannot continue)",
-                run.state.step,
-                run.state.time,
-                series.xdmf_path().display()
-            )));
+        let wall_due =
+            sc.output.checkpoint_wall_s.is_some_and(|w| last_ckpt_wall.elapsed().as_secs_f64() >= w);
+        let sim_due = ckpt_sim.due(run.state.time);
+        if (every(sc.output.checkpoint_every_steps, run.state.step) || sim_due || wall_due || stop)
+            && run.state.step < total
+        {
+            let p = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages)?;
+            checkpoints.push(serde_json::json!({"step": run.state.step, "path": p.display().to_string()}));
+            last_ckpt_wall = Instant::now();
+            if stop {
+                println!(
+                    "stopped by signal at step {} (t = {:e} s): checkpoint {}",
+                    run.state.step,
+                    run.state.time,
+                    p.display()
+                );
+                return Err(Failure::Stopped(format!(
+                    "checkpoint at step {} written to {}; continue with `meltpoint run --restart {} --out {}`",
+                    run.state.step,
+                    p.display(),
+                    p.display(),
+                    out.display()
+                )));
+            }
         }
     }
+    if field_steps == 0 {
+        write_fields(&mut series, world, &run, stages)?;
+        field_steps += 1;
+    }
+    let p = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages)?;
+    checkpoints.push(serde_json::json!({"step": run.state.step, "path": p.display().to_string()}));
+    println!("checkpoint: {}", p.display());
     println!("fields: {}", series.xdmf_path().display());
     let q = run.qoi();
     let e = run.state.energy;
@@ -213,6 +276,10 @@ where
     x.insert("assembly_mallocs".into(), serde_json::json!(run.assembly_mallocs));
     x.insert("rebuild_support_enlargements".into(), serde_json::json!(run.rebuild_enlargements));
     x.insert("field_steps".into(), serde_json::json!(field_steps));
+    x.insert("checkpoints".into(), serde_json::Value::Array(checkpoints));
+    if let Some(r) = ctx.restart {
+        x.insert("restarted_from_step".into(), serde_json::json!(r.step));
+    }
     println!(
         "energy: input {:.6e} J, stored {:.6e} J (re-lumping {:.3e} J), boundary loss {:.6e} J, relative error {:.3e}",
         e.input, stored, run.relumping_J, e.boundary_loss, energy.relative_error
@@ -222,6 +289,44 @@ where
         q.max_displacement_m, q.max_von_mises_Pa, q.volume_ratio, max_momentum_drift, run.newton_histogram
     );
     Ok((run.state.step, run.state.time))
+}
+
+/// Writes a checkpoint of the moved cloud (thermal columns + mechanical ones), timed as `io`.
+fn write_checkpoint<C: Communicator>(
+    world: &C,
+    writer: &meltpoint_io::CheckpointWriter,
+    run: &TmRun,
+    ctx: &RunContext<'_>,
+    fingerprint: [u64; 4],
+    stages: &mut Stages,
+) -> Result<PathBuf, Failure> {
+    let sc = &ctx.loaded.scene;
+    let meta = meltpoint_io::CheckpointMeta {
+        step: run.state.step,
+        time: run.state.time,
+        dt: sc.time.dt_s,
+        seed: 0,
+        scene: ctx.loaded.resolved_toml.clone(),
+        meltpoint_version: format!("{} (git {})", env!("CARGO_PKG_VERSION"), env!("MELTPOINT_GIT_HASH")),
+    };
+    let (t, m) = run.save();
+    stages
+        .time("io", || -> Result<PathBuf, meltpoint_io::IoError> {
+            let mut p = writer.begin(world, &meta)?;
+            let dir = ctx.scene_dir.display().to_string();
+            p.file().set_attr("/", "scene_dir", &meltpoint_io::AttrValue::Str(dir))?;
+            crate::solver::checkpoint::write_state(
+                p.file(),
+                &t,
+                sc.time.dt_s,
+                fingerprint,
+                &ctx.loaded.resolved_toml,
+                true,
+            )?;
+            crate::solver::checkpoint::write_mechanics(p.file(), &m)?;
+            p.commit()
+        })
+        .map_err(|e| Failure::Output(format!("checkpoint at step {}: {e}", run.state.step)))
 }
 
 fn write_fields<C: Communicator>(
