@@ -425,8 +425,9 @@ pub struct MechanicsState {
     pub newton_histogram: Vec<(u64, u64)>,
 }
 
-/// Writes the mechanical columns (one rank holds everything: thermo-elastic runs are serial).
-pub fn write_mechanics(f: &mut ParFile, m: &MechanicsState) -> Result<(), IoError> {
+/// Writes the mechanical columns. The state of a thermo-elastic run is replicated: `root`
+/// passes every row (and the scalars), the other ranks an empty state.
+pub fn write_mechanics(f: &mut ParFile, m: &MechanicsState, root: bool) -> Result<(), IoError> {
     f.set_attr("/", "mechanics_state", &AttrValue::U32(MECHANICS_VERSION))?;
     f.write_column("nodes/displacement", 3, &flat3(&m.displacement))?;
     f.write_column("nodes/velocity", 3, &flat3(&m.velocity))?;
@@ -439,12 +440,13 @@ pub fn write_mechanics(f: &mut ParFile, m: &MechanicsState) -> Result<(), IoErro
     f.write_column("shape/node_gid", 1, &m.support_gid)?;
     f.write_column("shape/n", 1, &m.n)?;
     f.write_column("shape/grad_n", 3, &flat3(&m.grad_n))?;
-    f.write_column("mechanics/scalars", 1, &[m.relumping_j])?;
+    let scalars = [m.relumping_j];
+    f.write_column("mechanics/scalars", 1, if root { &scalars[..] } else { &[] })?;
     let mut c = vec![m.enlargements, m.mallocs];
     for &(k, v) in &m.newton_histogram {
         c.extend([k, v]);
     }
-    f.write_column("mechanics/counters", 1, &c)
+    f.write_column("mechanics/counters", 1, if root { &c[..] } else { &[] })
 }
 
 /// Reads what [`write_mechanics`] wrote, for `n` nodes and `p` points; refuses a checkpoint

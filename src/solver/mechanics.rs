@@ -17,6 +17,7 @@
 //! s_u = (K + 4μ/3) L², energy rows by the largest nodal enthalpy — so that Newton's one
 //! tolerance (`solver.newton.rtol`) means the same for both fields.
 
+use mpi::traits::Communicator;
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
@@ -123,6 +124,8 @@ pub struct TmRun {
     pub rebuild_enlargements: u64,
     /// Mallocs of the tangent assemblies (0 with exact preallocation).
     pub assembly_mallocs: u64,
+    /// The ranks that share the assembly and the solves (none: one rank).
+    comm: Option<mpi::topology::SimpleCommunicator>,
 }
 
 /// Why a thermo-elastic run could not be set up.
@@ -188,6 +191,7 @@ impl TmRun {
             last: Default::default(),
             rebuild_enlargements: 0,
             assembly_mallocs: 0,
+            comm: None,
         };
         run.mass = run.lumped_mass();
         // Prescribed displacements act from the first step on; the initial state is the mesh.
@@ -195,6 +199,13 @@ impl TmRun {
         run.state.energy.stored_start = stored;
         run.state.energy.stored = stored;
         Ok(run)
+    }
+
+    /// Share the assembly and the linear solves with the ranks of `comm` (collective: every
+    /// rank holds the same state and steps it identically).
+    pub fn with_ranks(mut self, comm: mpi::topology::SimpleCommunicator) -> Self {
+        self.comm = Some(comm);
+        self
     }
 
     /// The current discretization.
@@ -337,53 +348,84 @@ impl TmRun {
         b.robin.iter().map(|&(i, a)| a * (x[4 * i as usize + 3] - b.ambient)).sum()
     }
 
-    /// Newton on (Δu, θ) for a step of `dt` from the current state to time `t1`.
+    /// Newton on (Δu, θ) for a step of `dt` from the current state to time `t1`. On more than
+    /// one rank the moved cloud is partitioned afresh (RCB of the current positions, so the
+    /// points and nodes that left a part change owner), each rank assembles the rows of its
+    /// owned nodes from its local points, and the converged increments are all-gathered so
+    /// that every rank updates the (replicated) state identically.
     fn solve(&mut self, petsc: &Petsc, t1: f64, dt: f64, stages: &mut Stages) -> Result<Solved, RunError> {
         let nn = self.problem.cloud.n_nodes();
-        let dist = Decomposition::serial(&self.problem);
-        let mut ws = LinearWorkspace::new(petsc);
-        let mat = &self.problem.material;
-        let mut x = vec![0.0; 4 * nn];
+        // Global constraint rows and initial iterate.
+        let mut xg = vec![0.0; 4 * nn];
         for i in 0..nn {
-            x[4 * i + 3] = self.state.theta[i];
+            xg[4 * i + 3] = self.state.theta[i];
         }
-        let mut constrained = vec![false; 4 * nn];
+        let mut constrained_g = vec![false; 4 * nn];
         for fc in &self.fixed_u {
             let (i, c) = (fc.node as usize, fc.component);
-            constrained[4 * i + c] = true;
-            x[4 * i + c] = fc.at(t1) - self.mech.u[i][c];
+            constrained_g[4 * i + c] = true;
+            xg[4 * i + c] = fc.at(t1) - self.mech.u[i][c];
         }
         for &(i, t) in &self.problem.boundary.fixed {
-            constrained[4 * i as usize + 3] = true;
-            x[4 * i as usize + 3] = t;
+            constrained_g[4 * i as usize + 3] = true;
+            xg[4 * i as usize + 3] = t;
         }
         for i in 0..nn {
             if !(self.mass[i] > 0.0) {
                 for b in 0..4 {
-                    constrained[4 * i + b] = true;
+                    constrained_g[4 * i + b] = true;
                 }
             }
         }
-        let h_n: Vec<f64> = self.state.theta.iter().map(|&t| mat.enthalpy(t)).collect();
+        let split = match &self.comm {
+            Some(c) if c.size() > 1 => {
+                let (l, d) = stages
+                    .time("decomposition", || crate::parallel::decompose(c, &self.problem))
+                    .map_err(|e| RunError::Source(format!("partition of the moved cloud: {e}")))?;
+                Some((l, d))
+            }
+            _ => None,
+        };
+        let (local, dist) = match split {
+            Some((l, d)) => (Some(l), d),
+            None => (None, Decomposition::serial(&self.problem)),
+        };
+        let lp: &Problem = local.as_ref().unwrap_or(&self.problem);
+        let (ng, pg) = (&dist.node_global, &dist.point_global);
+        let nl = ng.len();
+        let mat = &self.problem.material;
+        let pick4 = |v: &[f64]| -> Vec<f64> {
+            ng.iter().flat_map(|&g| v[4 * g..4 * g + 4].iter().copied()).collect()
+        };
+        let mut x = pick4(&xg);
+        let constrained: Vec<bool> =
+            ng.iter().flat_map(|&g| constrained_g[4 * g..4 * g + 4].iter().copied()).collect();
+        let mass: Vec<f64> = ng.iter().map(|&g| self.mass[g]).collect();
+        let h_n: Vec<f64> = ng.iter().map(|&g| mat.enthalpy(self.state.theta[g])).collect();
         let mean_v =
             self.problem.cloud.point_volume.iter().sum::<f64>() / self.problem.cloud.n_points().max(1) as f64;
         let len = mean_v.cbrt();
         let s_u = self.solid.p_wave_modulus() * len * len;
-        let s_th =
-            self.mass.iter().zip(&h_n).map(|(m, h)| (m * h).abs()).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
-        let f_n: Vec<Matrix3<f64>> = self.mech.f.iter().map(|f| Matrix3::from_row_slice(f)).collect();
+        // The energy scale over all nodes (replicated), so every rank count uses the same.
+        let s_th = self
+            .mass
+            .iter()
+            .zip(&self.state.theta)
+            .map(|(m, &t)| (m * mat.enthalpy(t)).abs())
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE);
         let target = x.clone();
         let mut step = TmStep {
-            p: &self.problem,
+            p: lp,
             solid: &self.solid,
-            f_n,
-            mass: &self.mass,
-            v_n: &self.mech.v,
-            a_n: &self.mech.a,
+            f_n: pg.iter().map(|&p| Matrix3::from_row_slice(&self.mech.f[p])).collect(),
+            mass,
+            v_n: ng.iter().map(|&g| self.mech.v[g]).collect(),
+            a_n: ng.iter().map(|&g| self.mech.a[g]).collect(),
             h_n,
             newmark: self.params.inertia.then(|| Newmark::trapezoidal(dt)),
             dt,
-            power: &self.power,
+            power: pg.iter().map(|&p| self.power[p]).collect(),
             gravity: self.params.gravity_m_s2,
             eps_s: self.params.stabilization_N,
             constrained,
@@ -391,10 +433,14 @@ impl TmRun {
             s_u,
             s_th,
             len,
+            n_owned: dist.n_owned_nodes(),
+            rows: dist.dofs.rows.clone(),
             x: Vec::new(),
             bad: None,
             entries: Vec::new(),
         };
+        debug_assert_eq!(x.len(), 4 * nl);
+        let mut ws = LinearWorkspace::new(petsc);
         let mut mallocs = self.assembly_mallocs;
         let clock = std::time::Instant::now();
         let outcome = crate::solver::newton::solve(
@@ -407,12 +453,19 @@ impl TmRun {
             "tm_",
             &mut mallocs,
         )?;
-        self.assembly_mallocs = mallocs;
+        self.assembly_mallocs = dist.gather_u64(mallocs).into_iter().max().unwrap_or(0);
         let (NewtonOutcome::Converged(r) | NewtonOutcome::Diverged { report: r, .. }) = &outcome;
+        let halo = dist.take_halo_time();
         stages.add("ksp", r.ksp);
-        stages.add("assembly", clock.elapsed().saturating_sub(r.ksp));
+        stages.add("halo_exchange", halo);
+        stages.add("assembly", clock.elapsed().saturating_sub(r.ksp + halo));
         Ok(match outcome {
             NewtonOutcome::Converged(r) => {
+                let x = if dist.is_distributed() {
+                    stages.time("halo_exchange", || gather_owned(&dist, &x, nn))?
+                } else {
+                    x
+                };
                 Solved::Converged { x, newton: r.iterations, ksp: r.ksp_iterations, history: r.history }
             }
             NewtonOutcome::Diverged { reason, .. } => Solved::Diverged(reason),
@@ -597,13 +650,13 @@ impl TmRun {
             p: &self.problem,
             solid: &self.solid,
             f_n: Vec::new(),
-            mass: &self.mass,
-            v_n: &self.mech.v,
-            a_n: &self.mech.a,
+            mass: self.mass.clone(),
+            v_n: self.mech.v.clone(),
+            a_n: self.mech.a.clone(),
             h_n: self.state.theta.iter().map(|&t| mat.enthalpy(t)).collect(),
             newmark: self.params.inertia.then(|| Newmark::trapezoidal(dt)),
             dt,
-            power: &self.power,
+            power: self.power.clone(),
             gravity: self.params.gravity_m_s2,
             eps_s: self.params.stabilization_N,
             constrained: vec![false; 4 * nn],
@@ -611,6 +664,8 @@ impl TmRun {
             s_u: self.solid.p_wave_modulus() * len * len,
             s_th: 1.0,
             len,
+            n_owned: nn,
+            rows: (0..nn as u64).collect(),
             x: Vec::new(),
             bad: None,
             entries: Vec::new(),
@@ -702,6 +757,38 @@ impl TmRun {
         (thermal, mech)
     }
 
+    /// An empty state of the same shape as [`Self::save`]'s, for the ranks that write no rows
+    /// of a checkpoint (the state is replicated; rank 0 writes it).
+    pub fn save_nothing(
+        &self,
+    ) -> (crate::solver::driver::ThermalState, crate::solver::checkpoint::MechanicsState) {
+        let (t, m) = self.save();
+        let t = crate::solver::driver::ThermalState {
+            node_gid: Vec::new(),
+            node_position: Vec::new(),
+            theta: Vec::new(),
+            point_gid: Vec::new(),
+            point_position: Vec::new(),
+            point_volume: Vec::new(),
+            point_mass: Vec::new(),
+            ..t
+        };
+        let m = crate::solver::checkpoint::MechanicsState {
+            displacement: Vec::new(),
+            velocity: Vec::new(),
+            acceleration: Vec::new(),
+            deformation_gradient: Vec::new(),
+            initial_volume: Vec::new(),
+            lambda: Vec::new(),
+            support_size: Vec::new(),
+            support_gid: Vec::new(),
+            n: Vec::new(),
+            grad_n: Vec::new(),
+            ..m
+        };
+        (t, m)
+    }
+
     /// Continues from a checkpoint of this scene: the cloud moves to the stored positions and
     /// volumes, the stored shape functions replace the initial ones, and what derives from
     /// them (influence domains, lumped masses) is rebuilt. Fails naming what does not fit.
@@ -782,6 +869,29 @@ pub fn elastic_energy_density(s: &ElasticSolid, f: &Matrix3<f64>, theta: f64) ->
     0.5 * s.bulk * ln_je * ln_je + 0.5 * s.shear * (bbar.trace() - 3.0)
 }
 
+/// Every rank's owned (Δu, θ), all-gathered into the global unknowns (4 per node, by gid).
+fn gather_owned(dist: &Decomposition, x: &[f64], n_global: usize) -> Result<Vec<f64>, RunError> {
+    let no = dist.n_owned_nodes();
+    let mine: Vec<(u64, [f64; 4])> = (0..no)
+        .map(|i| (dist.nodes.global_ids[i], [x[4 * i], x[4 * i + 1], x[4 * i + 2], x[4 * i + 3]]))
+        .collect();
+    let blob =
+        bincode::serialize(&mine).map_err(|e| RunError::Source(format!("gather of the increments: {e}")))?;
+    let mut out = vec![f64::NAN; 4 * n_global];
+    for part in dist.all_gather_bytes(blob) {
+        let v: Vec<(u64, [f64; 4])> = bincode::deserialize(&part)
+            .map_err(|e| RunError::Source(format!("gather of the increments: {e}")))?;
+        for (g, u) in v {
+            // Node gids are the global indices (bodies concatenated in declaration order).
+            out[4 * g as usize..4 * g as usize + 4].copy_from_slice(&u);
+        }
+    }
+    if out.iter().any(|v| v.is_nan()) {
+        return Err(RunError::Source("gather of the increments: a node is owned by no rank".into()));
+    }
+    Ok(out)
+}
+
 enum Solved {
     Converged { x: Vec<f64>, newton: usize, ksp: usize, history: Vec<f64> },
     Diverged(String),
@@ -793,14 +903,14 @@ struct TmStep<'a> {
     p: &'a Problem,
     solid: &'a ElasticSolid,
     f_n: Vec<Matrix3<f64>>,
-    mass: &'a [f64],
-    v_n: &'a [[f64; 3]],
-    a_n: &'a [[f64; 3]],
+    mass: Vec<f64>,
+    v_n: Vec<[f64; 3]>,
+    a_n: Vec<[f64; 3]>,
     h_n: Vec<f64>,
     /// Newmark (6.20) for u; `None` = quasi-static.
     newmark: Option<Newmark>,
     dt: f64,
-    power: &'a [f64],
+    power: Vec<f64>,
     gravity: [f64; 3],
     eps_s: f64,
     /// Rows held at `target` (fixed components and temperatures, nodes in no support).
@@ -810,6 +920,10 @@ struct TmStep<'a> {
     s_th: f64,
     /// Length scale of the cloud (mean point volume^⅓): constrained u rows are (Δu − Δū)/L.
     len: f64,
+    /// Nodes whose rows this rank assembles (the first local ones).
+    n_owned: usize,
+    /// Global block row of every local node.
+    rows: Vec<u64>,
     x: Vec<f64>,
     bad: Option<String>,
     entries: Vec<[f64; 4]>,
@@ -954,7 +1068,7 @@ impl NonlinearSystem for TmStep<'_> {
         for &(i, a) in &b.robin {
             robin[i as usize] += a;
         }
-        for i in 0..self.mass.len() {
+        for i in 0..self.n_owned {
             let mut s = [0.0; 4];
             for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
                 let v = self.entries[e as usize];
@@ -1046,11 +1160,16 @@ impl NonlinearSystem for TmStep<'_> {
             rows.clear();
             cols.clear();
             for &i in nodes {
+                let i = i as usize;
                 for c in 0..4 {
-                    let k = 4 * i as usize + c;
-                    cols.push(k as i32);
-                    rows.push(if self.constrained[k] { -1 } else { k as i32 });
+                    let k = 4 * i + c;
+                    let global = (4 * self.rows[i] + c as u64) as i32;
+                    cols.push(global);
+                    rows.push(if self.constrained[k] || i >= self.n_owned { -1 } else { global });
                 }
+            }
+            if rows.iter().all(|&r| r < 0) {
+                continue;
             }
             a.add_values(&rows, &cols, &block)?;
         }
@@ -1059,9 +1178,10 @@ impl NonlinearSystem for TmStep<'_> {
         for &(i, al) in &b.robin {
             robin[i as usize] += al;
         }
-        for i in 0..self.mass.len() {
+        for i in 0..self.n_owned {
             for c in 0..4 {
                 let k = 4 * i + c;
+                let g = (4 * self.rows[i] + c as u64) as i32;
                 let d = if self.constrained[k] {
                     1.0 / if c < 3 { self.len } else { 1000.0 }
                 } else if c < 3 {
@@ -1070,7 +1190,7 @@ impl NonlinearSystem for TmStep<'_> {
                     (self.mass[i] * mat.apparent_capacity(x[k]) + self.dt * robin[i]) / self.s_th
                 };
                 if d != 0.0 {
-                    a.add_values(&[k as i32], &[k as i32], &[d])?;
+                    a.add_values(&[g], &[g], &[d])?;
                 }
             }
         }

@@ -18,6 +18,15 @@ use crate::petsc::Petsc;
 use crate::scene::SceneError;
 use crate::solver::mechanics::TmRun;
 
+/// `println!` on rank 0 only.
+macro_rules! say {
+    ($root:expr, $($t:tt)*) => {
+        if $root {
+            println!($($t)*);
+        }
+    };
+}
+
 /// Columns of `qoi.csv` of a thermo-elastic run.
 pub const TM_COLUMNS: [&str; 20] = [
     "step",
@@ -57,32 +66,32 @@ where
 {
     let sc = &ctx.loaded.scene;
     let out = ctx.out;
-    if world.size() > 1 {
-        return Err(Failure::Scene(SceneError::new(
-            "physics.mechanics",
-            format!(
-                "thermo-elastic runs take one rank for now (points migrating between ranks is not \
-                 built yet); run without mpirun or with -n 1 (got {} ranks)",
-                world.size()
-            ),
-        )));
-    }
+    let root = world.rank() == 0;
     let problem = stages
         .time("shape_functions", || crate::setup::build(sc, ctx.scene_dir))
         .map_err(|e| Failure::Failed(format!("setup: {e}")))?;
     let fingerprint = crate::solver::checkpoint::fingerprint(&problem);
     let st = problem.shape.stats();
-    println!("  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
-    println!("  supports/LME  : {st}");
+    if root {
+        say!(root, "  nodes/points  : {} / {}", problem.cloud.n_nodes(), problem.cloud.n_points());
+        say!(root, "  supports/LME  : {st}");
+    }
     let mut run =
         TmRun::new(sc, problem).map_err(|e| Failure::Scene(SceneError::new("mechanics", e.to_string())))?;
+    if world.size() > 1 {
+        // Every rank holds the whole (replicated) state; the assembly and the solves are
+        // shared, and the moved cloud is partitioned afresh every step.
+        run = run.with_ranks(world.duplicate());
+    }
     let s = *run.solid();
-    println!(
+    say!(
+        root,
         "  solid         : Neo-Hooke thermo-elastic (4.21)-(4.23), K = {:e} Pa, mu = {:e} Pa, alpha = {:e} 1/K, theta0 = {} K",
         s.bulk, s.shear, s.expansion, s.reference_temperature
     );
     let m = sc.mechanics.as_ref().expect("validated");
-    println!(
+    say!(
+        root,
         "  mechanics     : {}, stabilization eps_s = {:e} N, gravity {:?} m/s^2, {} fixed components",
         if m.inertia { "Newmark gamma = 0.5, beta = 0.25 (6.20)" } else { "quasi-static" },
         m.stabilization_N,
@@ -113,9 +122,11 @@ where
                 run.state.time, sc.time.end_s
             )));
         }
-        println!(
+        say!(
+            root,
             "  restarted     : step {}, t = {:e} s (moved cloud, stored supports and shape functions)",
-            run.state.step, run.state.time
+            run.state.step,
+            run.state.time
         );
     }
     std::fs::create_dir_all(out).map_err(|e| Failure::Output(format!("{}: {e}", out.display())))?;
@@ -123,9 +134,9 @@ where
     let csv_path = out.join("qoi.csv");
     let mut table = match restart_step {
         Some(s) if csv_path.exists() => {
-            meltpoint_io::QoiTable::append(true, &csv_path, &TM_COLUMNS, Some(s as f64))
+            meltpoint_io::QoiTable::append(root, &csv_path, &TM_COLUMNS, Some(s as f64))
         }
-        _ => meltpoint_io::QoiTable::create(true, &csv_path, &TM_COLUMNS),
+        _ => meltpoint_io::QoiTable::create(root, &csv_path, &TM_COLUMNS),
     }
     .map_err(|e| Failure::Output(e.to_string()))?;
     let mut series =
@@ -205,7 +216,8 @@ where
             checkpoints.push(serde_json::json!({"step": run.state.step, "path": p.display().to_string()}));
             last_ckpt_wall = Instant::now();
             if stop {
-                println!(
+                say!(
+                    root,
                     "stopped by signal at step {} (t = {:e} s): checkpoint {}",
                     run.state.step,
                     run.state.time,
@@ -227,8 +239,8 @@ where
     }
     let p = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages)?;
     checkpoints.push(serde_json::json!({"step": run.state.step, "path": p.display().to_string()}));
-    println!("checkpoint: {}", p.display());
-    println!("fields: {}", series.xdmf_path().display());
+    say!(root, "checkpoint: {}", p.display());
+    say!(root, "fields: {}", series.xdmf_path().display());
     let q = run.qoi();
     let e = run.state.energy;
     let stored = e.stored - e.stored_start;
@@ -280,11 +292,13 @@ where
     if let Some(r) = ctx.restart {
         x.insert("restarted_from_step".into(), serde_json::json!(r.step));
     }
-    println!(
+    say!(
+        root,
         "energy: input {:.6e} J, stored {:.6e} J (re-lumping {:.3e} J), boundary loss {:.6e} J, relative error {:.3e}",
         e.input, stored, run.relumping_J, e.boundary_loss, energy.relative_error
     );
-    println!(
+    say!(
+        root,
         "mechanics: |u|max {:.4e} m, von Mises max {:.4e} Pa, volume ratio {:.9}, momentum drift {:.3e} kg m/s, Newton per step {:?}",
         q.max_displacement_m, q.max_von_mises_Pa, q.volume_ratio, max_momentum_drift, run.newton_histogram
     );
@@ -309,7 +323,8 @@ fn write_checkpoint<C: Communicator>(
         scene: ctx.loaded.resolved_toml.clone(),
         meltpoint_version: format!("{} (git {})", env!("CARGO_PKG_VERSION"), env!("MELTPOINT_GIT_HASH")),
     };
-    let (t, m) = run.save();
+    let root = world.rank() == 0;
+    let (t, m) = if root { run.save() } else { run.save_nothing() };
     stages
         .time("io", || -> Result<PathBuf, meltpoint_io::IoError> {
             let mut p = writer.begin(world, &meta)?;
@@ -321,9 +336,9 @@ fn write_checkpoint<C: Communicator>(
                 sc.time.dt_s,
                 fingerprint,
                 &ctx.loaded.resolved_toml,
-                true,
+                root,
             )?;
-            crate::solver::checkpoint::write_mechanics(p.file(), &m)?;
+            crate::solver::checkpoint::write_mechanics(p.file(), &m, root)?;
             p.commit()
         })
         .map_err(|e| Failure::Output(format!("checkpoint at step {}: {e}", run.state.step)))
@@ -335,17 +350,24 @@ fn write_fields<C: Communicator>(
     run: &TmRun,
     stages: &mut Stages,
 ) -> Result<(), Failure> {
+    // The state is replicated: rank 0 writes every row, the others none.
     let c = &run.problem().cloud;
     let tp = run.point_temperatures();
     let (j, p, vm) = run.point_stress_fields();
-    let nodes = fields::Owned { gid: &c.node_gid, position: &c.node_position, temperature: &run.state.theta };
-    let points = fields::Owned { gid: &c.point_gid, position: &c.point_position, temperature: &tp };
+    let (n, np) = if world.rank() == 0 { (c.n_nodes(), c.n_points()) } else { (0, 0) };
+    let nodes = fields::Owned {
+        gid: &c.node_gid[..n],
+        position: &c.node_position[..n],
+        temperature: &run.state.theta[..n],
+    };
+    let points =
+        fields::Owned { gid: &c.point_gid[..np], position: &c.point_position[..np], temperature: &tp[..np] };
     let m = fields::MechanicalFields {
-        displacement: &run.mech.u,
-        velocity: &run.mech.v,
-        det_f: &j,
-        pressure: &p,
-        von_mises: &vm,
+        displacement: &run.mech.u[..n],
+        velocity: &run.mech.v[..n],
+        det_f: &j[..np],
+        pressure: &p[..np],
+        von_mises: &vm[..np],
     };
     stages
         .time("io", || {
