@@ -159,60 +159,49 @@ fn sphere_rays_same_on_1_2_3_ranks() {
 }
 
 /// Thermo-elastic runs share the assembly and the solves over the ranks; the moved cloud is
-/// partitioned afresh every step (the state is replicated). One step is the one-rank step to
-/// the Newton and KSP tolerances (≤ 1e-10). Over several steps the answers drift apart
-/// further: the support search (6.36) after each step takes discrete decisions (enlargements,
-/// hull tests on coplanar nodes) that round-off differences of 1e-12 can flip — measured here
-/// and reported, bounded at 1e-3.
+/// partitioned afresh every step (the state is replicated), so points and nodes change owner
+/// as they move. After several steps of motion (supports searched again after each) the
+/// answer is the one-rank answer to the Newton and KSP tolerances, ≤ 1e-10. (Before the
+/// search's volume test (6.37) got its tie margin on moved clouds, 5 steps of cube-free-laser
+/// differed by 3e-5: ties of a support's hull volume with the point volume were decided by
+/// round-off.)
 #[test]
 fn thermo_elastic_same_on_1_2_3_ranks() {
-    let field = |dir: &Path, set: &str| -> Vec<f64> { h5_f64(&dir.join("fields/field_000001.h5"), set) };
-    for (scene, tag) in [
-        ("tests/scenes/cube-free-laser.toml", "cube-free-laser"),
-        ("jobs/scenes/two-particles-tm-ci.toml", "two-particles-tm"),
-        ("jobs/scenes/cube-constrained-ci.toml", "cube-constrained"),
+    for (scene, tag, end, last) in [
+        ("tests/scenes/cube-free-laser.toml", "cube-free-laser", "5e-6", 5),
+        ("jobs/scenes/two-particles-tm-ci.toml", "two-particles-tm", "5e-5", 5),
+        ("jobs/scenes/cube-constrained-ci.toml", "cube-constrained", "5e-5", 10),
     ] {
-        let end = format!("time.end_s={:e}", scene_dt(scene));
+        let end = format!("time.end_s={end}");
         let dirs: Vec<PathBuf> =
             [1, 2, 3].into_iter().map(|n| run_on(n, scene, &format!("tm-{tag}"), &["--set", &end])).collect();
+        let file = |d: &Path| d.join(format!("fields/field_{last:06}.h5"));
         for (k, d) in dirs.iter().enumerate().skip(1) {
             let s = summary_of(d);
             assert_eq!(s["mode"], "thermo-elastic");
             assert_eq!(s["ranks"].as_u64(), Some(k as u64 + 1));
-            for set in ["/nodes/displacement", "/nodes/temperature", "/points/det_F"] {
-                let (a, b) = (field(&dirs[0], set), field(d, set));
+            assert_eq!(s["counts"]["assembly_mallocs"].as_u64(), Some(0), "{tag}");
+            assert_eq!(
+                s["counts"]["rebuild_support_enlargements"],
+                summary_of(&dirs[0])["counts"]["rebuild_support_enlargements"],
+                "{tag}: the support searches took other decisions on {} ranks",
+                k + 1
+            );
+            for (set, offset) in
+                [("/nodes/displacement", 0.0), ("/nodes/temperature", 0.0), ("/points/det_F", 1.0)]
+            {
+                let (a, b) = (h5_f64(&file(&dirs[0]), set), h5_f64(&file(d), set));
                 assert_eq!(a.len(), b.len());
-                let scale = a
-                    .iter()
-                    .fold(0.0f64, |m, v| m.max((v - if set == "/points/det_F" { 1.0 } else { 0.0 }).abs()));
-                let diff =
-                    a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max) / scale.max(1e-300);
-                eprintln!("{tag}, one step, 1 vs {} ranks: {set} differs by {diff:.2e} (relative)", k + 1);
+                let scale = a.iter().fold(0.0f64, |m, v| m.max((v - offset).abs())).max(1e-300);
+                let diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max) / scale;
+                eprintln!(
+                    "{tag}, {last} steps, 1 vs {} ranks: {set} differs by {diff:.2e} (relative)",
+                    k + 1
+                );
                 assert!(diff <= 1e-10, "{tag} {set} on {} ranks: {diff:e}", k + 1);
             }
         }
     }
-    // Five steps of the free cube: the drift of the search decisions, reported and bounded.
-    let mut q = Vec::new();
-    for n in [1, 2] {
-        let d = run_on(n, "tests/scenes/cube-free-laser.toml", "tm-free-5", &[]);
-        q.push(summary_of(&d));
-    }
-    let (a, b) = (&q[0]["qoi"], &q[1]["qoi"]);
-    for k in ["max_temperature_K", "max_displacement_m", "volume_ratio"] {
-        let (x, y) = (a[k].as_f64().unwrap(), b[k].as_f64().unwrap());
-        let d = (x - y).abs() / x.abs();
-        eprintln!("cube-free-laser, 5 steps, 1 vs 2 ranks: {k} {x:e} vs {y:e} ({d:.1e}); support enlargements {} vs {}",
-            q[0]["counts"]["rebuild_support_enlargements"], q[1]["counts"]["rebuild_support_enlargements"]);
-        assert!(d <= 1e-3, "{k}: {d:e}");
-    }
-}
-
-/// The scene's time.dt_s (one step).
-fn scene_dt(scene: &str) -> f64 {
-    let text = std::fs::read_to_string(root().join(scene)).unwrap();
-    let v: toml::Value = toml::from_str(&text).unwrap();
-    v["time"]["dt_s"].as_float().unwrap()
 }
 
 #[test]
@@ -228,8 +217,8 @@ fn every_ci_scene_is_covered() {
         "sphere-rays-ci",
         "two-particles-ci",
         "stack-test", // not a thermal scene: its own MPI tests are in tests/mpi.rs
-        // Thermo-elastic: one step on 1, 2, 3 ranks in thermo_elastic_same_on_1_2_3_ranks
-        // (cube-expansion-ci is cube-constrained-ci with rollers).
+        // Thermo-elastic: thermo_elastic_same_on_1_2_3_ranks (cube-expansion-ci is
+        // cube-constrained-ci with rollers).
         "cube-constrained-ci",
         "cube-expansion-ci",
         "two-particles-tm-ci",

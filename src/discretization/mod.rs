@@ -20,7 +20,10 @@ pub use cell_list::CellList;
 pub use cloud::{Body, Cloud, Supports};
 pub use error::DiscretizationError;
 pub use lme::{lme_shape_functions, push_forward_gradients, LmeFailure, LmeOutcome, LmeParams};
-pub use search::{nearest_node_distance, search_support, SearchOutcome, SearchParams, SearchScratch};
+pub use search::{
+    nearest_node_distance, search_support, SearchOutcome, SearchParams, SearchScratch,
+    MOVED_CLOUD_VOLUME_MARGIN,
+};
 pub use shape::{
     compute_shape_functions, evaluate_lme_on_supports, search_supports, ShapeFunctions, ShapeParams,
     ShapeStats,

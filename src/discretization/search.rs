@@ -18,11 +18,27 @@ pub struct SearchParams {
     /// The point must lie at least `min_depth · r_p` inside the support's convex hull
     /// ("strictly inside").
     pub min_depth: f64,
+    /// Relative margin of (6.37): accept when v_sup > (1 + margin) v_p. A support that is just
+    /// the point's tetrahedron, moved nearly affinely, has v_sup = v_p to round-off, and a
+    /// strict `>` then decides by round-off — which differs between rank counts once the
+    /// positions come from distributed solves. 0 (the plain (6.37)) at set-up, where every
+    /// rank computes the same supports; [`MOVED_CLOUD_VOLUME_MARGIN`] on moved clouds.
+    #[serde(default)]
+    pub volume_margin: f64,
 }
+
+/// The margin of (6.37) on moved clouds: ties of v_sup and v_p within 1e-9 count as failures.
+pub const MOVED_CLOUD_VOLUME_MARGIN: f64 = 1e-9;
 
 impl Default for SearchParams {
     fn default() -> Self {
-        SearchParams { alpha_ext: 2.0, c_enla: 1.1, max_enlargements: 200, min_depth: 1e-6 }
+        SearchParams {
+            alpha_ext: 2.0,
+            c_enla: 1.1,
+            max_enlargements: 200,
+            min_depth: 1e-6,
+            volume_margin: 0.0,
+        }
     }
 }
 
@@ -38,6 +54,9 @@ impl SearchParams {
         }
         if !(self.min_depth.is_finite() && self.min_depth >= 0.0) {
             return bad("search.min_depth", format!("must be ≥ 0, got {}", self.min_depth));
+        }
+        if !(self.volume_margin >= 0.0 && self.volume_margin < 1e-3) {
+            return bad("search.volume_margin", format!("must be in [0, 1e-3), got {}", self.volume_margin));
         }
         Ok(())
     }
@@ -117,7 +136,7 @@ pub fn search_support(
             match hull_volume_and_depth(&s.y, 1e-12 * alpha, &mut s.hull) {
                 Some(h) => {
                     let v_sup = h.volume * r_p * r_p * r_p;
-                    if h.depth >= params.min_depth && v_sup > v_p {
+                    if h.depth >= params.min_depth && v_sup > v_p * (1.0 + params.volume_margin) {
                         s.keyed.clear();
                         s.keyed.extend(out.iter().map(|&i| (node_gid[i as usize], i)));
                         s.keyed.sort_unstable();

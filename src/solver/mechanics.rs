@@ -531,6 +531,7 @@ impl TmRun {
                 alpha_ext: d.alpha_ext,
                 c_enla: d.c_enla,
                 max_enlargements: d.max_enlarge,
+                volume_margin: crate::discretization::MOVED_CLOUD_VOLUME_MARGIN,
                 ..SearchParams::default()
             },
             lme: crate::discretization::LmeParams { gamma: d.gamma_lme, ..Default::default() },
