@@ -239,6 +239,57 @@ fn momentum(petsc: &Petsc) {
     }
 }
 
+/// Free vibration at the reference temperature (no heating, no external force, ε_s = 0): a
+/// cube released from a homogeneous 1 % stretch. Within a step the internal forces are the
+/// gradient of the discrete elastic energy W = Σ_p v_p⁰ ψ(F_p), but the supports, N and ∇N
+/// and the lumped masses change between steps, and ψ is nonlinear, so the trapezoidal rule
+/// does not keep K + W exactly: the balance error is measured at two Δt and must fall with
+/// Δt (measured: 18 %, 6.9 %, 1.3 % at 5e-8, 2.5e-8, 1e-8 s).
+fn energy_balance(petsc: &Petsc) {
+    let mut errors = Vec::new();
+    for dt in [2e-8, 1e-8] {
+        let mut r = setup(
+            "tests/scenes/cube-free-laser.toml",
+            &["laser.power_W=0", "time.end_s=2e-6", &format!("time.dt_s={dt:e}")],
+        );
+        let g = Matrix3::from_diagonal(&nalgebra::Vector3::new(0.01, 0.0, 0.0));
+        let du: Vec<[f64; 3]> = r
+            .problem()
+            .cloud
+            .node_position
+            .iter()
+            .map(|x| {
+                let v = g * nalgebra::Vector3::from(*x);
+                [v[0], v[1], v[2]]
+            })
+            .collect();
+        r.impose_increment(&du, 1.0).expect("stretch");
+        // Released at rest.
+        r.mech.v.iter_mut().for_each(|v| *v = [0.0; 3]);
+        r.mech.a.iter_mut().for_each(|a| *a = [0.0; 3]);
+        let e0 = r.qoi().elastic_J;
+        let mut st = Stages::new();
+        let (mut worst, mut k_max) = (0.0f64, 0.0f64);
+        while r.state.step < r.total_steps() {
+            r.step(petsc, &mut st).expect("step");
+            let q = r.qoi();
+            worst = worst.max((q.kinetic_J + q.elastic_J - e0).abs() / e0);
+            k_max = k_max.max(q.kinetic_J / e0);
+        }
+        println!(
+            "free vibration from a 1 % stretch, {} steps of {dt:e} s: max kinetic {k_max:.3} of W0 = {e0:.3e} J, \
+             energy balance error max |K + W − W0| / W0 = {worst:.2e}",
+            r.state.step
+        );
+        assert!(k_max > 0.1, "the cube vibrates");
+        errors.push(worst);
+    }
+    let order = (errors[0] / errors[1]).log2();
+    println!("energy balance error order in Δt: {order:.2}");
+    assert!(order >= 1.3, "the energy error does not fall with Δt: {errors:?}");
+    assert!(errors[1] <= 2e-2, "energy balance error {:e} at 1e-8 s", errors[1]);
+}
+
 /// Two-particles-tm-ci (fig. 8.2, perfectly elastic): at most 5 Newton updates per step and
 /// a quadratic fall once out of the pre-asymptotic range: e_{k+1} ≤ 10 e_k² until round-off
 /// (1e-12 of the first residual).
@@ -280,6 +331,7 @@ fn thermo_elastic_checks() {
     free_expansion(&petsc);
     constrained(&petsc);
     momentum(&petsc);
+    energy_balance(&petsc);
     tangent(&petsc);
     quadratic(&petsc);
 }
