@@ -13,6 +13,10 @@
 //! 3. [`point_powers`] with `power_w = deposit.step_power_w` fills `P_p` (6.7) such that
 //!    `Σ_p P_p (t1 − t0)` is the energy the part absorbs in the step; the solver adds `N_I P_p`
 //!    to node I (6.6). Several deposits of one step add up.
+//!
+//! A surface flux (5.3) ([`surface`], source kind [`SourceParams::SurfaceFlux`]) has no
+//! volumetric part: step 3 is [`SurfaceFlux::nodal_powers`] on the laser-facing surface
+//! triangulation instead.
 
 pub mod deposit;
 pub mod error;
@@ -22,6 +26,7 @@ pub mod power;
 pub mod quadrature;
 pub mod radial;
 pub mod source;
+pub mod surface;
 
 use serde::{Deserialize, Serialize};
 
@@ -33,8 +38,9 @@ pub use power::{PowerParams, PowerSchedule, PulseParams};
 pub use radial::{Radial, RadialKind, RadialParams};
 pub use source::{
     BeerLambertParams, BeerLambertSource, GusarovParams, GusarovSource, Source, SourceParams,
-    SurfaceLayerParams, SurfaceLayerSource, VolumetricSource,
+    SurfaceFluxProfile, SurfaceLayerParams, SurfaceLayerSource, VolumetricSource,
 };
+pub use surface::{SurfaceFlux, SurfaceFluxParams, SurfacePowerSummary, SurfaceTriangle, TriangleRule};
 
 /// Everything a scene says about the laser.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

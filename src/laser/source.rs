@@ -250,6 +250,44 @@ impl Source for GusarovSource {
 }
 
 // ---------------------------------------------------------------------------------------------
+// Surface flux
+
+/// The surface flux (5.3) seen as a source: `ζ P I_rad(r)` per projected area on the laser-facing
+/// surface, applied on the surface triangulation by [`super::surface::SurfaceFlux`]. It has no
+/// volumetric part: `intensity` is 0 everywhere.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfaceFluxProfile {
+    /// The validated parameters.
+    pub params: super::surface::SurfaceFluxParams,
+    radial: Radial,
+}
+
+impl SurfaceFluxProfile {
+    /// Validates `R > 0`, `ζ ∈ [0, 1]`, `subdivisions >= 1`.
+    pub fn new(p: &super::surface::SurfaceFluxParams) -> Result<Self> {
+        fraction("absorptivity", p.absorptivity)?;
+        positive("subdivisions", p.subdivisions as f64)?;
+        Ok(Self { params: *p, radial: Radial::new(&RadialParams { kind: p.radial, radius_m: p.radius_m })? })
+    }
+}
+
+impl Source for SurfaceFluxProfile {
+    /// 0: the flux enters through the surface, not the volume.
+    fn intensity(&self, _r: f64, _depth: f64) -> f64 {
+        0.0
+    }
+    fn absorptance(&self) -> f64 {
+        self.params.absorptivity
+    }
+    fn radial_support(&self) -> f64 {
+        self.radial.support()
+    }
+    fn depth_support(&self) -> f64 {
+        0.0
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 // Choice
 
 /// Which volumetric source a scene asks for.
@@ -262,6 +300,8 @@ pub enum SourceParams {
     BeerLambert(BeerLambertParams),
     /// Gusarov (5.10)–(5.11), (C.1).
     Gusarov(GusarovParams),
+    /// Surface flux (5.3) on the laser-facing surface triangulation.
+    SurfaceFlux(super::surface::SurfaceFluxParams),
 }
 
 /// A validated source of any kind (static dispatch).
@@ -273,6 +313,8 @@ pub enum VolumetricSource {
     BeerLambert(BeerLambertSource),
     /// See [`GusarovSource`].
     Gusarov(GusarovSource),
+    /// See [`SurfaceFluxProfile`].
+    SurfaceFlux(SurfaceFluxProfile),
 }
 
 impl VolumetricSource {
@@ -282,6 +324,7 @@ impl VolumetricSource {
             SourceParams::SurfaceLayer(q) => Self::SurfaceLayer(SurfaceLayerSource::new(q)?),
             SourceParams::BeerLambert(q) => Self::BeerLambert(BeerLambertSource::new(q)?),
             SourceParams::Gusarov(q) => Self::Gusarov(GusarovSource::new(q)?),
+            SourceParams::SurfaceFlux(q) => Self::SurfaceFlux(SurfaceFluxProfile::new(q)?),
         })
     }
 
@@ -290,6 +333,7 @@ impl VolumetricSource {
             Self::SurfaceLayer(s) => s,
             Self::BeerLambert(s) => s,
             Self::Gusarov(s) => s,
+            Self::SurfaceFlux(s) => s,
         }
     }
 }
@@ -300,6 +344,7 @@ impl Source for VolumetricSource {
             Self::SurfaceLayer(s) => s.intensity(r, depth),
             Self::BeerLambert(s) => s.intensity(r, depth),
             Self::Gusarov(s) => s.intensity(r, depth),
+            Self::SurfaceFlux(s) => s.intensity(r, depth),
         }
     }
     fn absorptance(&self) -> f64 {

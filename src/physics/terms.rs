@@ -43,6 +43,10 @@ pub trait ThermalTerm: Send + Sync {
     /// Adds row `a` (the `a`-th node of point `p`'s support) of p's block of −∂R_a/∂θ_b:
     /// `row[k]` for the k-th support node b, in W/K.
     fn add_point_tangent_row(&self, _p: usize, _a: usize, _f: &PointFields<'_>, _row: &mut [f64]) {}
+    /// The step's nodal source powers `(local node, W)` averaged over the step (a surface flux
+    /// (5.3); owned nodes only), given before any evaluation in the step. Terms that do not
+    /// take nodal sources ignore them.
+    fn set_nodal_sources(&mut self, _q: &[(u32, f64)]) {}
     /// Adds to the nodal rates R_I after the point contributions are summed.
     fn add_nodal_rate(&self, _theta: &[f64], _rate: &mut [f64]) {}
     /// Nodal diagonal entries of −∂R_I/∂θ_I: `(node, value)`.
@@ -188,5 +192,31 @@ impl ThermalTerm for Robin {
             .filter(|(i, _)| counts(*i as usize))
             .map(|&(i, a)| a * (theta[i as usize] - self.ambient))
             .sum()
+    }
+}
+
+/// A laser surface flux (5.3) as nodal powers: R_I += Q_I = ∫_Γ N_I q dA
+/// ([`crate::laser::SurfaceFlux::nodal_powers`]), once per owned boundary node. q does not
+/// depend on θ, so the term has no tangent; its power is the step's input, not an outflow.
+#[derive(Debug, Default)]
+pub struct SurfaceFlux {
+    /// (local node, Q_I [W]) of the current step.
+    entries: Vec<(u32, f64)>,
+}
+
+impl ThermalTerm for SurfaceFlux {
+    fn name(&self) -> &'static str {
+        "surface_flux"
+    }
+
+    fn set_nodal_sources(&mut self, q: &[(u32, f64)]) {
+        self.entries.clear();
+        self.entries.extend_from_slice(q);
+    }
+
+    fn add_nodal_rate(&self, _theta: &[f64], rate: &mut [f64]) {
+        for &(i, q) in &self.entries {
+            rate[i as usize] += q;
+        }
     }
 }

@@ -220,6 +220,16 @@ pub struct Laser {
     pub depth_from: DepthFrom,
     /// Thickness of the layer the Gaussian surface source heats (default: the edge length).
     pub layer_thickness_m: Option<f64>,
+    /// The power the layer form (`source = "gaussian"`) deposits: `"quadrature"` (default:
+    /// Σ_p P I_p v_p, as the points happen to sum) or `"on-body"` (renormalized to the
+    /// continuum ζ P ∫ I_rad over the part of the beam that hits the body's laser-facing
+    /// surface).
+    #[serde(default)]
+    pub layer_power: LayerPower,
+    /// `source = "surface-flux"`: each laser-facing boundary triangle is integrated with the
+    /// 7-point degree-5 rule on `surface_subdivisions²` sub-triangles (default 1).
+    #[serde(default = "one_u32")]
+    pub surface_subdivisions: u32,
     /// Beer–Lambert parameters (5.13).
     pub beer_lambert: Option<BeerLambertScene>,
     /// Gusarov parameters (5.10)–(5.11); defaults from table 8.2.
@@ -266,6 +276,21 @@ pub struct GusarovScene {
     pub bed_depth_m: f64,
 }
 
+fn one_u32() -> u32 {
+    1
+}
+
+/// What the layer form of the Gaussian source delivers.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LayerPower {
+    /// Σ_p P I(r_p, z_p) v_p (6.7): what the points in the layer add up to.
+    #[default]
+    Quadrature,
+    /// Renormalized every step to ζ P ∫ I_rad over the part of the beam that hits the body.
+    OnBody,
+}
+
 fn default_extinction() -> f64 {
     2.0 / 40e-6
 }
@@ -283,8 +308,10 @@ fn default_rho_h() -> f64 {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SourceModel {
-    /// Gaussian surface-layer source (5.5).
+    /// Gaussian surface-layer source (5.5): the flux deposited in a layer of points.
     Gaussian,
+    /// Surface flux (5.3) on the laser-facing surface triangulation, profile `laser.profile`.
+    SurfaceFlux,
     /// Gusarov volumetric source (5.10)–(5.11), (C.1).
     Gusarov,
     /// Beer–Lambert volumetric source (5.13).
@@ -297,9 +324,11 @@ pub enum SourceModel {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RadialProfile {
-    /// Gaussian (5.5).
+    /// Gaussian (5.5), truncated at R and renormalized.
     #[default]
     Gaussian,
+    /// Untruncated Gaussian (5.4).
+    GaussianUntruncated,
     /// Uniform within R.
     TopHat,
 }

@@ -289,10 +289,10 @@ impl Laser {
         non_negative("laser.power_W", self.power_W, "W")?;
         positive("laser.radius_m", self.radius_m, "m")?;
         match (self.source, self.absorptivity) {
-            (SourceModel::BeerLambert | SourceModel::Gaussian, None) => {
+            (SourceModel::BeerLambert | SourceModel::Gaussian | SourceModel::SurfaceFlux, None) => {
                 return Err(SceneError::new(
                     "laser.absorptivity",
-                    "missing: the gaussian and beer-lambert sources need a static absorptivity in [0, 1]",
+                    "missing: the gaussian, surface-flux and beer-lambert sources need a static absorptivity in [0, 1]",
                 ))
             }
             (SourceModel::Gusarov | SourceModel::Rays, Some(_)) => {
@@ -347,6 +347,32 @@ impl Laser {
         // `laser.source` with the tables left in place.
         if let Some(t) = self.layer_thickness_m {
             positive("laser.layer_thickness_m", t, "m")?;
+        }
+        if !(1..=64).contains(&self.surface_subdivisions) {
+            return Err(SceneError::new(
+                "laser.surface_subdivisions",
+                format!("must be in [1, 64] (sub-triangles per side), got {}", self.surface_subdivisions),
+            ));
+        }
+        if self.layer_power == LayerPower::OnBody {
+            if self.source != SourceModel::Gaussian {
+                return Err(SceneError::new(
+                    "laser.layer_power",
+                    "\"on-body\" renormalizes the layer form only (source = \"gaussian\"): remove it",
+                ));
+            }
+            if self.overlap_correction {
+                return Err(SceneError::new(
+                    "laser.layer_power",
+                    "\"on-body\" and overlap_correction = true both set the layer's power: choose one",
+                ));
+            }
+        }
+        if self.source == SourceModel::SurfaceFlux && self.overlap_correction {
+            return Err(SceneError::new(
+                "laser.overlap_correction",
+                "not used by the surface flux (it delivers the beam's power on the body by itself): remove it",
+            ));
         }
         if let Some(b) = &self.beer_lambert {
             non_negative("laser.beer_lambert.extinction_per_m", b.extinction_per_m, "1/m")?;

@@ -181,6 +181,9 @@ pub struct ThermalRun<'p> {
     body_mean_mass: Vec<f64>,
     power: Vec<f64>,
     global_power: Vec<f64>,
+    /// Surface-flux powers of every node of the whole problem, and of the owned nodes.
+    global_nodal_power: Vec<f64>,
+    nodal_power: Vec<(u32, f64)>,
     total_volume: f64,
     /// Time from which the laser emits nothing (off_after_s or the end of the last track).
     laser_off_s: f64,
@@ -207,10 +210,13 @@ impl<'p> ThermalRun<'p> {
         dist: Decomposition,
     ) -> Result<Self, RunError> {
         let no = dist.n_owned_nodes();
+        let surface_flux =
+            scene.laser.as_ref().is_some_and(|l| l.source == crate::scene::SourceModel::SurfaceFlux);
         let system = ThermalSystem::new(
             problem.clone(),
             no,
-            scene.laser.is_some() || scene.heating.is_some(),
+            (scene.laser.is_some() && !surface_flux) || scene.heating.is_some(),
+            surface_flux,
             scene.physics.conduction == crate::scene::ConductionForm::Limited,
         );
         let n = system.n_nodes();
@@ -261,6 +267,7 @@ impl<'p> ThermalRun<'p> {
         source.localize_rays(&dist, scene.time.dt_s);
         let point_z = problem.cloud.point_position.iter().map(|x| x[2]).collect();
         let total_volume = global.cloud.point_volume.iter().sum();
+        let n_global_nodes = global.cloud.n_nodes();
         Ok(Self {
             scene: scene.clone(),
             global,
@@ -282,6 +289,8 @@ impl<'p> ThermalRun<'p> {
             body_mean_mass: Vec::new(),
             power: vec![0.0; np],
             global_power: vec![0.0; ng],
+            global_nodal_power: if surface_flux { vec![0.0; n_global_nodes] } else { Vec::new() },
+            nodal_power: Vec::new(),
             total_volume,
             laser_off_s: laser_off_time(scene),
             scratch: Vec::new(),
@@ -311,6 +320,28 @@ impl<'p> ThermalRun<'p> {
     /// of all points. The sources are evaluated on the whole cloud (identically on every rank)
     /// and sliced, so every rank count sees the same powers and the same total.
     fn sources(&mut self, t0: f64, t1: f64) -> Result<f64, RunError> {
+        // A surface flux (5.3) is evaluated on the whole surface (identically on every rank);
+        // each rank hands its owned nodes' Q_I to the system, so every node counts once.
+        let surface = match self.source.surface_powers(t0, t1, &mut self.global_nodal_power) {
+            Some(r) => {
+                let total = r.map_err(RunError::Source)?;
+                self.nodal_power.clear();
+                for (i, &g) in self.dist.node_global[..self.dist.n_owned_nodes()].iter().enumerate() {
+                    let q = self.global_nodal_power[g];
+                    if q != 0.0 {
+                        self.nodal_power.push((i as u32, q));
+                    }
+                }
+                self.system.set_nodal_sources(&self.nodal_power);
+                total
+            }
+            None => 0.0,
+        };
+        Ok(surface + self.volumetric_sources(t0, t1)?)
+    }
+
+    /// The point powers of [`Self::sources`].
+    fn volumetric_sources(&mut self, t0: f64, t1: f64) -> Result<f64, RunError> {
         // Uniform heating alone is local: P_p = P v_p / V with the part's volume V, and the
         // total is P (the sum of the P_p to round-off).
         let v = &self.problem.cloud.point_volume;
@@ -616,6 +647,16 @@ impl<'p> ThermalRun<'p> {
         (self.source.ray_steps_here, self.source.local_ray_targets())
     }
 
+    /// The laser-facing surface's power audit (surface flux, or the layer on the body).
+    pub fn surface_audit(&self) -> Option<crate::solver::sources::SurfaceAudit> {
+        self.source.surface_audit
+    }
+
+    /// The lit-surface line of the run header, when one is built.
+    pub fn surface_description(&self) -> Option<String> {
+        self.source.describe_surface()
+    }
+
     /// Laser energy emitted so far [J].
     pub fn emitted_energy(&self) -> f64 {
         self.source.emitted
@@ -769,10 +810,7 @@ impl ThermalRun<'_> {
                     return Err(RunError::Source("rays without laser.rays".into()));
                 };
                 let radial = crate::laser::Radial::new(&crate::laser::RadialParams {
-                    kind: match l.profile {
-                        crate::scene::RadialProfile::Gaussian => crate::laser::RadialKind::Gaussian,
-                        crate::scene::RadialProfile::TopHat => crate::laser::RadialKind::TopHat,
-                    },
+                    kind: crate::solver::sources::radial_kind(l.profile),
                     radius_m: l.radius_m,
                 })
                 .map_err(|e| RunError::Source(e.to_string()))?;

@@ -612,6 +612,9 @@ where
     if let (true, Some(line)) = (root, run.ray_description()) {
         println!("  rays          : {line}");
     }
+    if let (true, Some(line)) = (root, run.surface_description()) {
+        println!("  lit surface   : {line}");
+    }
     let orphans = run.orphan_nodes();
     if root && orphans > 0 {
         eprintln!("warning: {orphans} nodes lie in no support and carry no capacity; they are held");
@@ -774,6 +777,16 @@ where
         relative_error: e.relative_error(),
         extra: Default::default(),
     };
+    if let Some(a) = run.surface_audit() {
+        // The discrete power on the laser-facing surface against the continuum integral of the
+        // profile over the part of the beam that hits it.
+        let x = &mut energy.extra;
+        x.insert("laser_on_body_continuum_J".into(), a.continuum_j);
+        x.insert("laser_on_body_discrete_J".into(), a.discrete_j);
+        let rel = if a.continuum_j > 0.0 { (a.discrete_j - a.continuum_j) / a.continuum_j } else { 0.0 };
+        qoi.insert("surface_power_relative_error".into(), rel);
+        qoi.insert("surface_power_max_relative_error".into(), a.max_relative_error);
+    }
     if let Some(a) = run.ray_audit() {
         let x = &mut energy.extra;
         x.insert("rays_emitted_J".into(), a.emitted_j);

@@ -1,12 +1,48 @@
 //! Heat sources of a step: the scene's laser (chapter 5) and uniform heating, as point powers
 //! P_p (6.7) averaged over the step, so that Σ_p P_p Δt is the step's exact absorbed energy.
 
+use crate::laser::Source as _;
 use crate::laser::{
     column_top_depths, depths_below_plane, point_powers, BeerLambertParams, GusarovParams, Laser, LaserError,
-    LaserParams, PowerParams, PulseParams, RadialKind, ScanPathParams, SourceParams, SurfaceLayerParams,
-    TrackParams,
+    LaserParams, PowerParams, PulseParams, RadialKind, ScanPathParams, SourceParams, SurfaceFlux,
+    SurfaceFluxParams, SurfaceLayerParams, TrackParams, VolumetricSource,
 };
-use crate::scene::{DepthFrom, RadialProfile, Scene, SourceModel};
+use crate::scene::{DepthFrom, LayerPower, RadialProfile, Scene, SourceModel};
+
+/// The laser module's radial profile of a scene's `laser.profile`.
+pub fn radial_kind(p: RadialProfile) -> RadialKind {
+    match p {
+        RadialProfile::Gaussian => RadialKind::Gaussian,
+        RadialProfile::GaussianUntruncated => RadialKind::GaussianUntruncated,
+        RadialProfile::TopHat => RadialKind::TopHat,
+    }
+}
+
+/// The power on the laser-facing surface against the continuum, summed over a run's deposits
+/// (a surface flux (5.3), or the layer form renormalized on the body).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SurfaceAudit {
+    /// Energy the rule (surface flux) or the points (layer, before renormalization) deliver [J].
+    pub discrete_j: f64,
+    /// ζ ∫P dt ∫ I_rad over the part of the beam that hits the lit surface [J].
+    pub continuum_j: f64,
+    /// Largest |discrete − continuum| / continuum of one deposit.
+    pub max_relative_error: f64,
+    /// Deposits evaluated.
+    pub deposits: u64,
+}
+
+impl SurfaceAudit {
+    fn add(&mut self, dt: f64, discrete_w: f64, continuum_w: f64) {
+        self.discrete_j += dt * discrete_w;
+        self.continuum_j += dt * continuum_w;
+        self.deposits += 1;
+        if continuum_w > 0.0 {
+            self.max_relative_error =
+                self.max_relative_error.max(((discrete_w - continuum_w) / continuum_w).abs());
+        }
+    }
+}
 
 /// Ray tracing state of a scene with `source = "rays"`.
 pub struct Rays {
@@ -59,6 +95,11 @@ impl Rays {
 /// The sources of a scene over a fixed cloud.
 pub struct Sources {
     laser: Option<Laser>,
+    /// The laser-facing surface: the surface flux itself (`source = "surface-flux"`), or the
+    /// geometry that renormalizes the layer form (`layer_power = "on-body"`).
+    lit: Option<SurfaceFlux>,
+    /// Discrete against continuum power on the lit surface, when `lit` is built.
+    pub surface_audit: Option<SurfaceAudit>,
     /// Ray tracing, when the scene uses it.
     pub rays: Option<Rays>,
     depths: Vec<f64>,
@@ -81,11 +122,14 @@ fn uniform_average(uniform: Option<(f64, f64)>, t0: f64, t1: f64, total_volume: 
 /// The laser of the scene in the laser module's terms.
 pub fn laser_params(scene: &Scene) -> Option<LaserParams> {
     let l = scene.laser.as_ref()?;
-    let radial = match l.profile {
-        RadialProfile::Gaussian => RadialKind::Gaussian,
-        RadialProfile::TopHat => RadialKind::TopHat,
-    };
+    let radial = radial_kind(l.profile);
     let source = match l.source {
+        SourceModel::SurfaceFlux => SourceParams::SurfaceFlux(SurfaceFluxParams {
+            radial,
+            radius_m: l.radius_m,
+            absorptivity: l.absorptivity.unwrap_or(1.0),
+            subdivisions: l.surface_subdivisions,
+        }),
         SourceModel::Gaussian => SourceParams::SurfaceLayer(SurfaceLayerParams {
             radial,
             radius_m: l.radius_m,
@@ -153,10 +197,7 @@ impl Sources {
         if let (Some(l), Some(p)) = (scene.laser.as_ref(), laser_params(scene)) {
             if let (SourceModel::Rays, Some(rp)) = (l.source, l.rays.as_ref()) {
                 let radial = crate::laser::Radial::new(&crate::laser::RadialParams {
-                    kind: match l.profile {
-                        RadialProfile::Gaussian => RadialKind::Gaussian,
-                        RadialProfile::TopHat => RadialKind::TopHat,
-                    },
+                    kind: radial_kind(l.profile),
                     radius_m: l.radius_m,
                 })
                 .map_err(|e| e.to_string())?;
@@ -174,6 +215,23 @@ impl Sources {
         }
         let mut s = Self::volumetric(scene, positions, volumes, top_z).map_err(|e| e.to_string())?;
         s.rays = rays;
+        let lit_params = match (scene.laser.as_ref(), s.laser.as_ref().map(|l| &l.source)) {
+            (_, Some(VolumetricSource::SurfaceFlux(p))) => Some(p.params),
+            (Some(l), Some(_)) if l.layer_power == LayerPower::OnBody => Some(SurfaceFluxParams {
+                radial: radial_kind(l.profile),
+                radius_m: l.radius_m,
+                absorptivity: l.absorptivity.unwrap_or(1.0),
+                subdivisions: 1,
+            }),
+            _ => None,
+        };
+        if let Some(p) = lit_params {
+            let bodies: Vec<(u64, &crate::geometry::TetMesh)> =
+                problem.bodies.iter().map(|b| (b.first_node, &b.mesh)).collect();
+            let tris = crate::physics::boundary::laser_facing_triangles(&bodies);
+            s.lit = Some(SurfaceFlux::new(&p, tris).map_err(|e| e.to_string())?);
+            s.surface_audit = Some(SurfaceAudit::default());
+        }
         Ok(s)
     }
 
@@ -200,7 +258,16 @@ impl Sources {
             }
         }
         let uniform = scene.heating.as_ref().map(|h| (h.power_W, h.until_s.unwrap_or(f64::INFINITY)));
-        Ok(Self { laser, rays: None, depths, uniform, emitted: 0.0, ray_steps_here: 0 })
+        Ok(Self {
+            laser,
+            lit: None,
+            surface_audit: None,
+            rays: None,
+            depths,
+            uniform,
+            emitted: 0.0,
+            ray_steps_here: 0,
+        })
     }
 
     /// Distributed ray tracing: keep the targets within the ray ghost width of this rank's
@@ -292,7 +359,7 @@ impl Sources {
         volumes: &[f64],
         out: &mut [f64],
     ) -> Option<f64> {
-        if self.laser.is_some() || self.rays.is_some() {
+        if self.volumetric_laser().is_some() || self.rays.is_some() {
             return None;
         }
         let (p_avg, vtot) = uniform_average(self.uniform, t0, t1, total_volume);
@@ -300,6 +367,55 @@ impl Sources {
             *p = p_avg * v / vtot;
         }
         Some(p_avg)
+    }
+
+    /// The laser when it deposits into the volume (not a surface flux).
+    fn volumetric_laser(&self) -> Option<&Laser> {
+        self.laser.as_ref().filter(|l| !matches!(l.source, VolumetricSource::SurfaceFlux(_)))
+    }
+
+    /// Whether the laser is a surface flux (5.3) ([`Self::surface_powers`]).
+    pub fn is_surface_flux(&self) -> bool {
+        self.laser.as_ref().is_some_and(|l| matches!(l.source, VolumetricSource::SurfaceFlux(_)))
+    }
+
+    /// One line for `check` and the run header, when a lit surface is built: triangles, rule,
+    /// profile.
+    pub fn describe_surface(&self) -> Option<String> {
+        let lit = self.lit.as_ref()?;
+        let area: f64 = lit.triangles().iter().map(|t| t.projected_area()).sum();
+        Some(format!(
+            "{} laser-facing triangles (projected area {:.4e} m²), {:?} R = {:e} m, {} rule points per triangle (degree 5)",
+            lit.triangles().len(),
+            area,
+            lit.radial().kind(),
+            lit.radial().radius(),
+            lit.rule_points()
+        ))
+    }
+
+    /// With a surface flux (5.3): the nodal powers Q_I averaged over [t0, t1] into `out`
+    /// (every node of the problem `Self::new` was given, overwritten), and their total [W].
+    /// `None` when the laser is not a surface flux. Identical on every rank.
+    pub fn surface_powers(&mut self, t0: f64, t1: f64, out: &mut [f64]) -> Option<Result<f64, String>> {
+        if !self.is_surface_flux() {
+            return None;
+        }
+        let (laser, lit) = (self.laser.as_ref()?, self.lit.as_ref()?);
+        out.iter_mut().for_each(|q| *q = 0.0);
+        let dt = t1 - t0;
+        for d in laser.deposits(t0, t1) {
+            self.emitted += d.energy_j;
+            match lit.nodal_powers(d.step_power_w, d.spot_xy, out) {
+                Ok(s) => {
+                    if let Some(a) = &mut self.surface_audit {
+                        a.add(dt, s.delivered_w, s.continuum_w);
+                    }
+                }
+                Err(e) => return Some(Err(e.to_string())),
+            }
+        }
+        Some(Ok(out.iter().sum()))
     }
 
     /// Point powers averaged over [t0, t1] into `out` (overwritten).
@@ -321,11 +437,14 @@ impl Sources {
                 *p += p_avg * v / vtot;
             }
         }
-        if let Some(laser) = &self.laser {
+        if let Some(laser) =
+            self.laser.as_ref().filter(|l| !matches!(l.source, VolumetricSource::SurfaceFlux(_)))
+        {
             scratch.resize(out.len(), 0.0);
+            let mut emitted = 0.0;
             for d in laser.deposits(t0, t1) {
-                self.emitted += d.energy_j;
-                point_powers(
+                emitted += d.energy_j;
+                let sum = point_powers(
                     &laser.source,
                     d.step_power_w,
                     d.spot_xy,
@@ -336,10 +455,22 @@ impl Sources {
                     scratch,
                 )
                 .map_err(|e| e.to_string())?;
+                if let Some(lit) = &self.lit {
+                    // `layer_power = "on-body"`: ζ P ∫ I_rad over the beam on the body.
+                    let target = laser.source.absorptance()
+                        * d.step_power_w
+                        * lit.lit_fraction(d.spot_xy).map_err(|e| e.to_string())?;
+                    if let Some(a) = &mut self.surface_audit {
+                        a.add(t1 - t0, sum.deposited_w, target);
+                    }
+                    let f = if sum.deposited_w > 0.0 { target / sum.deposited_w } else { 0.0 };
+                    scratch.iter_mut().for_each(|s| *s *= f);
+                }
                 for (o, s) in out.iter_mut().zip(scratch.iter()) {
                     *o += s;
                 }
             }
+            self.emitted += emitted;
         }
         if let Some(r) = &mut self.rays {
             scratch.resize(out.len(), 0.0);

@@ -3,7 +3,7 @@
 //! ([`crate::solver::newton`]) on PETSc.
 //!
 //! The rate R_I(θ) and the tangent are sums of the model's terms
-//! ([`crate::physics::terms`]): conduction, the point source, Robin. The assembler adds
+//! ([`crate::physics::terms`]): conduction, the point source, the surface flux, Robin. The assembler adds
 //! them in a fixed order (point terms per support entry, then nodal terms), applies the
 //! storage term m_I (h(θ_I) − h(θ_I^n)) and the fixed values, and knows the block size (1:
 //! θ per node), not the physics.
@@ -19,7 +19,7 @@ use rayon::prelude::*;
 use crate::parallel::Decomposition;
 use crate::petsc::{Mat, PetscError};
 pub use crate::physics::boundary::ThermalBoundary;
-use crate::physics::terms::{Conduction, PointFields, PointSource, Robin, ThermalTerm};
+use crate::physics::terms::{Conduction, PointFields, PointSource, Robin, SurfaceFlux, ThermalTerm};
 use crate::physics::thermal::{for_each_chunk_entries, point_fields};
 use crate::scene::{CapacityForm, Newton};
 use crate::setup::Problem;
@@ -125,8 +125,16 @@ struct TangentRows {
 impl ThermalSystem {
     /// Build over a discretization (shape functions, influence domains, point volumes and
     /// masses, material, boundary sets); the first `n_owned` nodes are owned (all of them on
-    /// one rank). `with_source`: the scene has a heat source (else no source term is built).
-    pub fn new(disc: Arc<Problem>, n_owned: usize, with_source: bool, limited: bool) -> Self {
+    /// one rank). `with_source`: the scene has a volumetric heat source (else no point source
+    /// term is built); `surface_flux`: it has a laser surface flux (5.3) (nodal powers given
+    /// every step by [`Self::set_nodal_sources`]).
+    pub fn new(
+        disc: Arc<Problem>,
+        n_owned: usize,
+        with_source: bool,
+        surface_flux: bool,
+        limited: bool,
+    ) -> Self {
         let (sf, infl, point_mass, material) =
             (&disc.shape, &disc.influence, &disc.cloud.point_mass, &disc.material);
         let boundary = disc.boundary.clone();
@@ -142,6 +150,9 @@ impl ThermalSystem {
         let mut terms: Vec<Box<dyn ThermalTerm>> = vec![Box::new(Conduction::new(material.clone(), np))];
         if with_source {
             terms.push(Box::new(PointSource));
+        }
+        if surface_flux {
+            terms.push(Box::new(SurfaceFlux::default()));
         }
         if !boundary.robin.is_empty() {
             terms.push(Box::new(Robin::new(boundary.robin.clone(), boundary.ambient)));
@@ -306,6 +317,14 @@ impl ThermalSystem {
             .map(|(&m, &t)| m * self.disc.material.enthalpy(t))
             .sum();
         dist.sum(local)
+    }
+
+    /// The step's nodal source powers `(local owned node, W)` (a surface flux), for every term
+    /// that takes them; they hold until the next call.
+    pub fn set_nodal_sources(&mut self, q: &[(u32, f64)]) {
+        for t in &mut self.terms {
+            t.set_nodal_sources(q);
+        }
     }
 
     /// Names of the rate terms, in assembly order.
