@@ -66,11 +66,17 @@ fn assert_same_answer(a: &Path, b: &Path, what: &str) -> (f64, f64, f64) {
 /// Runs a scene on 1, 2 and 3 ranks and compares; also checks that the parts really split the
 /// work (per-rank counts in summary.json).
 fn one_two_three(scene: &str, tag: &str) {
-    let r1 = run_on(1, scene, tag, &[]);
-    let r2 = run_on(2, scene, tag, &[]);
-    let r3 = run_on(3, scene, tag, &[]);
-    assert_same_answer(&r1, &r2, &format!("{tag} 1 vs 2 ranks"));
-    assert_same_answer(&r1, &r3, &format!("{tag} 1 vs 3 ranks"));
+    one_two_three_with(scene, tag, &[]);
+}
+
+/// [`one_two_three`] with extra arguments (`--set` overrides); returns the differences of
+/// 1 vs 2 and 1 vs 3 ranks (nodal θ, point θ, QoIs).
+fn one_two_three_with(scene: &str, tag: &str, extra: &[&str]) -> [(f64, f64, f64); 2] {
+    let r1 = run_on(1, scene, tag, extra);
+    let r2 = run_on(2, scene, tag, extra);
+    let r3 = run_on(3, scene, tag, extra);
+    let d2 = assert_same_answer(&r1, &r2, &format!("{tag} 1 vs 2 ranks"));
+    let d3 = assert_same_answer(&r1, &r3, &format!("{tag} 1 vs 3 ranks"));
     for (dir, n) in [(&r2, 2usize), (&r3, 3)] {
         let s = summary_of(dir);
         let ranks = s["counts"]["decomposition"]["ranks"].as_array().expect("per-rank counts").clone();
@@ -86,6 +92,7 @@ fn one_two_three(scene: &str, tag: &str) {
         // Exact preallocation: no mallocs while assembling the implicit tangent.
         assert_eq!(s["counts"]["assembly_mallocs"].as_u64(), Some(0), "{tag} on {n} ranks");
     }
+    [d2, d3]
 }
 
 /// With rays on, each ray step is done by exactly one rank (the per-rank ray steps add up to
@@ -146,6 +153,29 @@ fn two_particles_implicit_same_on_1_2_3_ranks() {
 #[test]
 fn peer_halfspace_same_on_1_2_3_ranks() {
     one_two_three("jobs/scenes/peer-halfspace-ci.toml", "peer-halfspace");
+}
+
+/// The laser surface flux (5.3): every rank evaluates the flux on the whole lit surface and
+/// hands its owned nodes' Q_I to the system, so each node counts once.
+#[test]
+fn peer_halfspace_surface_flux_same_on_1_2_3_ranks() {
+    let sf = ["--set", "laser.source=surface-flux", "--set", "laser.profile=gaussian-untruncated"];
+    one_two_three_with("jobs/scenes/peer-halfspace-ci.toml", "peer-surface", &sf);
+    // Explicit: bitwise the same on every rank count.
+    let explicit = [&sf[..], &["--set", "time.scheme=explicit"]].concat();
+    let d = one_two_three_with("jobs/scenes/peer-halfspace-ci.toml", "peer-surface-explicit", &explicit);
+    for (nodes, points, _) in d {
+        assert_eq!((nodes, points), (0.0, 0.0), "explicit surface flux not bitwise across ranks");
+    }
+}
+
+#[test]
+fn plate_track_surface_flux_same_on_1_2_3_ranks() {
+    one_two_three_with(
+        "jobs/scenes/plate-track-ci.toml",
+        "plate-surface",
+        &["--set", "laser.source=surface-flux"],
+    );
 }
 
 #[test]

@@ -12,7 +12,8 @@
 //! with λ_I the barycentric (linear) shape function of vertex I on T — the same surface
 //! triangulation and nodal-area machinery dA_I as the Robin term (6.51) — integrated per
 //! triangle by a fixed rule ([`TriangleRule`]: the 7-point degree-5 rule on `n²` congruent
-//! sub-triangles). Σ_I Q_I is then the rule's approximation of the power on the body; its error
+//! sub-triangles; where the cut-off circle r = R of a truncated profile crosses a triangle, on
+//! its four half-size sub-triangles, recursively, down to R/64). Σ_I Q_I is then the rule's approximation of the power on the body; its error
 //! against the continuum integral over the same projected triangles ([`triangle_power`], exact
 //! to ~1e-13 by an edge-wise polar integration) is the delivered-power quadrature error that
 //! [`SurfaceFlux::nodal_powers`] returns.
@@ -313,16 +314,16 @@ impl SurfaceFlux {
             if (c[0] - spot[0]).hypot(c[1] - spot[1]) > reach + r {
                 continue;
             }
-            let area = t.projected_area();
             let mut q = [0.0; 3];
-            for (l, w) in self.rule.points.iter().zip(&self.rule.weights) {
-                let x = l[0] * t.x[0][0] + l[1] * t.x[1][0] + l[2] * t.x[2][0];
-                let y = l[0] * t.x[0][1] + l[1] * t.x[1][1] + l[2] * t.x[2][1];
-                let v = w * self.radial.eval((x - spot[0]).hypot(y - spot[1]));
-                for k in 0..3 {
-                    q[k] += l[k] * v;
-                }
-            }
+            // Levels of refinement of a triangle the cut-off circle crosses: down to R/64.
+            let depth = if self.radial.support().is_finite() {
+                ((2.0 * r * 64.0 / self.radial.radius()).log2().ceil()).clamp(0.0, MAX_LEVELS as f64) as u32
+            } else {
+                0
+            };
+            let corners = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            self.integrate_triangle(t, spot, corners, 1.0, depth, &mut q);
+            let area = t.projected_area();
             for k in 0..3 {
                 let qk = scale * area * q[k];
                 out[t.nodes[k] as usize] += qk;
@@ -332,6 +333,72 @@ impl SurfaceFlux {
         let continuum_w = scale * self.lit_fraction(spot)?;
         Ok(SurfacePowerSummary { delivered_w: delivered, continuum_w })
     }
+}
+
+/// Most levels of refinement of a triangle crossed by the profile's cut-off circle.
+const MAX_LEVELS: u32 = 10;
+
+impl SurfaceFlux {
+    /// Adds ∫ λ_k I_rad over the sub-triangle with barycentric `corners` of `t` (per unit of
+    /// t's projected area) into `q`: the rule on it, or, where the cut-off circle r = R of a
+    /// truncated profile crosses it and `levels` remain, the same on its four halves.
+    fn integrate_triangle(
+        &self,
+        t: &SurfaceTriangle,
+        spot: [f64; 2],
+        corners: [[f64; 3]; 3],
+        area_fraction: f64,
+        levels: u32,
+        q: &mut [f64; 3],
+    ) {
+        let xy = |l: &[f64; 3]| {
+            [
+                l[0] * t.x[0][0] + l[1] * t.x[1][0] + l[2] * t.x[2][0] - spot[0],
+                l[0] * t.x[0][1] + l[1] * t.x[1][1] + l[2] * t.x[2][1] - spot[1],
+            ]
+        };
+        if levels > 0 {
+            let p = corners.map(|c| xy(&c));
+            let cut = self.radial.support();
+            let far = p.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max);
+            if far > cut && distance_to_triangle(p) < cut {
+                let mid = |a: usize, b: usize| [0, 1, 2].map(|k| 0.5 * (corners[a][k] + corners[b][k]));
+                let (m01, m12, m20) = (mid(0, 1), mid(1, 2), mid(2, 0));
+                for sub in
+                    [[corners[0], m01, m20], [m01, corners[1], m12], [m20, m12, corners[2]], [m12, m20, m01]]
+                {
+                    self.integrate_triangle(t, spot, sub, 0.25 * area_fraction, levels - 1, q);
+                }
+                return;
+            }
+        }
+        for (l, w) in self.rule.points.iter().zip(&self.rule.weights) {
+            let b = [0, 1, 2].map(|k| l[0] * corners[0][k] + l[1] * corners[1][k] + l[2] * corners[2][k]);
+            let x = xy(&b);
+            let v = area_fraction * w * self.radial.eval(x[0].hypot(x[1]));
+            for k in 0..3 {
+                q[k] += b[k] * v;
+            }
+        }
+    }
+}
+
+/// Distance from the origin to the triangle `p` in the plane (0 inside).
+fn distance_to_triangle(p: [[f64; 2]; 3]) -> f64 {
+    let cross = |a: [f64; 2], b: [f64; 2]| a[0] * b[1] - a[1] * b[0];
+    let s = [0, 1, 2]
+        .map(|k| cross([p[(k + 1) % 3][0] - p[k][0], p[(k + 1) % 3][1] - p[k][1]], [-p[k][0], -p[k][1]]));
+    if s.iter().all(|&v| v >= 0.0) || s.iter().all(|&v| v <= 0.0) {
+        return 0.0;
+    }
+    (0..3)
+        .map(|k| {
+            let (a, b) = (p[k], p[(k + 1) % 3]);
+            let e = [b[0] - a[0], b[1] - a[1]];
+            let t = (-(a[0] * e[0] + a[1] * e[1]) / (e[0] * e[0] + e[1] * e[1])).clamp(0.0, 1.0);
+            (a[0] + t * e[0]).hypot(a[1] + t * e[1])
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 #[cfg(test)]

@@ -413,6 +413,7 @@ impl<'p> ThermalRun<'p> {
                     })?;
                     self.state.energy.input += e.input;
                     self.state.energy.boundary_loss += e.boundary_loss;
+                    self.source.commit();
                     stages.carve("explicit_update", "halo_exchange", self.dist.take_halo_time());
                 }
             }
@@ -458,6 +459,7 @@ impl<'p> ThermalRun<'p> {
                             self.state.counters.line_search_backtracks += backtracks as u64;
                             self.state.energy.input += e.input;
                             self.state.energy.boundary_loss += e.boundary_loss;
+                            self.source.commit();
                             done += h_now;
                         }
                         StepOutcome::Diverged { reason } => {

@@ -33,6 +33,13 @@ pub struct SurfaceAudit {
 }
 
 impl SurfaceAudit {
+    fn merge(&mut self, o: &SurfaceAudit) {
+        self.discrete_j += o.discrete_j;
+        self.continuum_j += o.continuum_j;
+        self.deposits += o.deposits;
+        self.max_relative_error = self.max_relative_error.max(o.max_relative_error);
+    }
+
     fn add(&mut self, dt: f64, discrete_w: f64, continuum_w: f64) {
         self.discrete_j += dt * discrete_w;
         self.continuum_j += dt * continuum_w;
@@ -98,8 +105,13 @@ pub struct Sources {
     /// The laser-facing surface: the surface flux itself (`source = "surface-flux"`), or the
     /// geometry that renormalizes the layer form (`layer_power = "on-body"`).
     lit: Option<SurfaceFlux>,
-    /// Discrete against continuum power on the lit surface, when `lit` is built.
+    /// Discrete against continuum power on the lit surface, when `lit` is built (committed
+    /// steps only).
     pub surface_audit: Option<SurfaceAudit>,
+    /// Emitted energy and surface audit of the last evaluation, until [`Self::commit`]: an
+    /// implicit step that diverges is evaluated again with a shorter Δt.
+    pending_emitted: f64,
+    pending_audit: SurfaceAudit,
     /// Ray tracing, when the scene uses it.
     pub rays: Option<Rays>,
     depths: Vec<f64>,
@@ -262,6 +274,8 @@ impl Sources {
             laser,
             lit: None,
             surface_audit: None,
+            pending_emitted: 0.0,
+            pending_audit: SurfaceAudit::default(),
             rays: None,
             depths,
             uniform,
@@ -404,18 +418,25 @@ impl Sources {
         let (laser, lit) = (self.laser.as_ref()?, self.lit.as_ref()?);
         out.iter_mut().for_each(|q| *q = 0.0);
         let dt = t1 - t0;
+        (self.pending_emitted, self.pending_audit) = (0.0, SurfaceAudit::default());
         for d in laser.deposits(t0, t1) {
-            self.emitted += d.energy_j;
+            self.pending_emitted += d.energy_j;
             match lit.nodal_powers(d.step_power_w, d.spot_xy, out) {
-                Ok(s) => {
-                    if let Some(a) = &mut self.surface_audit {
-                        a.add(dt, s.delivered_w, s.continuum_w);
-                    }
-                }
+                Ok(s) => self.pending_audit.add(dt, s.delivered_w, s.continuum_w),
                 Err(e) => return Some(Err(e.to_string())),
             }
         }
         Some(Ok(out.iter().sum()))
+    }
+
+    /// Books the emitted energy and the surface audit of the last evaluation ([`Self::surface_powers`]
+    /// or [`Self::point_powers`]): call it once the step that used them is accepted.
+    pub fn commit(&mut self) {
+        self.emitted += std::mem::take(&mut self.pending_emitted);
+        let p = std::mem::take(&mut self.pending_audit);
+        if let Some(a) = &mut self.surface_audit {
+            a.merge(&p);
+        }
     }
 
     /// Point powers averaged over [t0, t1] into `out` (overwritten).
@@ -441,9 +462,9 @@ impl Sources {
             self.laser.as_ref().filter(|l| !matches!(l.source, VolumetricSource::SurfaceFlux(_)))
         {
             scratch.resize(out.len(), 0.0);
-            let mut emitted = 0.0;
+            (self.pending_emitted, self.pending_audit) = (0.0, SurfaceAudit::default());
             for d in laser.deposits(t0, t1) {
-                emitted += d.energy_j;
+                self.pending_emitted += d.energy_j;
                 let sum = point_powers(
                     &laser.source,
                     d.step_power_w,
@@ -460,9 +481,7 @@ impl Sources {
                     let target = laser.source.absorptance()
                         * d.step_power_w
                         * lit.lit_fraction(d.spot_xy).map_err(|e| e.to_string())?;
-                    if let Some(a) = &mut self.surface_audit {
-                        a.add(t1 - t0, sum.deposited_w, target);
-                    }
+                    self.pending_audit.add(t1 - t0, sum.deposited_w, target);
                     let f = if sum.deposited_w > 0.0 { target / sum.deposited_w } else { 0.0 };
                     scratch.iter_mut().for_each(|s| *s *= f);
                 }
@@ -470,7 +489,6 @@ impl Sources {
                     *o += s;
                 }
             }
-            self.emitted += emitted;
         }
         if let Some(r) = &mut self.rays {
             scratch.resize(out.len(), 0.0);
