@@ -20,6 +20,9 @@ writes the error against the exact solution next to the wall time.
 - Wall time: each configuration's fastest of --repeat interleaved runs of the whole process;
   the CSV also has all of them (walls_s) and, from the last run, the time inside the process
   (in_process_s) and in the linear solves (solve_s).
+- meltpoint's source forms (--meltpoint-forms): `layer` is the scene's `gaussian` source as it
+  is; `surface` is the surface flux (5.3) of the problem posed, `laser.source = "surface-flux"`
+  with `laser.profile = "gaussian-untruncated"` (5.4), measured against (5.4) only.
 - Both codes run on one core each: `mpirun -n 1` binds the rank to a core and
   RAYON_NUM_THREADS=1 keeps meltpoint to one thread. Both use the same dt and spot position
   (the centre at each step's midpoint, as meltpoint does). Linear solvers: each code's own
@@ -111,6 +114,8 @@ def main():
     ap.add_argument("--fenicsx-edges", default="1e-5,6.6666666666666667e-6,5e-6")
     ap.add_argument("--dt", type=float, help="time step [s] for both codes (default: the scene's)")
     ap.add_argument("--ranks", default="1", help="comma-separated MPI rank counts, e.g. 1,2")
+    ap.add_argument("--meltpoint-forms", default="layer,surface",
+                    help="meltpoint source forms: layer (the scene's gaussian layer source), surface (the (5.4) surface flux)")
     ap.add_argument("--no-dt-check", dest="dt_check", action="store_false",
                     help="skip the FEniCSx run at its finest edge with dt/2 (which measures the time-step error)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per configuration; the fastest counts")
@@ -125,6 +130,11 @@ def main():
     mp_edges = [float(x) for x in a.meltpoint_edges.split(",") if x]
     fx_edges = [float(x) for x in a.fenicsx_edges.split(",") if x]
     ranks = [int(x) for x in a.ranks.split(",") if x]
+    forms = [x for x in a.meltpoint_forms.split(",") if x]
+    form_sets = {"layer": [], "surface": ["--set", "laser.source=surface-flux", "--set", "laser.profile=gaussian-untruncated"]}
+    for fm in forms:
+        if fm not in form_sets:
+            sys.exit(f"bench-peer: --meltpoint-forms: unknown form `{fm}` (known: {', '.join(form_sets)})")
     probes = prob.probes()
     pts = [p for _, p in probes]
     T0 = prob.T0
@@ -161,9 +171,10 @@ def main():
     rows = []
     probe_rows = []
 
-    def record(code, nranks, edge, wall, values, peak, how, ndofs, energy, extra, dt=prob.dt):
+    def record(code, nranks, edge, wall, values, peak, how, ndofs, energy, extra, dt=prob.dt, form=""):
         row = {
             "code": code,
+            "form": form,
             "ranks": nranks,
             "edge_m": edge,
             "dofs": ndofs,
@@ -176,7 +187,7 @@ def main():
             "probe_values": ",".join(sorted(set(how))),
         }
         row["rms_pct_5.4"], row["max_pct_5.4"] = errors(values, peak, ref["5.4"], ref_peak["5.4"], T0)
-        if code == "meltpoint":
+        if code == "meltpoint" and form == "layer":
             row["rms_pct_5.5"], row["max_pct_5.5"] = errors(values, peak, ref["5.5"], ref_peak["5.5"], T0)
             lv, lp, d = layer_refs[edge]
             row["layer_m"] = d
@@ -187,9 +198,9 @@ def main():
             probe_rows.append({"code": code, "ranks": nranks, "edge_m": edge, "dt_s": dt, "probe": n, "x_m": p[0], "y_m": p[1], "z_m": p[2], "T_K": v, "how": hw, "exact_5.4_K": e4})
         probe_rows.append({"code": code, "ranks": nranks, "edge_m": edge, "dt_s": dt, "probe": "peak", "x_m": "", "y_m": "", "z_m": "", "T_K": peak, "how": "max node", "exact_5.4_K": ref_peak["5.4"]})
         print(
-            f"  {code:9s} n={nranks} edge {edge * 1e6:6.3f} µm dt {dt:.2g} s: {wall:7.2f} s, {ndofs} dofs, rms {row['rms_pct_5.4']:.2f} % "
+            f"  {code:9s} {form:8s} n={nranks} edge {edge * 1e6:6.3f} µm dt {dt:.2g} s: {wall:7.2f} s, {ndofs} dofs, rms {row['rms_pct_5.4']:.2f} % "
             f"max {row['max_pct_5.4']:.2f} % vs (5.4)"
-            + (f"; vs (5.5) {row['rms_pct_5.5']:.2f} / {row['max_pct_5.5']:.2f} %, vs (5.5) in layer {row['rms_pct_5.5_layer']:.2f} / {row['max_pct_5.5_layer']:.2f} %" if code == "meltpoint" else "")
+            + (f"; vs (5.5) {row['rms_pct_5.5']:.2f} / {row['max_pct_5.5']:.2f} %, vs (5.5) in layer {row['rms_pct_5.5_layer']:.2f} / {row['max_pct_5.5_layer']:.2f} %" if "rms_pct_5.5" in row else "")
         )
 
     # --- FEniCSx: warm-up (JIT form compilation, cached in ~/.cache/fenics), then the runs ----
@@ -200,7 +211,7 @@ def main():
     fx_runs = [(n, h, prob.dt) for n in ranks for h in fx_edges]
     if a.dt_check and fx_edges:
         fx_runs.append((1, min(fx_edges), prob.dt / 2))
-    mp_runs = [(n, h) for n in ranks for h in mp_edges]
+    mp_runs = [(n, h, fm) for fm in forms for n in ranks for h in mp_edges]
     walls = {}
     # Repetitions interleave the configurations, so that load from elsewhere on the machine hits
     # them alike; each configuration's wall time is its fastest repetition.
@@ -209,12 +220,12 @@ def main():
             tag = f"fenicsx-n{n}-h{h:.4g}" + ("" if dt == prob.dt else f"-dt{dt:.3g}")
             cmd = ["mpirun", "-n", str(n)] + fx + ["--edge", repr(h), "--dt", repr(dt), "--out", str(out / f"{tag}.json")]
             walls.setdefault(tag, []).append(run(cmd, out / f"{tag}.log"))
-        for n, h in mp_runs:
-            tag = f"meltpoint-n{n}-h{h:.4g}"
+        for n, h, fm in mp_runs:
+            tag = f"meltpoint-{fm}-n{n}-h{h:.4g}"
             d = out / tag
             if d.exists():
                 shutil.rmtree(d)
-            cmd = ["mpirun", "-n", str(n), a.bin, "run", a.scene, "--out", str(d), "--set", f"geometry.edge_length_m={h!r}", "--set", f"time.dt_s={prob.dt!r}"]
+            cmd = ["mpirun", "-n", str(n), a.bin, "run", a.scene, "--out", str(d), "--set", f"geometry.edge_length_m={h!r}", "--set", f"time.dt_s={prob.dt!r}"] + form_sets[fm]
             walls.setdefault(tag, []).append(run(cmd, out / f"{tag}.log"))
         print(f"  repetition {rep + 1}/{a.repeat} (load average {os.getloadavg()[0]:.1f}): " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in walls.items()))
     for n, h, dt in fx_runs:
@@ -224,20 +235,22 @@ def main():
         record("fenicsx", n, h, min(walls[tag]), vals, r["peak_K"], ["eval"] * len(vals), r["dofs"], r["energy_J"],
                {"in_process_s": r["seconds"]["total_in_process"], "solve_s": r["seconds"]["solve"],
                 "ksp_its_per_step": float(np.mean(r["ksp_iterations"])), "walls_s": " ".join(f"{w:.3f}" for w in walls[tag])}, dt=dt)
-    for n, h in mp_runs:
-        tag = f"meltpoint-n{n}-h{h:.4g}"
+    for n, h, fm in mp_runs:
+        tag = f"meltpoint-{fm}-n{n}-h{h:.4g}"
         d = out / tag
         s = json.loads((d / "summary.json").read_text())
         vals, peak, _, how, nn = meltpoint_values(d, prob, probes, h)
         record("meltpoint", n, h, min(walls[tag]), vals, peak, how, nn, s["energy"]["input_J"],
                {"in_process_s": s["wall_s"], "solve_s": s["stages"].get("ksp", {}).get("seconds_max", float("nan")),
                 "ksp_its_per_step": s["counts"]["ksp_iterations"] / s["steps"], "points": s["counts"]["points"],
-                "walls_s": " ".join(f"{w:.3f}" for w in walls[tag])})
+                "surface_power_max_rel_error": s["qoi"].get("surface_power_max_relative_error", ""),
+                "energy_audit": s["energy"]["relative_error"],
+                "walls_s": " ".join(f"{w:.3f}" for w in walls[tag])}, form=fm)
 
     # --- table, CSV, plot ---------------------------------------------------------------------
-    keys = ["code", "ranks", "edge_m", "dofs", "points", "steps", "dt_s", "wall_s", "in_process_s", "solve_s", "ksp_its_per_step",
+    keys = ["code", "form", "ranks", "edge_m", "dofs", "points", "steps", "dt_s", "wall_s", "in_process_s", "solve_s", "ksp_its_per_step",
             "rms_pct_5.4", "max_pct_5.4", "rms_pct_5.5", "max_pct_5.5", "layer_m", "rms_pct_5.5_layer", "max_pct_5.5_layer",
-            "peak_K", "energy_J", "energy_vs_APt", "probe_values", "walls_s"]
+            "peak_K", "energy_J", "energy_vs_APt", "surface_power_max_rel_error", "energy_audit", "probe_values", "walls_s"]
     with open(out / "peer.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
@@ -257,12 +270,13 @@ def main():
 
     print()
     print(f"Peer benchmark: error at {len(probes)} probes + the peak, in % of the exact peak rise; wall = the whole process (set-up included), one core per rank")
-    print(f"{'code':10}{'ranks':>6}{'edge µm':>9}{'dofs':>8}{'steps':>6}{'wall s':>8}{'rms% (5.4)':>11}{'max% (5.4)':>11}{'rms% (5.5)':>11}{'max% (5.5)':>11}{'rms% layer':>11}{'max% layer':>11}{'energy/APt':>11}")
+    print(f"{'code':10}{'form':>8}{'ranks':>6}{'edge µm':>9}{'dofs':>8}{'steps':>6}{'wall s':>8}{'rms% (5.4)':>11}{'max% (5.4)':>11}{'rms% (5.5)':>11}{'max% (5.5)':>11}{'rms% layer':>11}{'max% layer':>11}{'energy/APt':>11}")
     for r in rows:
-        print(f"{r['code']:10}{r['ranks']:>6}{r['edge_m'] * 1e6:>9.3f}{r['dofs']:>8}{r['steps']:>6}{r['wall_s']:>8.2f}{fmt(r, 'rms_pct_5.4'):>11}{fmt(r, 'max_pct_5.4'):>11}"
+        print(f"{r['code']:10}{r['form']:>8}{r['ranks']:>6}{r['edge_m'] * 1e6:>9.3f}{r['dofs']:>8}{r['steps']:>6}{r['wall_s']:>8.2f}{fmt(r, 'rms_pct_5.4'):>11}{fmt(r, 'max_pct_5.4'):>11}"
               f"{fmt(r, 'rms_pct_5.5'):>11}{fmt(r, 'max_pct_5.5'):>11}{fmt(r, 'rms_pct_5.5_layer'):>11}{fmt(r, 'max_pct_5.5_layer'):>11}{r['energy_vs_APt']:>11.4f}")
     print("(5.4): against the problem posed, the untruncated Gaussian surface flux; (5.5): against meltpoint's own truncated profile on the"
-          " surface; layer: (5.5) deposited uniformly over a layer d = the edge length, as meltpoint's source does.")
+          " surface; layer: (5.5) deposited uniformly over a layer d = the edge length, as meltpoint's layer source does."
+          " meltpoint forms: layer = `gaussian` (5.5) in a layer d = h; surface = `surface-flux` with the (5.4) profile.")
 
     import matplotlib
 
@@ -271,14 +285,15 @@ def main():
     import matplotlib.ticker
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.0), sharex=True)
-    series = [("fenicsx", "5.4", "FEniCSx P1 vs exact (5.4)", "C0", "o", "-"),
-              ("meltpoint", "5.4", "meltpoint vs exact (5.4), the problem posed", "C3", "s", "-"),
-              ("meltpoint", "5.5", "meltpoint vs exact (5.5), its own profile", "C3", "s", "--"),
-              ("meltpoint", "5.5_layer", "meltpoint vs exact (5.5) in its layer d = h", "C1", "^", ":")]
+    series = [("fenicsx", "", "5.4", "FEniCSx P1 vs exact (5.4)", "C0", "o", "-"),
+              ("meltpoint", "surface", "5.4", "meltpoint surface flux (5.4) vs exact (5.4)", "C2", "D", "-"),
+              ("meltpoint", "layer", "5.4", "meltpoint layer (5.5), d = h, vs exact (5.4), the problem posed", "C3", "s", "-"),
+              ("meltpoint", "layer", "5.5", "meltpoint layer vs exact (5.5) on the surface", "C3", "s", "--"),
+              ("meltpoint", "layer", "5.5_layer", "meltpoint layer vs exact (5.5) in its layer d = h", "C1", "^", ":")]
     for ax, kind in zip(axes, ("rms", "max")):
-        for code, refk, label, col, mk, ls in series:
+        for code, fm, refk, label, col, mk, ls in series:
             for n in ranks:
-                sel = [r for r in rows if r["code"] == code and r["ranks"] == n and r["dt_s"] == prob.dt and f"{kind}_pct_{refk}" in r]
+                sel = [r for r in rows if r["code"] == code and r["form"] == fm and r["ranks"] == n and r["dt_s"] == prob.dt and f"{kind}_pct_{refk}" in r]
                 if not sel:
                     continue
                 sel.sort(key=lambda r: r["wall_s"])
@@ -286,7 +301,7 @@ def main():
                 ys = [r[f"{kind}_pct_{refk}"] for r in sel]
                 ax.plot(xs, ys, ls=ls, marker=mk, color=col, alpha=1.0 if n == 1 else 0.5,
                         label=label + ("" if n == 1 else f", {n} ranks"))
-                if refk in ("5.4",) and n == ranks[0]:
+                if refk in ("5.4",) and n == ranks[0] and fm != "layer":
                     for r, x, y in zip(sel, xs, ys):
                         ax.annotate(f"{r['edge_m'] * 1e6:.3g} µm", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7, color=col)
         extra = [r for r in rows if r["dt_s"] != prob.dt]
