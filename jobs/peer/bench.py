@@ -21,7 +21,7 @@ writes the error against the exact solution next to the wall time.
   the CSV also has all of them (walls_s) and, from the last run, the time inside the process
   (in_process_s) and in the linear solves (solve_s).
 - meltpoint's source forms (--meltpoint-forms): `layer` is the scene's `gaussian` source as it
-  is; `surface` is the surface flux (5.3) of the problem posed, `laser.source = "surface-flux"`
+  is, `layer-on-body` the same renormalized to the beam's power on the body; `surface` is the surface flux (5.3) of the problem posed, `laser.source = "surface-flux"`
   with `laser.profile = "gaussian-untruncated"` (5.4), measured against (5.4) only.
 - Both codes run on one core each: `mpirun -n 1` binds the rank to a core and
   RAYON_NUM_THREADS=1 keeps meltpoint to one thread. Both use the same dt and spot position
@@ -115,7 +115,8 @@ def main():
     ap.add_argument("--dt", type=float, help="time step [s] for both codes (default: the scene's)")
     ap.add_argument("--ranks", default="1", help="comma-separated MPI rank counts, e.g. 1,2")
     ap.add_argument("--meltpoint-forms", default="layer,surface",
-                    help="meltpoint source forms: layer (the scene's gaussian layer source), surface (the (5.4) surface flux)")
+                    help="meltpoint source forms: layer (the scene's gaussian layer source), layer-on-body (the same with "
+                         "laser.layer_power = on-body), surface (the (5.4) surface flux)")
     ap.add_argument("--no-dt-check", dest="dt_check", action="store_false",
                     help="skip the FEniCSx run at its finest edge with dt/2 (which measures the time-step error)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per configuration; the fastest counts")
@@ -131,7 +132,8 @@ def main():
     fx_edges = [float(x) for x in a.fenicsx_edges.split(",") if x]
     ranks = [int(x) for x in a.ranks.split(",") if x]
     forms = [x for x in a.meltpoint_forms.split(",") if x]
-    form_sets = {"layer": [], "surface": ["--set", "laser.source=surface-flux", "--set", "laser.profile=gaussian-untruncated"]}
+    form_sets = {"layer": [], "layer-on-body": ["--set", "laser.layer_power=on-body"],
+                 "surface": ["--set", "laser.source=surface-flux", "--set", "laser.profile=gaussian-untruncated"]}
     for fm in forms:
         if fm not in form_sets:
             sys.exit(f"bench-peer: --meltpoint-forms: unknown form `{fm}` (known: {', '.join(form_sets)})")
@@ -187,7 +189,7 @@ def main():
             "probe_values": ",".join(sorted(set(how))),
         }
         row["rms_pct_5.4"], row["max_pct_5.4"] = errors(values, peak, ref["5.4"], ref_peak["5.4"], T0)
-        if code == "meltpoint" and form == "layer":
+        if code == "meltpoint" and form.startswith("layer"):
             row["rms_pct_5.5"], row["max_pct_5.5"] = errors(values, peak, ref["5.5"], ref_peak["5.5"], T0)
             lv, lp, d = layer_refs[edge]
             row["layer_m"] = d
@@ -195,8 +197,8 @@ def main():
         row.update(extra)
         rows.append(row)
         for (n, p), v, hw, e4 in zip(probes, values, how, ref["5.4"]):
-            probe_rows.append({"code": code, "ranks": nranks, "edge_m": edge, "dt_s": dt, "probe": n, "x_m": p[0], "y_m": p[1], "z_m": p[2], "T_K": v, "how": hw, "exact_5.4_K": e4})
-        probe_rows.append({"code": code, "ranks": nranks, "edge_m": edge, "dt_s": dt, "probe": "peak", "x_m": "", "y_m": "", "z_m": "", "T_K": peak, "how": "max node", "exact_5.4_K": ref_peak["5.4"]})
+            probe_rows.append({"code": code, "form": form, "ranks": nranks, "edge_m": edge, "dt_s": dt, "probe": n, "x_m": p[0], "y_m": p[1], "z_m": p[2], "T_K": v, "how": hw, "exact_5.4_K": e4})
+        probe_rows.append({"code": code, "form": form, "ranks": nranks, "edge_m": edge, "dt_s": dt, "probe": "peak", "x_m": "", "y_m": "", "z_m": "", "T_K": peak, "how": "max node", "exact_5.4_K": ref_peak["5.4"]})
         print(
             f"  {code:9s} {form:8s} n={nranks} edge {edge * 1e6:6.3f} µm dt {dt:.2g} s: {wall:7.2f} s, {ndofs} dofs, rms {row['rms_pct_5.4']:.2f} % "
             f"max {row['max_pct_5.4']:.2f} % vs (5.4)"

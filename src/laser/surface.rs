@@ -38,17 +38,13 @@ pub struct SurfaceFluxParams {
     pub radius_m: f64,
     /// Static absorptivity ζ ∈ [0, 1].
     pub absorptivity: f64,
-    /// Each triangle is integrated on `subdivisions²` congruent sub-triangles, >= 1.
-    #[serde(default = "one")]
+    /// Each triangle is integrated on `subdivisions²` congruent sub-triangles, >= 1 (the
+    /// scene's `laser.surface_subdivisions`, whose default lives in the scene schema).
     pub subdivisions: u32,
 }
 
 /// An edge's end points (x1, x2).
 type Edge = [[f64; 2]; 2];
-
-fn one() -> u32 {
-    1
-}
 
 /// One laser-facing boundary triangle: its vertices (node indices of the caller's numbering)
 /// and positions, counter-clockwise seen from above (n·e3 > 0).
