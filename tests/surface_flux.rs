@@ -310,3 +310,21 @@ fn bad_surface_flux_keys_exit_2_naming_the_key() {
     assert_eq!(o.status.code(), Some(2));
     assert!(text(&o).1.contains("error: laser.absorptivity: missing"), "{}", text(&o).1);
 }
+
+#[test]
+fn check_prints_the_lit_surface() {
+    let mut c = std::process::Command::new(bin());
+    c.current_dir(root()).args([
+        "check",
+        "jobs/scenes/peer-halfspace-ci.toml",
+        "--set",
+        "laser.source=surface-flux",
+    ]);
+    let o = run_limited(c, Duration::from_secs(120));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{se}");
+    // The 300 × 200 µm top face of 10 µm Kuhn cells: 2 × 30 × 20 triangles.
+    let line = so.lines().find(|l| l.contains("lit surface")).unwrap_or_else(|| panic!("{so}"));
+    println!("{line}");
+    assert!(line.contains("1200 laser-facing triangles (projected area 6.0000e-8 m²)"), "{line}");
+}

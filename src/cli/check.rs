@@ -44,12 +44,19 @@ pub fn run<C: Communicator>(world: &C, scene: &Path, set: &[String]) -> Result<(
             p.boundary.fixed.len()
         );
         print!("{}", conduction_rows_report(&p));
-        if loaded.scene.laser.as_ref().is_some_and(|l| l.source == crate::scene::SourceModel::Rays) {
+        let lit = loaded.scene.laser.as_ref().is_some_and(|l| {
+            l.source == crate::scene::SourceModel::SurfaceFlux
+                || l.layer_power == crate::scene::LayerPower::OnBody
+        });
+        if lit || loaded.scene.laser.as_ref().is_some_and(|l| l.source == crate::scene::SourceModel::Rays) {
             let top_z = p.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
             let sources = crate::solver::sources::Sources::new(&loaded.scene, &p, top_z)
                 .map_err(|e| CliError::Scene(crate::scene::SceneError::new("laser", e)))?;
             if let Some(r) = &sources.rays {
                 println!("  rays          : {}", r.describe(loaded.scene.time.dt_s));
+            }
+            if let Some(line) = sources.describe_surface() {
+                println!("  lit surface   : {line}");
             }
         }
     }
