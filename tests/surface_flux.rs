@@ -328,3 +328,37 @@ fn check_prints_the_lit_surface() {
     println!("{line}");
     assert!(line.contains("1200 laser-facing triangles (projected area 6.0000e-8 m²)"), "{line}");
 }
+
+#[test]
+fn a_surface_flux_restart_from_a_middle_checkpoint_is_bitwise_identical() {
+    let sf = ["--set", "laser.source=surface-flux", "--set", "laser.profile=gaussian-untruncated"];
+    let straight = scratch("sf-restart-straight");
+    let mut c = std::process::Command::new(bin());
+    c.current_dir(root())
+        .args(["run", "jobs/scenes/peer-halfspace-ci.toml", "--out"])
+        .arg(&straight)
+        .args(sf)
+        .args(["--set", "output.checkpoint_every_steps=10", "--set", "output.keep_checkpoints=10"]);
+    let o = run_limited(c, Duration::from_secs(600));
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o).1);
+    let restarted = scratch("sf-restart-restarted");
+    let mut c = std::process::Command::new(bin());
+    c.current_dir(root())
+        .arg("run")
+        .arg("--restart")
+        .arg(straight.join("checkpoints/chk_000010.h5"))
+        .arg("--out")
+        .arg(&restarted);
+    let o = run_limited(c, Duration::from_secs(600));
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o).1);
+    let (a, b) = (summary(&straight), summary(&restarted));
+    println!("straight {} / restarted {}", a["energy"], b["energy"]);
+    // The surface audit is part of the checkpoint: the restarted run reports the whole run's.
+    assert_eq!(a["qoi"], b["qoi"]);
+    assert_eq!(a["energy"], b["energy"]);
+    let chk = "checkpoints/chk_000025.h5";
+    assert!(
+        h5_bytes(&straight.join(chk), "/nodes/temperature")
+            == h5_bytes(&restarted.join(chk), "/nodes/temperature")
+    );
+}

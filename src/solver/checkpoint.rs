@@ -22,6 +22,8 @@
 //! | `rays/{position,direction}` | f64 `[r, 3]` | rays in flight (only when `r > 0`: HDF5 cannot write an empty column collectively) |
 //! | `rays/{energy,initial_energy}` | f64 `[r]` | |
 //! | `rays/{reflections,level,index}` | u64 `[r]` | |
+//! | `surface/audit` | f64 `[3]` | with a lit surface (surface flux, on-body layer): discrete and continuum energy on it [J], largest relative error of a step |
+//! | `surface/deposits` | u64 `[1]` | deposits it counted (optional group: files without it restart the audit from zero) |
 //!
 //! The root attribute `scene_dir` is the directory relative scene paths are resolved against,
 //! `state_version` is [`STATE_VERSION`]. The writer chunk tables of `nodes/*` and `points/*`
@@ -176,6 +178,10 @@ pub fn write_state(
     }
     f.write_column("state/fingerprint", 1, &only_u(&fingerprint))?;
     f.write_text("state/scene", scene)?;
+    if let Some(a) = &s.surface {
+        f.write_column("surface/audit", 1, &only(&[a.discrete_j, a.continuum_j, a.max_relative_error]))?;
+        f.write_column("surface/deposits", 1, &only_u(&[a.deposits]))?;
+    }
     if let Some(r) = &s.rays {
         let st = &r.rays;
         // HDF5 cannot write an empty contiguous dataset collectively: the per-ray columns
@@ -292,6 +298,7 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         counters: Counters::default(),
         emitted: 0.0,
         rays: None,
+        surface: None,
     };
     for (name, _) in f64_scalars(&template, 0.0) {
         x.insert(name, exact(f.read_all::<f64>(name)?, 1, name)?[0]);
@@ -301,6 +308,18 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         u.insert(name, exact(f.read_all::<u64>(name)?, 1, name)?[0]);
     }
     let fp = exact(f.read_all::<u64>("state/fingerprint")?, 4, "state/fingerprint")?;
+    let surface = if f.exists("surface/audit")? {
+        let a = exact(f.read_all::<f64>("surface/audit")?, 3, "surface/audit")?;
+        let d = exact(f.read_all::<u64>("surface/deposits")?, 1, "surface/deposits")?;
+        Some(crate::solver::sources::SurfaceAudit {
+            discrete_j: a[0],
+            continuum_j: a[1],
+            max_relative_error: a[2],
+            deposits: d[0],
+        })
+    } else {
+        None
+    };
     let rays = if u["state/rays_on"] != 0 {
         let s = exact(f.read_all::<f64>("rays/scalars")?, 10, "rays/scalars")?;
         let c = exact(f.read_all::<u64>("rays/counters")?, 6, "rays/counters")?;
@@ -369,6 +388,7 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         },
         emitted: x["state/emitted_J"],
         rays,
+        surface,
     };
     Ok((state, x["state/dt_s"], [fp[0], fp[1], fp[2], fp[3]]))
 }

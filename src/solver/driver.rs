@@ -716,6 +716,8 @@ pub struct ThermalState {
     pub emitted: f64,
     /// Ray tracer state, when rays are on.
     pub rays: Option<crate::rays::RayCheckpoint>,
+    /// The lit surface's power audit, when the scene has one.
+    pub surface: Option<crate::solver::sources::SurfaceAudit>,
 }
 
 impl ThermalRun<'_> {
@@ -739,6 +741,7 @@ impl ThermalRun<'_> {
             counters: self.state.counters,
             emitted: self.source.emitted,
             rays: self.source.rays.as_ref().map(|r| r.tracer.checkpoint()),
+            surface: self.source.surface_audit,
         }
     }
 
@@ -849,6 +852,11 @@ impl ThermalRun<'_> {
         self.state.qoi = ThermalQoi { top_z, melting_temperature: tm, gap_indicator: None, ..s.qoi };
         self.state.counters = s.counters;
         self.source.emitted = s.emitted;
+        // The audit continues where it stopped (a checkpoint of a scene without a lit surface,
+        // restarted with one, starts it from zero).
+        if let (Some(a), Some(saved)) = (&mut self.source.surface_audit, s.surface) {
+            *a = saved;
+        }
         point_fields(&self.problem.shape, &self.state.theta, &mut self.theta_p, &mut self.grad_p);
         Ok(())
     }
