@@ -16,6 +16,8 @@ pub enum Term {
     Rays,
     /// Robin penalty boundaries (6.49)–(6.53).
     Robin,
+    /// Surface radiation (4.38)₂.
+    Radiation,
     /// Fixed-temperature boundaries.
     FixedTemperature,
     /// Thermo-mechanics (6.13)–(6.21).
@@ -36,6 +38,7 @@ impl std::fmt::Display for Term {
             Term::LaserSource(s) => write!(f, "laser source {s:?}"),
             Term::Rays => write!(f, "ray tracing (ch. 7)"),
             Term::Robin => write!(f, "robin boundary (6.49)"),
+            Term::Radiation => write!(f, "radiation (4.38)"),
             Term::FixedTemperature => write!(f, "fixed temperature"),
             Term::Mechanics => write!(f, "thermo-mechanics (6.13)"),
             Term::SurfaceTension => write!(f, "surface tension CSF (6.16)"),
@@ -64,6 +67,9 @@ impl Model {
         }
         if scene.boundary.robin.iter().any(|r| r.alpha_W_m2K > 0.0) {
             terms.push(Term::Robin);
+        }
+        if scene.boundary.radiation.iter().any(|r| r.emissivity > 0.0) {
+            terms.push(Term::Radiation);
         }
         if !scene.boundary.fixed.is_empty() {
             terms.push(Term::FixedTemperature);

@@ -377,7 +377,7 @@ pub fn decompose_avoiding<C: Communicator>(
 
 /// The sub-problem of the given local nodes and points (global indices): node indices of the
 /// supports are renumbered, the order of each support's entries is kept (so every per-point
-/// sum is bitwise that of the global problem), and the boundary keeps the Robin nodes among
+/// sum is bitwise that of the global problem), and the boundary keeps the Robin and radiation nodes among
 /// the first `n_owned` local nodes and the fixed nodes among all local nodes.
 fn restrict(global: &Problem, node_global: &[usize], point_global: &[usize], n_owned: usize) -> Problem {
     let c = &global.cloud;
@@ -437,6 +437,14 @@ fn restrict(global: &Problem, node_global: &[usize], point_global: &[usize], n_o
             (l != u32::MAX && (l as usize) < n_owned).then_some((l, a))
         })
         .collect();
+    let radiation = b
+        .radiation
+        .iter()
+        .filter_map(|&(i, a)| {
+            let l = local_of[i as usize];
+            (l != u32::MAX && (l as usize) < n_owned).then_some((l, a))
+        })
+        .collect();
     let mut fixed: Vec<(u32, f64)> = b
         .fixed
         .iter()
@@ -452,6 +460,6 @@ fn restrict(global: &Problem, node_global: &[usize], point_global: &[usize], n_o
         shape,
         influence,
         material: global.material.clone(),
-        boundary: ThermalBoundary { robin, ambient: b.ambient, fixed },
+        boundary: ThermalBoundary { robin, ambient: b.ambient, fixed, radiation },
     }
 }

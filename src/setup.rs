@@ -183,7 +183,7 @@ fn named<'a>(bodies: &'a [MeshedBody], name: &'a str) -> impl Iterator<Item = &'
     bodies.iter().filter(move |b| b.name == name || (name == "powder" && b.name.starts_with("powder.")))
 }
 
-/// Robin and fixed node sets (global node index = local index on one rank).
+/// Robin, radiation and fixed node sets (global node index = local index on one rank).
 pub fn boundary(scene: &Scene, bodies: &[MeshedBody]) -> ThermalBoundary {
     use std::collections::BTreeMap;
     let mut robin: BTreeMap<u32, f64> = BTreeMap::new();
@@ -206,9 +206,22 @@ pub fn boundary(scene: &Scene, bodies: &[MeshedBody]) -> ThermalBoundary {
             }
         }
     }
+    let mut radiation: BTreeMap<u32, f64> = BTreeMap::new();
+    for r in &scene.boundary.radiation {
+        for name in &r.bodies {
+            for b in named(bodies, name) {
+                let sel = SurfaceSelect::from_face(r.face.as_deref(), &b.mesh);
+                for (v, a) in nodal_areas(&b.mesh, sel) {
+                    *radiation.entry((b.first_node + v as u64) as u32).or_insert(0.0) +=
+                        crate::physics::terms::STEFAN_BOLTZMANN * r.emissivity * a;
+                }
+            }
+        }
+    }
     ThermalBoundary {
         robin: robin.into_iter().collect(),
         ambient: scene.boundary.ambient_K,
         fixed: fixed.into_iter().collect(),
+        radiation: radiation.into_iter().filter(|e| e.1 > 0.0).collect(),
     }
 }

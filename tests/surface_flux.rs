@@ -362,3 +362,99 @@ fn a_surface_flux_restart_from_a_middle_checkpoint_is_bitwise_identical() {
             == h5_bytes(&restarted.join(chk), "/nodes/temperature")
     );
 }
+
+/// An insulated 40 µm cube at 2000 K radiating from its whole surface (4.38)₂ to 300 K.
+const RADIATING_CUBE: &str = r#"
+title = "radiating cube"
+[geometry]
+edge_length_m = 1e-5
+[[geometry.box]]
+name = "cube"
+min_m = [0.0, 0.0, 0.0]
+max_m = [40e-6, 40e-6, 40e-6]
+structured = true
+[material]
+initial_temperature_K = 2000.0
+[material.constant]
+density_kg_m3 = 8000.0
+conductivity_W_mK = 20.0
+heat_capacity_J_kgK = 500.0
+[boundary]
+ambient_K = 300.0
+[[boundary.radiation]]
+bodies = ["cube"]
+emissivity = 0.8
+[time]
+end_s = 1e-2
+dt_s = 2e-5
+scheme = "implicit"
+[output]
+qoi_every_steps = 100
+fields_every_steps = 0
+"#;
+
+#[test]
+fn a_radiating_cube_follows_the_lumped_stefan_boltzmann_law() {
+    // Biot number 4σεθ³ L / k ≈ 4e-3: the cube stays nearly uniform, so its temperature follows
+    // ρ c V dθ/dt = −σ ε A (θ⁴ − θ0⁴) (RK4 below); backward Euler with Δt = 2e-5 s against the
+    // time scale ρ c V / (4σεθ³A) ≈ 15 ms.
+    let dir = scratch("radiating-cube");
+    std::fs::write(dir.join("scene.toml"), RADIATING_CUBE).unwrap();
+    let run = |n: usize, tag: &str| {
+        let out = dir.join(tag);
+        let mut c = meltpoint_on(n);
+        c.arg("run").arg(dir.join("scene.toml")).arg("--out").arg(&out);
+        let o = run_limited(c, Duration::from_secs(600));
+        assert_eq!(o.status.code(), Some(0), "{}", text(&o).1);
+        (summary(&out), text(&o).0)
+    };
+    let (s, so) = run(1, "n1");
+    assert!(so.contains("radiation (4.38)"), "the model lists the term:\n{so}");
+    let (l, sigma, eps, t0, ti) = (40e-6f64, 5.670_374_419e-8, 0.8, 300.0f64, 2000.0f64);
+    let mc = 8000.0 * 500.0 * l.powi(3);
+    let a = 6.0 * l * l;
+    let rate = |th: f64| -sigma * eps * a * (th.powi(4) - t0.powi(4)) / mc;
+    let (mut th, h) = (ti, 1e-6);
+    for _ in 0..10_000 {
+        let k1 = rate(th);
+        let k2 = rate(th + 0.5 * h * k1);
+        let k3 = rate(th + 0.5 * h * k2);
+        let k4 = rate(th + h * k3);
+        th += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+    }
+    let (tmax, tmin) = (f(&s["qoi"]["max_temperature_K"]), f(&s["qoi"]["min_temperature_K"]));
+    // max is the initial 2000 K; the final field is in the checkpoint: use the energy instead.
+    let e = &s["energy"];
+    let lost = f(&e["boundary_loss_J"]);
+    let lost_lumped = mc * (ti - th);
+    let audit = f(&e["relative_error"]);
+    println!(
+        "radiating cube: lumped θ(10 ms) = {th:.3} K, energy radiated {lost:.6e} J vs lumped {lost_lumped:.6e} J \
+         ({:.3e} relative), audit {audit:.2e}, θ range seen {tmin:.1}..{tmax:.1} K",
+        (lost - lost_lumped) / lost_lumped
+    );
+    assert!(audit <= 1e-12, "{audit}");
+    assert!(((lost - lost_lumped) / lost_lumped).abs() <= 1e-2, "{lost} vs {lost_lumped}");
+    let (s2, _) = run(2, "n2");
+    let (l1, l2) = (lost, f(&s2["energy"]["boundary_loss_J"]));
+    println!("1 vs 2 ranks: radiated {l1:.15e} / {l2:.15e} J");
+    assert!(((l1 - l2) / l1).abs() <= 1e-12);
+}
+
+#[test]
+fn bad_radiation_keys_exit_2() {
+    for (line, prefix) in [
+        ("emissivity = 1.5", "error: boundary.radiation.0.emissivity: must be in [0, 1]"),
+        ("emissivity = 0.5\nface = \"top\"", "error: boundary.radiation.0.face: `top` is not one of"),
+    ] {
+        let scene = RADIATING_CUBE.replace("emissivity = 0.8", line);
+        let dir = scratch("bad-radiation");
+        std::fs::write(dir.join("scene.toml"), scene).unwrap();
+        let mut c = std::process::Command::new(bin());
+        c.arg("check").arg(dir.join("scene.toml"));
+        let o = run_limited(c, Duration::from_secs(60));
+        let err = text(&o).1;
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.lines().any(|l| l.starts_with(prefix)), "expected `{prefix}`, got {err}");
+    }
+}

@@ -16,6 +16,9 @@ pub struct ThermalBoundary {
     pub ambient: f64,
     /// (node, θ) of fixed-temperature nodes, sorted by node.
     pub fixed: Vec<(u32, f64)>,
+    /// (node, σ ε dA_I) of radiating nodes (4.38)₂, one entry per node, sorted (owned nodes on
+    /// a rank).
+    pub radiation: Vec<(u32, f64)>,
 }
 
 /// The boundary triangles of a tetrahedral mesh: faces that belong to exactly one

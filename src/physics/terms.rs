@@ -49,9 +49,15 @@ pub trait ThermalTerm: Send + Sync {
     fn set_nodal_sources(&mut self, _q: &[(u32, f64)]) {}
     /// Adds to the nodal rates R_I after the point contributions are summed.
     fn add_nodal_rate(&self, _theta: &[f64], _rate: &mut [f64]) {}
-    /// Nodal diagonal entries of −∂R_I/∂θ_I: `(node, value)`.
+    /// Nodal diagonal entries of −∂R_I/∂θ_I: `(node, value)` (temperature-independent ones).
     fn nodal_tangent(&self) -> &[(u32, f64)] {
         &[]
+    }
+    /// −∂R_I/∂θ_I of node `i` at θ_I = `theta_i` [W/K]; by default the entry of
+    /// [`Self::nodal_tangent`].
+    fn nodal_tangent_at(&self, i: u32, _theta_i: f64) -> f64 {
+        let nt = self.nodal_tangent();
+        nt.binary_search_by_key(&i, |e| e.0).map_or(0.0, |k| nt[k].1)
     }
     /// Power leaving the body through this term at θ [W], over the nodes where `counts(i)`.
     fn outflow(&self, _theta: &[f64], _counts: &dyn Fn(usize) -> bool) -> f64 {
@@ -218,5 +224,49 @@ impl ThermalTerm for SurfaceFlux {
         for &(i, q) in &self.entries {
             rate[i as usize] += q;
         }
+    }
+}
+
+/// Stefan–Boltzmann constant σ [W/(m² K⁴)] (CODATA 2018, exact in SI).
+pub const STEFAN_BOLTZMANN: f64 = 5.670_374_419e-8;
+
+/// Surface radiation (4.38)₂ on boundary nodes: R_I −= σ ε dA_I (θ_I⁴ − θ0⁴), once per owned
+/// boundary node; tangent 4 σ ε dA_I θ_I³.
+pub struct Radiation {
+    /// (node, σ ε dA_I), sorted by node.
+    entries: Vec<(u32, f64)>,
+    ambient4: f64,
+}
+
+impl Radiation {
+    /// Radiation entries (node, σ ε dA_I) sorted by node, and the ambient θ0.
+    pub fn new(entries: Vec<(u32, f64)>, ambient: f64) -> Self {
+        Self { entries, ambient4: ambient.powi(4) }
+    }
+}
+
+impl ThermalTerm for Radiation {
+    fn name(&self) -> &'static str {
+        "radiation"
+    }
+
+    fn add_nodal_rate(&self, theta: &[f64], rate: &mut [f64]) {
+        for &(i, a) in &self.entries {
+            rate[i as usize] -= a * (theta[i as usize].powi(4) - self.ambient4);
+        }
+    }
+
+    fn nodal_tangent_at(&self, i: u32, theta_i: f64) -> f64 {
+        self.entries
+            .binary_search_by_key(&i, |e| e.0)
+            .map_or(0.0, |k| 4.0 * self.entries[k].1 * theta_i.powi(3))
+    }
+
+    fn outflow(&self, theta: &[f64], counts: &dyn Fn(usize) -> bool) -> f64 {
+        self.entries
+            .iter()
+            .filter(|(i, _)| counts(*i as usize))
+            .map(|&(i, a)| a * (theta[i as usize].powi(4) - self.ambient4))
+            .sum()
     }
 }

@@ -378,11 +378,14 @@ pub struct Boundary {
     /// Fixed-temperature surfaces.
     #[serde(default)]
     pub fixed: Vec<FixedTemperature>,
+    /// Radiating surfaces (4.38)₂, to the ambient θ0 = `ambient_K`.
+    #[serde(default)]
+    pub radiation: Vec<Radiation>,
 }
 
 impl Default for Boundary {
     fn default() -> Self {
-        Self { ambient_K: default_ambient(), robin: Vec::new(), fixed: Vec::new() }
+        Self { ambient_K: default_ambient(), robin: Vec::new(), fixed: Vec::new(), radiation: Vec::new() }
     }
 }
 
@@ -396,6 +399,18 @@ pub struct Robin {
     pub face: Option<String>,
     /// Heat transfer coefficient α.
     pub alpha_W_m2K: f64,
+}
+
+/// Stefan–Boltzmann radiation (4.38)₂: q̄ = −σ ε (θ⁴ − θ0⁴) on a body's face or surface.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Radiation {
+    /// Bodies whose free surface radiates (`powder` names every powder particle).
+    pub bodies: Vec<String>,
+    /// Face of a box: `"x-" "x+" "y-" "y+" "z-" "z+"`; absent = the whole surface.
+    pub face: Option<String>,
+    /// Emissivity ε ∈ [0, 1].
+    pub emissivity: f64,
 }
 
 /// θ = θ_fixed on nodes of a body's face or whole surface.

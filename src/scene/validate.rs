@@ -452,6 +452,16 @@ impl Boundary {
                 known(format!("boundary.robin.{i}.bodies.{j}"), b)?;
             }
         }
+        for (i, r) in self.radiation.iter().enumerate() {
+            in_range(&format!("boundary.radiation.{i}.emissivity"), r.emissivity, 0.0, 1.0, "(fraction)")?;
+            check_face(&format!("boundary.radiation.{i}.face"), r.face.as_deref())?;
+            if r.bodies.is_empty() {
+                return Err(SceneError::new(format!("boundary.radiation.{i}.bodies"), "names no body"));
+            }
+            for (j, b) in r.bodies.iter().enumerate() {
+                known(format!("boundary.radiation.{i}.bodies.{j}"), b)?;
+            }
+        }
         for (i, f) in self.fixed.iter().enumerate() {
             known(format!("boundary.fixed.{i}.body"), &f.body)?;
             positive(&format!("boundary.fixed.{i}.temperature_K"), f.temperature_K, "K")?;

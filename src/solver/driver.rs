@@ -232,6 +232,11 @@ impl<'p> ThermalRun<'p> {
         for &(i, a) in &problem.boundary.robin {
             robin_diag[i as usize] += a;
         }
+        // Radiation's diagonal 4 σ ε dA_I θ³ at the top of the probed range (5000 K), like k_max.
+        let theta_top = probe.last().copied().unwrap_or(0.0);
+        for &(i, a) in &problem.boundary.radiation {
+            robin_diag[i as usize] += 4.0 * a * theta_top.powi(3);
+        }
         // Rows of owned nodes only: a ghost node's row and capacity are partial.
         let lam = gershgorin_lambda_max(
             &problem.shape,

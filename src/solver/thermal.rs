@@ -3,7 +3,8 @@
 //! ([`crate::solver::newton`]) on PETSc.
 //!
 //! The rate R_I(θ) and the tangent are sums of the model's terms
-//! ([`crate::physics::terms`]): conduction, the point source, the surface flux, Robin. The assembler adds
+//! ([`crate::physics::terms`]): conduction, the point source, the surface flux, Robin,
+//! radiation. The assembler adds
 //! them in a fixed order (point terms per support entry, then nodal terms), applies the
 //! storage term m_I (h(θ_I) − h(θ_I^n)) and the fixed values, and knows the block size (1:
 //! θ per node), not the physics.
@@ -19,7 +20,9 @@ use rayon::prelude::*;
 use crate::parallel::Decomposition;
 use crate::petsc::{Mat, PetscError};
 pub use crate::physics::boundary::ThermalBoundary;
-use crate::physics::terms::{Conduction, PointFields, PointSource, Robin, SurfaceFlux, ThermalTerm};
+use crate::physics::terms::{
+    Conduction, PointFields, PointSource, Radiation, Robin, SurfaceFlux, ThermalTerm,
+};
 use crate::physics::thermal::{for_each_chunk_entries, point_fields};
 use crate::scene::{CapacityForm, Newton};
 use crate::setup::Problem;
@@ -156,6 +159,9 @@ impl ThermalSystem {
         }
         if !boundary.robin.is_empty() {
             terms.push(Box::new(Robin::new(boundary.robin.clone(), boundary.ambient)));
+        }
+        if !boundary.radiation.is_empty() {
+            terms.push(Box::new(Radiation::new(boundary.radiation.clone(), boundary.ambient)));
         }
         Self {
             disc: disc.clone(),
@@ -360,7 +366,7 @@ impl ThermalSystem {
         }
     }
 
-    /// Energy lost through the boundary at rates R(θ): the terms' outflow (Robin) plus what
+    /// Energy lost through the boundary at rates R(θ): the terms' outflow (Robin, radiation) plus what
     /// fixed nodes absorb (owned nodes, summed over ranks).
     fn boundary_power(&self, theta: &[f64], dist: &Decomposition) -> f64 {
         let free = |i: usize| !self.is_fixed[i];
@@ -611,10 +617,7 @@ impl ThermalSystem {
             }
             row[d] += sys.mass[i] * sys.disc.material.apparent_capacity(th[i]);
             for term in &sys.terms {
-                let nt = term.nodal_tangent();
-                if let Ok(k) = nt.binary_search_by_key(&(i as u32), |e| e.0) {
-                    row[d] += dt * nt[k].1;
-                }
+                row[d] += dt * term.nodal_tangent_at(i as u32, th[i]);
             }
             for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
                 let p = entry_point[e as usize] as usize;
