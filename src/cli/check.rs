@@ -39,8 +39,9 @@ pub fn run<C: Communicator>(world: &C, scene: &Path, set: &[String]) -> Result<(
             p.shape.total_bytes_per_point() * p.cloud.n_points() as f64 / 1048576.0
         );
         println!(
-            "  boundaries    : {} Robin nodes, {} fixed-temperature nodes",
+            "  boundaries    : {} Robin nodes, {} radiating nodes, {} fixed-temperature nodes",
             p.boundary.robin.len(),
+            p.boundary.radiation.len(),
             p.boundary.fixed.len()
         );
         print!("{}", conduction_rows_report(&p));
