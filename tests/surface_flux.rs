@@ -458,3 +458,39 @@ fn bad_radiation_keys_exit_2() {
         assert!(err.lines().any(|l| l.starts_with(prefix)), "expected `{prefix}`, got {err}");
     }
 }
+
+#[test]
+fn a_sphere_on_the_plate_shadows_what_lies_below_it() {
+    // A 20 µm sphere resting on the plate under the beam's centre: the union's projection is
+    // the plate's rectangle, so the power on the body is (5.4) over the plate. Shadowing is
+    // decided per triangle at its centroid, so the band of plate triangles along the sphere's
+    // outline is counted whole or not at all: an O(h) error that falls with refinement.
+    let spot = [100.0 * UM, 50.0 * UM];
+    let exact = gaussian54_on_plate(spot);
+    println!(
+        "sphere r = 20 µm on the plate, (5.4) R = 25 µm at its centre: (power − closed form) / closed form"
+    );
+    let mut errs = Vec::new();
+    for h in [10.0 * UM, 5.0 * UM, 2.5 * UM] {
+        let plate = mesh_box(PLATE.0, PLATE.1, h).unwrap();
+        let sphere =
+            meltpoint::geometry::mesh_sphere([spot[0], spot[1], PLATE.1[2] + 20.0 * UM], 20.0 * UM, h)
+                .unwrap();
+        let n0 = plate.vertices.len() as u64;
+        let tris = laser_facing_triangles(&[(0, &plate), (n0, &sphere)]);
+        let on_sphere = tris.iter().filter(|t| t.nodes[0] as u64 >= n0).count();
+        let p = SurfaceFluxParams {
+            radial: RadialKind::GaussianUntruncated,
+            radius_m: R,
+            absorptivity: 1.0,
+            subdivisions: 1,
+        };
+        let f = SurfaceFlux::new(&p, tris).unwrap();
+        let (d, c) = delivered(&f, plate.vertices.len() + sphere.vertices.len(), spot);
+        let (ec, ed) = ((c - exact) / exact, (d - exact) / exact);
+        println!("  h = {:4.1} µm: {on_sphere} lit sphere triangles, continuum on the lit set {ec:+.3e}, rule {ed:+.3e}", h / UM);
+        errs.push(ec.abs());
+    }
+    assert!(errs[2] < errs[0], "the shadow band error falls with h: {errs:?}");
+    assert!(errs[1] <= 0.05, "{errs:?}");
+}

@@ -1,5 +1,7 @@
 //! Heat sources of a step: the scene's laser (chapter 5) and uniform heating, as point powers
-//! P_p (6.7) averaged over the step, so that Σ_p P_p Δt is the step's exact absorbed energy.
+//! P_p (6.7) averaged over the step, so that Σ_p P_p Δt is the step's exact absorbed energy —
+//! or, for a surface flux (5.3), as nodal powers Q_I on the laser-facing surface
+//! ([`Sources::surface_powers`]), Σ_I Q_I Δt the step's absorbed energy.
 
 use crate::laser::Source as _;
 use crate::laser::{
