@@ -3,7 +3,8 @@
 //! ([`crate::solver::newton`]) on PETSc.
 //!
 //! The rate R_I(θ) and the tangent are sums of the model's terms
-//! ([`crate::physics::terms`]): conduction, the point source, Robin. The assembler adds
+//! ([`crate::physics::terms`]): conduction, the point source, the surface flux, Robin,
+//! radiation. The assembler adds
 //! them in a fixed order (point terms per support entry, then nodal terms), applies the
 //! storage term m_I (h(θ_I) − h(θ_I^n)) and the fixed values, and knows the block size (1:
 //! θ per node), not the physics.
@@ -19,7 +20,9 @@ use rayon::prelude::*;
 use crate::parallel::Decomposition;
 use crate::petsc::{Mat, PetscError};
 pub use crate::physics::boundary::ThermalBoundary;
-use crate::physics::terms::{Conduction, PointFields, PointSource, Robin, ThermalTerm};
+use crate::physics::terms::{
+    Conduction, PointFields, PointSource, Radiation, Robin, SurfaceFlux, ThermalTerm,
+};
 use crate::physics::thermal::{for_each_chunk_entries, point_fields};
 use crate::scene::{CapacityForm, Newton};
 use crate::setup::Problem;
@@ -125,8 +128,16 @@ struct TangentRows {
 impl ThermalSystem {
     /// Build over a discretization (shape functions, influence domains, point volumes and
     /// masses, material, boundary sets); the first `n_owned` nodes are owned (all of them on
-    /// one rank). `with_source`: the scene has a heat source (else no source term is built).
-    pub fn new(disc: Arc<Problem>, n_owned: usize, with_source: bool, limited: bool) -> Self {
+    /// one rank). `with_source`: the scene has a volumetric heat source (else no point source
+    /// term is built); `surface_flux`: it has a laser surface flux (5.3) (nodal powers given
+    /// every step by [`Self::set_nodal_sources`]).
+    pub fn new(
+        disc: Arc<Problem>,
+        n_owned: usize,
+        with_source: bool,
+        surface_flux: bool,
+        limited: bool,
+    ) -> Self {
         let (sf, infl, point_mass, material) =
             (&disc.shape, &disc.influence, &disc.cloud.point_mass, &disc.material);
         let boundary = disc.boundary.clone();
@@ -143,8 +154,14 @@ impl ThermalSystem {
         if with_source {
             terms.push(Box::new(PointSource));
         }
+        if surface_flux {
+            terms.push(Box::new(SurfaceFlux::default()));
+        }
         if !boundary.robin.is_empty() {
             terms.push(Box::new(Robin::new(boundary.robin.clone(), boundary.ambient)));
+        }
+        if !boundary.radiation.is_empty() {
+            terms.push(Box::new(Radiation::new(boundary.radiation.clone(), boundary.ambient)));
         }
         Self {
             disc: disc.clone(),
@@ -308,6 +325,14 @@ impl ThermalSystem {
         dist.sum(local)
     }
 
+    /// The step's nodal source powers `(local owned node, W)` (a surface flux), for every term
+    /// that takes them; they hold until the next call.
+    pub fn set_nodal_sources(&mut self, q: &[(u32, f64)]) {
+        for t in &mut self.terms {
+            t.set_nodal_sources(q);
+        }
+    }
+
     /// Names of the rate terms, in assembly order.
     pub fn term_names(&self) -> Vec<&'static str> {
         self.terms.iter().map(|t| t.name()).collect()
@@ -341,7 +366,7 @@ impl ThermalSystem {
         }
     }
 
-    /// Energy lost through the boundary at rates R(θ): the terms' outflow (Robin) plus what
+    /// Energy lost through the boundary at rates R(θ): the terms' outflow (Robin, radiation) plus what
     /// fixed nodes absorb (owned nodes, summed over ranks).
     fn boundary_power(&self, theta: &[f64], dist: &Decomposition) -> f64 {
         let free = |i: usize| !self.is_fixed[i];
@@ -592,10 +617,7 @@ impl ThermalSystem {
             }
             row[d] += sys.mass[i] * sys.disc.material.apparent_capacity(th[i]);
             for term in &sys.terms {
-                let nt = term.nodal_tangent();
-                if let Ok(k) = nt.binary_search_by_key(&(i as u32), |e| e.0) {
-                    row[d] += dt * nt[k].1;
-                }
+                row[d] += dt * term.nodal_tangent_at(i as u32, th[i]);
             }
             for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
                 let p = entry_point[e as usize] as usize;
