@@ -536,11 +536,15 @@ impl Scene {
                  its rigid-body motions",
             ));
         }
-        if self.laser.as_ref().is_some_and(|l| l.source == SourceModel::Rays) {
+        if self
+            .laser
+            .as_ref()
+            .is_some_and(|l| matches!(l.source, SourceModel::Rays | SourceModel::SurfaceFlux))
+        {
             return Err(SceneError::new(
                 "laser.source",
-                "ray tracing on a moving cloud is not built yet (thermo-elastic runs take the \
-                 volumetric sources or [heating])",
+                "ray tracing and the surface flux on a moving cloud are not built yet (thermo-elastic \
+                 runs take the volumetric sources or [heating])",
             ));
         }
         if self.physics.conduction == ConductionForm::Limited {

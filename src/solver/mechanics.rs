@@ -263,6 +263,7 @@ impl TmRun {
                     self.state.counters.newton_iterations += newton as u64;
                     self.state.counters.ksp_iterations += ksp as u64;
                     *self.newton_histogram.entry(newton).or_insert(0) += 1;
+                    self.source.commit();
                     self.state.energy.input += h_now * input_w;
                     self.state.energy.boundary_loss += h_now * self.robin_power(&x);
                     let before = self.momentum();
@@ -738,6 +739,7 @@ impl TmRun {
             counters: self.state.counters,
             emitted: self.source.emitted,
             rays: None,
+            surface: self.source.surface_audit,
         };
         let mech = crate::solver::checkpoint::MechanicsState {
             displacement: self.mech.u.clone(),
@@ -844,6 +846,9 @@ impl TmRun {
         self.state.energy = t.energy;
         self.state.counters = t.counters;
         self.source.emitted = t.emitted;
+        if let (Some(a), Some(b)) = (&mut self.source.surface_audit, t.surface) {
+            *a = b;
+        }
         self.relumping_J = m.relumping_j;
         self.rebuild_enlargements = m.enlargements;
         self.assembly_mallocs = m.mallocs;
