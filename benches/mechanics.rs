@@ -1,9 +1,11 @@
-//! Thermo-elastic step cost (#13) on a structured box of n³·6 points (default n = 20: 48 000
-//! points, 9 261 nodes, 37 044 unknowns), SS316L, the seed's perfectly elastic solid, uniform
+//! Thermo-elastic step cost (#13) on a structured box of n³·6 points (default n = 21: 55 566
+//! points, 10 648 nodes, 42 592 unknowns), SS316L, the seed's perfectly elastic solid, uniform
 //! heating, the bottom face held, Newmark: per Newton iteration the assembly seconds and the
 //! KSP share, per step the rebuild (support search + LME) against the Newton solve, and the
 //! assembly mallocs; then one row per preconditioner, each in a child process (PETSc options
 //! live per process), with the same steps.
+//!
+//! KSP at most 2000 iterations per solve, 2 Δt cuts, 600 s per row.
 //!
 //! `cargo bench --bench mechanics` (MELTPOINT_BENCH_CELLS=n, MELTPOINT_BENCH_STEPS=k, default 2;
 //! MELTPOINT_BENCH_PCS=a,b to pick rows by name).
@@ -16,16 +18,20 @@ use meltpoint::setup::build;
 use meltpoint::solver::mechanics::TmRun;
 
 /// Preconditioner rows: name and `-tm_*` options.
-const PCS: [(&str, &str); 7] = [
+const PCS: [(&str, &str); 8] = [
     ("gmres+ilu0 (default)", ""),
-    ("gmres+gamg", "-tm_pc_type gamg"),
+    ("gmres+gamg (aij)", "-tm_mat_type aij -tm_pc_type gamg"),
     ("gmres+hypre", "-tm_pc_type hypre"),
+    ("gmres+hypre (aij)", "-tm_mat_type aij -tm_pc_type hypre"),
     ("lu (petsc)", "-tm_ksp_type preonly -tm_pc_type lu"),
     ("lu (mumps)", "-tm_ksp_type preonly -tm_pc_type lu -tm_pc_factor_mat_solver_type mumps"),
-    ("lu (superlu_dist)", "-tm_ksp_type preonly -tm_pc_type lu -tm_pc_factor_mat_solver_type superlu_dist"),
     (
-        "fieldsplit u|θ (gamg | hypre)",
-        "-tm_pc_type fieldsplit -tm_pc_fieldsplit_block_size 4 -tm_pc_fieldsplit_0_fields 0,1,2 \
+        "lu (superlu_dist, aij)",
+        "-tm_mat_type aij -tm_ksp_type preonly -tm_pc_type lu -tm_pc_factor_mat_solver_type superlu_dist",
+    ),
+    (
+        "fieldsplit u|θ (gamg | hypre, aij)",
+        "-tm_mat_type aij -tm_pc_type fieldsplit -tm_pc_fieldsplit_block_size 4 -tm_pc_fieldsplit_0_fields 0,1,2 \
          -tm_pc_fieldsplit_1_fields 3 -tm_fieldsplit_0_pc_type gamg -tm_fieldsplit_1_pc_type hypre",
     ),
 ];
@@ -54,6 +60,9 @@ expansion_1_K = 1.5e-5
 [[mechanics.fixed]]
 body = "box"
 face = "z-"
+[solver.newton]
+ksp_max_iterations = 2000
+max_dt_cuts = 2
 [time]
 end_s = {end:e}
 dt_s = 1e-6
@@ -101,7 +110,7 @@ fn child(opts: &str, n: usize, steps: usize) {
 }
 
 fn main() {
-    let n: usize = std::env::var("MELTPOINT_BENCH_CELLS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let n: usize = std::env::var("MELTPOINT_BENCH_CELLS").ok().and_then(|s| s.parse().ok()).unwrap_or(21);
     let steps: usize = std::env::var("MELTPOINT_BENCH_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(2);
     if let Ok(opts) = std::env::var("MELTPOINT_BENCH_CHILD") {
         return child(&opts, n, steps);
@@ -126,12 +135,26 @@ fn main() {
         if pick.as_ref().is_some_and(|p| !p.iter().any(|q| name.starts_with(q.as_str()))) {
             continue;
         }
-        let o = std::process::Command::new(&exe)
+        let mut child = std::process::Command::new(&exe)
             .env("MELTPOINT_BENCH_CHILD", opts)
             .env("MELTPOINT_BENCH_CELLS", n.to_string())
             .env("MELTPOINT_BENCH_STEPS", steps.to_string())
-            .output()
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
             .expect("child");
+        // A preconditioner that stalls gets 10 minutes, then its row says so.
+        let start = Instant::now();
+        while child.try_wait().expect("wait").is_none() && start.elapsed().as_secs() < 600 {
+            std::thread::sleep(std::time::Duration::from_millis(100));
+        }
+        if child.try_wait().expect("wait").is_none() {
+            let _ = child.kill();
+            let _ = child.wait();
+            println!("{name:<32} stopped after 600 s");
+            continue;
+        }
+        let o = child.wait_with_output().expect("child output");
         let out = String::from_utf8_lossy(&o.stdout);
         let Some(line) = out.lines().find_map(|l| l.strip_prefix("RESULT ")) else {
             println!(

@@ -234,6 +234,39 @@ fn thermo_elastic_same_on_1_2_3_ranks() {
     }
 }
 
+/// A thermo-elastic checkpoint written on one rank after motion (step 3 of 5) continues on 2
+/// ranks (the replicated state is read whole) to the one-rank answer within 1e-10.
+#[test]
+fn thermo_elastic_restart_on_another_rank_count() {
+    let scene = "tests/scenes/cube-free-laser.toml";
+    let one = run_on(1, scene, "tm-restart-1", &["--set", "output.checkpoint_every_steps=3"]);
+    let out = scratch("parallel-tm-restart-n2");
+    let mut c = meltpoint_on(2);
+    c.current_dir(root())
+        .arg("run")
+        .arg("--restart")
+        .arg(one.join("checkpoints/chk_000003.h5"))
+        .arg("--out")
+        .arg(&out);
+    let o = run_limited(c, LIMIT);
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    assert!(so.contains("restarted     : step 3"), "{so}");
+    for (set, offset) in [("/nodes/displacement", 0.0), ("/nodes/temperature", 0.0), ("/points/det_F", 1.0)] {
+        let (a, b) = (
+            h5_f64(&one.join("fields/field_000005.h5"), set),
+            h5_f64(&out.join("fields/field_000005.h5"), set),
+        );
+        assert_eq!(a.len(), b.len());
+        let scale = a.iter().fold(0.0f64, |m, v| m.max((v - offset).abs())).max(1e-300);
+        let diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max) / scale;
+        eprintln!(
+            "cube-free-laser restarted at step 3 on 2 ranks: {set} differs by {diff:.2e} from one rank"
+        );
+        assert!(diff <= 1e-10, "{set}: {diff:e}");
+    }
+}
+
 #[test]
 fn every_ci_scene_is_covered() {
     // A new CI scene must get a cross-rank test above.

@@ -11,6 +11,10 @@ pub enum MatKind {
     Aij,
     /// Blocked rows with the given block size (`MATMPIBAIJ`), e.g. 4 for `ux uy uz θ`.
     Baij(usize),
+    /// Scalar compressed rows with a block size set (`MATMPIAIJ` + `MatSetBlockSize`): the
+    /// same pattern as [`MatKind::Baij`] for the preconditioners that need AIJ (GAMG,
+    /// SuperLU_DIST); preallocation is given per block row and expanded.
+    AijBlocks(usize),
 }
 
 /// A distributed sparse matrix. Destroyed on drop.
@@ -80,6 +84,26 @@ impl<'p> Mat<'p> {
                             o.as_ptr(),
                             &mut raw,
                         ),
+                    )?;
+                }
+                MatKind::AijBlocks(bs) => {
+                    let m = to_pint("local rows", local_rows * bs)?;
+                    let bsi = to_pint("block size", bs)?;
+                    let expand = |v: &[sys::PetscInt]| -> Vec<sys::PetscInt> {
+                        v.iter().flat_map(|&k| std::iter::repeat_n(k * bsi, bs)).collect()
+                    };
+                    let (de, oe) = (expand(&d), expand(&o));
+                    check("MatCreate", sys::MatCreate(comm.as_raw(), &mut raw))?;
+                    check(
+                        "MatSetSizes",
+                        sys::MatSetSizes(raw, m, m, sys::PETSC_DETERMINE, sys::PETSC_DETERMINE),
+                    )?;
+                    check("MatSetType", sys::MatSetType(raw, c"aij".as_ptr()))?;
+                    check("MatSetBlockSize", sys::MatSetBlockSize(raw, bsi))?;
+                    check("MatSeqAIJSetPreallocation", sys::MatSeqAIJSetPreallocation(raw, 0, de.as_ptr()))?;
+                    check(
+                        "MatMPIAIJSetPreallocation",
+                        sys::MatMPIAIJSetPreallocation(raw, 0, de.as_ptr(), 0, oe.as_ptr()),
                     )?;
                 }
             }

@@ -166,6 +166,32 @@ impl Petsc {
         &self.info
     }
 
+    /// The value of option `-<prefix><name>` (e.g. prefix `tm_`, name `mat_type`) in the
+    /// options database, marking it used; `None` when it is not set.
+    pub fn option_string(&self, prefix: &str, name: &str) -> Result<Option<String>, PetscError> {
+        let pre = std::ffi::CString::new(prefix).map_err(|e| PetscError::Shape(e.to_string()))?;
+        let key = std::ffi::CString::new(format!("-{name}")).map_err(|e| PetscError::Shape(e.to_string()))?;
+        let mut buf = vec![0 as c_char; 256];
+        let mut set = sys::PetscBool_PETSC_FALSE;
+        unsafe {
+            check(
+                "PetscOptionsGetString",
+                sys::PetscOptionsGetString(
+                    std::ptr::null_mut(),
+                    pre.as_ptr(),
+                    key.as_ptr(),
+                    buf.as_mut_ptr(),
+                    buf.len(),
+                    &mut set,
+                ),
+            )?;
+            if set != sys::PetscBool_PETSC_TRUE {
+                return Ok(None);
+            }
+            Ok(Some(CStr::from_ptr(buf.as_ptr()).to_string_lossy().into_owned()))
+        }
+    }
+
     /// Options given to PETSc that no PETSc object queried (PETSc's `-options_left`).
     pub fn unused_options(&self) -> Result<Vec<(String, Option<String>)>, PetscError> {
         let mut n: sys::PetscInt = 0;

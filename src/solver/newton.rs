@@ -90,7 +90,6 @@ impl<'p> LinearWorkspace<'p> {
         Self { petsc, parts: None }
     }
 
-    /// The parts for `dist`'s owned rows, created on first use (KSP options prefix `prefix`).
     /// The parts for `dist`'s owned nodes with `block` unknowns each (AIJ for 1, BAIJ with
     /// that block size otherwise; the preallocation is the node pattern, in blocks).
     fn parts(
@@ -104,8 +103,13 @@ impl<'p> LinearWorkspace<'p> {
         if self.parts.as_ref().is_none_or(|p| p.rows != no || p.block != block) {
             let comm = dist.comm();
             let pre = &dist.prealloc;
-            let kind =
-                if block == 1 { crate::petsc::MatKind::Aij } else { crate::petsc::MatKind::Baij(block) };
+            // Blocked systems are BAIJ unless `-<prefix>mat_type aij` asks for scalar rows (GAMG
+            // and SuperLU_DIST take AIJ only).
+            let kind = match (block, self.petsc.option_string(prefix, "mat_type")?.as_deref()) {
+                (1, _) => crate::petsc::MatKind::Aij,
+                (b, Some("aij" | "mpiaij" | "seqaij")) => crate::petsc::MatKind::AijBlocks(b),
+                (b, _) => crate::petsc::MatKind::Baij(b),
+            };
             let a = Mat::new_square(self.petsc, &comm, kind, no, &pre.d_nnz, &pre.o_nnz)?;
             let b = Vector::new(self.petsc, &comm, no * block)?;
             let x = b.duplicate()?;
