@@ -272,3 +272,22 @@ pub fn fixed_displacements(scene: &Scene, bodies: &[MeshedBody]) -> Vec<FixedCom
         .map(|((node, component), (value, ramp_s))| FixedComponent { node, component, value, ramp_s })
         .collect()
 }
+
+/// The wall entries of `[[mechanics.wall]]`: `(node, unit normal, ε_c)` per node of each
+/// wall's face, in wall order then ascending node.
+pub fn wall_nodes(scene: &Scene, bodies: &[MeshedBody]) -> Vec<(u32, [f64; 3], f64)> {
+    let mut out = Vec::new();
+    for w in scene.mechanics.iter().flat_map(|m| &m.walls) {
+        let len = w.normal.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let n = [w.normal[0] / len, w.normal[1] / len, w.normal[2] / len];
+        for b in named(bodies, &w.body) {
+            let sel = SurfaceSelect::from_face(w.face.as_deref(), &b.mesh);
+            let mut vs = surface_vertices(&b.mesh, sel);
+            vs.sort_unstable();
+            for v in vs {
+                out.push(((b.first_node + v as u64) as u32, n, w.penalty_N_m));
+            }
+        }
+    }
+    out
+}

@@ -108,6 +108,15 @@ fn free_expansion(petsc: &Petsc) {
     assert!(worst_s <= 1e-6, "stress {worst_s:e} of K α ΔT");
     assert!((q.volume_ratio / exact_v - 1.0).abs() <= 1e-6);
     assert!(newton.iter().all(|h| h.len() <= 6), "at most 5 Newton updates per step");
+    // A probe off every node, at a point x fixed in space: the material there came from
+    // X = x / λ (λ = J_θ^{1/3}), so u(x) = (1 − 1/λ) x exactly, as LME reproduces linear fields.
+    let x = [13e-6, 21e-6, 27e-6];
+    let (u, t) = r.probe(&x).expect("inside the cloud");
+    let stretch = 1.0 - 1.0 / exact_v.cbrt();
+    let err = (0..3).map(|a| (u[a] - stretch * x[a]).abs()).fold(0.0, f64::max) / (stretch * 27e-6);
+    println!("probe at {x:?}: u = {u:?} (closed form error {err:.1e}), θ = {t:.6} K");
+    assert!(err <= 1e-9, "probe u off the closed form by {err:e}");
+    assert!((t - th[0]).abs() <= 1e-9 * t);
 }
 
 /// All faces held, heated uniformly: with F = 1 the model gives ln J_e = −3 α (θ − θ0) and
@@ -290,6 +299,24 @@ fn energy_balance(petsc: &Petsc) {
     assert!(errors[1] <= 2e-2, "energy balance error {:e} at 1e-8 s", errors[1]);
 }
 
+/// A cube on a rigid wall (6.47)–(6.48) under a body force b, quasi-static: summing the
+/// z-equations of all nodes, the internal forces cancel (Σ_I ∇N_I = 0), so the wall's penalty
+/// forces carry exactly the weight, Σ ε_c g_I n = Σ_p m_p b.
+fn rigid_wall(petsc: &Petsc) {
+    let mut r = setup("tests/scenes/block-on-wall.toml", &[]);
+    let mut st = Stages::new();
+    r.step(petsc, &mut st).expect("step");
+    let weight: f64 = r.problem().cloud.point_mass.iter().sum::<f64>() * -1e5;
+    let q = r.qoi();
+    let rel = (q.wall_force_N[2] / weight - 1.0).abs();
+    println!(
+        "rigid wall: penalty force {:.6e} N against the weight {weight:.6e} N (relative {rel:.1e}); |u|max {:.3e} m",
+        q.wall_force_N[2], q.max_displacement_m
+    );
+    assert!(rel <= 1e-9, "the wall does not carry the weight: {rel:e}");
+    assert!(q.wall_force_N[0].abs() + q.wall_force_N[1].abs() <= 1e-12 * weight.abs());
+}
+
 /// Two-particles-tm-ci (fig. 8.2, perfectly elastic): at most 5 Newton updates per step and
 /// a quadratic fall once out of the pre-asymptotic range: e_{k+1} ≤ 10 e_k² until round-off
 /// (1e-12 of the first residual).
@@ -332,6 +359,7 @@ fn thermo_elastic_checks() {
     constrained(&petsc);
     momentum(&petsc);
     energy_balance(&petsc);
+    rigid_wall(&petsc);
     tangent(&petsc);
     quadratic(&petsc);
 }

@@ -503,6 +503,26 @@ pub struct MechanicsParams {
     /// Prescribed displacement components on faces or whole surfaces.
     #[serde(default)]
     pub fixed: Vec<FixedDisplacement>,
+    /// Rigid walls (6.47)–(6.48): `[[mechanics.wall]]`.
+    #[serde(default, rename = "wall")]
+    pub walls: Vec<RigidWall>,
+}
+
+/// A rigid wall held against the nodes of a face by the penalty force ε_c g_I n (6.47), with
+/// the gap g_I = (x_I − X_I)·n from each node's initial position X_I (6.48).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(non_snake_case)]
+pub struct RigidWall {
+    /// Body.
+    pub body: String,
+    /// Face of a box: `"x-" "x+" "y-" "y+" "z-" "z+"`; absent = the whole surface.
+    pub face: Option<String>,
+    /// The wall normal n (normalized; not zero).
+    pub normal: [f64; 3],
+    /// Penalty ε_c (table 8.2: 3e6 N/m).
+    #[serde(default = "default_wall_penalty")]
+    pub penalty_N_m: f64,
 }
 
 /// u_i = ū_i for the components `components` of the nodes of a body's face or surface.
@@ -780,6 +800,20 @@ pub struct Diagnostics {
     pub gap_box_min_m: Option<[f64; 3]>,
     /// Box of the gap indicator (8.12): upper corner.
     pub gap_box_max_m: Option<[f64; 3]>,
+    /// Named probes `[[diagnostics.probe]]` (thermo-elastic runs): u and θ interpolated at a
+    /// fixed point in space, Σ N_I(x) u_I with LME shape functions at x, in qoi.csv.
+    #[serde(default, rename = "probe")]
+    pub probes: Vec<Probe>,
+}
+
+/// A probe: a name (letters, digits, `_`, `-`) and a point in space.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Probe {
+    /// Name, used in the CSV column names `probe_<name>_...`.
+    pub name: String,
+    /// Where [m].
+    pub position_m: [f64; 3],
 }
 
 /// Stack test parameters.
@@ -819,6 +853,9 @@ fn default_poisson() -> f64 {
 }
 fn default_stabilization() -> f64 {
     1e-8
+}
+fn default_wall_penalty() -> f64 {
+    3e6
 }
 fn default_components() -> String {
     "xyz".to_owned()

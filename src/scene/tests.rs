@@ -185,7 +185,10 @@ fn mechanics_is_a_choice_with_its_own_table() {
 fn thermo_elastic() -> String {
     format!(
         "{GOOD}[physics]\nmechanics = \"thermo-elastic\"\n[mechanics]\nbulk_modulus_Pa = 130e6\n\
-         expansion_1_K = 1.5e-5\n[[mechanics.fixed]]\nbody = \"plate\"\nface = \"z-\"\n"
+         expansion_1_K = 1.5e-5\n[[mechanics.fixed]]\nbody = \"plate\"\nface = \"z-\"\n\
+         [[mechanics.wall]]\nbody = \"p1\"\nnormal = [0.0, 0.0, 1.0]\n\
+         [[diagnostics.probe]]\nname = \"a\"\nposition_m = [1e-5, 1e-5, 1e-5]\n\
+         [[diagnostics.probe]]\nname = \"b\"\nposition_m = [2e-5, 1e-5, 1e-5]\n"
     )
     .replace("dt_s = 1e-8", "dt_s = 1e-8\nscheme = \"implicit\"")
 }
@@ -198,6 +201,8 @@ fn the_mechanics_table_is_checked_key_by_key() {
     assert!(m.inertia);
     assert_eq!(m.fixed[0].components, "xyz");
     assert_eq!(crate::model::Model::of(&s).dofs_per_node, 4);
+    assert_eq!(m.walls[0].penalty_N_m, 3e6);
+    assert_eq!(s.diagnostics.probes.len(), 2);
     let text = thermo_elastic();
     for (set, path, why) in [
         ("mechanics.bulk_modulus_Pa=0", "mechanics.bulk_modulus_Pa", "must be > 0"),
@@ -214,13 +219,21 @@ fn the_mechanics_table_is_checked_key_by_key() {
         ("laser.source=\"rays\";laser.rays.r_abs_m=5e-6", "laser.source", "not built yet"),
         ("physics.conduction=\"limited\"", "physics.conduction", "not built for thermo-elastic"),
         ("physics.mechanics=\"off\"", "mechanics", "needs physics.mechanics"),
+        ("mechanics.wall.0.normal=[0,0,0]", "mechanics.wall.0.normal", "must not be zero"),
+        ("mechanics.wall.0.penalty_N_m=-1", "mechanics.wall.0.penalty_N_m", "must be > 0"),
+        ("mechanics.wall.0.body=\"q\"", "mechanics.wall.0.body", "no body named `q`"),
+        ("diagnostics.probe.1.name=\"a\"", "diagnostics.probe.1.name", "used twice"),
+        ("diagnostics.probe.0.name=\"a b\"", "diagnostics.probe.0.name", "letters, digits"),
+        ("diagnostics.probe.0.position_m=[0,nan,0]", "diagnostics.probe.0.position_m.1", "finite"),
     ] {
         let sets: Vec<&str> = set.split(';').collect();
         let e = err(&text, &sets);
         assert_eq!(e.path, path, "{set}: {e}");
         assert!(e.reason.contains(why), "{set}: {e}");
     }
-    let quasi = text.replace("[[mechanics.fixed]]\nbody = \"plate\"\nface = \"z-\"\n", "inertia = false\n");
+    let quasi = text
+        .replace("[[mechanics.fixed]]\nbody = \"plate\"\nface = \"z-\"\n", "inertia = false\n")
+        .replace("[[mechanics.wall]]\nbody = \"p1\"\nnormal = [0.0, 0.0, 1.0]\n", "");
     let e = err(&quasi, &[]);
     assert_eq!(e.path, "mechanics.inertia");
 }

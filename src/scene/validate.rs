@@ -68,6 +68,7 @@ impl Scene {
         self.boundary.validate(&self.body_names())?;
         self.physics.validate()?;
         self.validate_mechanics()?;
+        self.validate_probes()?;
         let t = &self.time;
         positive("time.end_s", t.end_s, "s")?;
         positive("time.dt_s", t.dt_s, "s")?;
@@ -464,6 +465,30 @@ impl Boundary {
 }
 
 impl Scene {
+    /// `[[diagnostics.probe]]`: names unique and usable in column names, positions finite;
+    /// read by thermo-elastic runs only.
+    fn validate_probes(&self) -> R {
+        let probes = &self.diagnostics.probes;
+        for (i, p) in probes.iter().enumerate() {
+            let key = format!("diagnostics.probe.{i}.name");
+            if p.name.is_empty() || !p.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            {
+                return Err(SceneError::new(key, format!("`{}`: use letters, digits, `_` and `-`", p.name)));
+            }
+            if probes[..i].iter().any(|q| q.name == p.name) {
+                return Err(SceneError::new(key, format!("`{}` is used twice", p.name)));
+            }
+            all_finite(&format!("diagnostics.probe.{i}.position_m"), &p.position_m, "m")?;
+        }
+        if !probes.is_empty() && self.physics.mechanics == Mechanics::Off {
+            return Err(SceneError::new(
+                "diagnostics.probe",
+                "probes are read by thermo-elastic runs only so far (they would be ignored)",
+            ));
+        }
+        Ok(())
+    }
+
     /// The `[mechanics]` table: present exactly when `physics.mechanics = "thermo-elastic"`,
     /// every value finite and in range, and only what the thermo-elastic run supports.
     fn validate_mechanics(&self) -> R {
@@ -523,17 +548,31 @@ impl Scene {
                 positive(&format!("mechanics.fixed.{i}.ramp_s"), r, "s")?;
             }
         }
+        for (i, w) in m.walls.iter().enumerate() {
+            if !bodies.iter().any(|n| n == &w.body || (w.body == "powder" && n.starts_with("powder"))) {
+                return Err(SceneError::new(
+                    format!("mechanics.wall.{i}.body"),
+                    format!("no body named `{}` (bodies: {})", w.body, bodies.join(", ")),
+                ));
+            }
+            check_face(&format!("mechanics.wall.{i}.face"), w.face.as_deref())?;
+            all_finite(&format!("mechanics.wall.{i}.normal"), &w.normal, "(direction)")?;
+            if w.normal.iter().map(|v| v * v).sum::<f64>() < 1e-24 {
+                return Err(SceneError::new(format!("mechanics.wall.{i}.normal"), "must not be zero"));
+            }
+            positive(&format!("mechanics.wall.{i}.penalty_N_m"), w.penalty_N_m, "N/m")?;
+        }
         if self.time.scheme != Scheme::Implicit {
             return Err(SceneError::new(
                 "time.scheme",
                 "thermo-elastic runs are implicit (6.20): set time.scheme = \"implicit\"",
             ));
         }
-        if !m.inertia && m.fixed.is_empty() {
+        if !m.inertia && m.fixed.is_empty() && m.walls.is_empty() {
             return Err(SceneError::new(
                 "mechanics.inertia",
-                "a quasi-static body (inertia = false) needs [[mechanics.fixed]] components to remove \
-                 its rigid-body motions",
+                "a quasi-static body (inertia = false) needs [[mechanics.fixed]] components or \
+                 [[mechanics.wall]]s to remove its rigid-body motions",
             ));
         }
         if self

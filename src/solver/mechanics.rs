@@ -91,6 +91,8 @@ pub struct TmQoi {
     pub theta_max_K: f64,
     /// min det F over the points.
     pub min_det_f: f64,
+    /// Σ ε_c g_I n over the rigid walls: the force the body exerts on the walls' penalty [N].
+    pub wall_force_N: [f64; 3],
 }
 
 /// A thermo-elastic run on one rank.
@@ -109,6 +111,8 @@ pub struct TmRun {
     mass: Vec<f64>,
     /// Prescribed displacement components.
     fixed_u: Vec<crate::setup::FixedComponent>,
+    /// Rigid-wall penalty entries `(node, unit normal, ε_c)` (6.47).
+    walls: Vec<(u32, [f64; 3], f64)>,
     /// Initial point volumes v_p⁰.
     volume0: Vec<f64>,
     source: crate::solver::sources::Sources,
@@ -155,6 +159,7 @@ impl TmRun {
             theta[i as usize] = t;
         }
         let fixed_u = crate::setup::fixed_displacements(scene, &problem.bodies);
+        let walls = crate::setup::wall_nodes(scene, &problem.bodies);
         let top_z = problem.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
         let source =
             crate::solver::sources::Sources::new(scene, &problem, top_z).map_err(TmSetupError::Source)?;
@@ -183,6 +188,7 @@ impl TmRun {
             mech,
             mass: Vec::new(),
             fixed_u,
+            walls,
             source,
             power: vec![0.0; np],
             scratch: Vec::new(),
@@ -416,7 +422,21 @@ impl TmRun {
             .fold(0.0, f64::max)
             .max(f64::MIN_POSITIVE);
         let target = x.clone();
+        let mut local_of = vec![usize::MAX; nn];
+        for (l, &g) in ng.iter().enumerate() {
+            local_of[g] = l;
+        }
+        let walls: Vec<(usize, [f64; 3], f64)> = self
+            .walls
+            .iter()
+            .filter_map(|&(g, n, e)| {
+                let l = local_of[g as usize];
+                (l < dist.n_owned_nodes()).then_some((l, n, e))
+            })
+            .collect();
         let mut step = TmStep {
+            walls,
+            u_n: ng.iter().map(|&g| self.mech.u[g]).collect(),
             p: lp,
             solid: &self.solid,
             f_n: pg.iter().map(|&p| Matrix3::from_row_slice(&self.mech.f[p])).collect(),
@@ -606,9 +626,53 @@ impl TmRun {
                 q.elastic_J += self.volume0[p] * elastic_energy_density(&self.solid, &f, theta_p[p]);
             }
         }
+        for &(i, n, eps) in &self.walls {
+            let g: f64 = (0..3).map(|c| self.mech.u[i as usize][c] * n[c]).sum();
+            for c in 0..3 {
+                q.wall_force_N[c] += eps * g * n[c];
+            }
+        }
         q.volume_ratio = vol / vol0;
         q.mean_pressure_Pa = pv / vol;
         q
+    }
+
+    /// u and θ interpolated at a point `x` in space: Σ N_I(x) u_I, Σ N_I(x) θ_I with LME
+    /// shape functions (6.38)–(6.41) at x on the support of the nearest material point
+    /// (h = 2 × the distance to its nearest node, β = γ_LME / h², as at the points). `None`
+    /// when x is outside that support's hull (LME has no solution there).
+    pub fn probe(&self, x: &[f64; 3]) -> Option<([f64; 3], f64)> {
+        let c = &self.problem.cloud;
+        let sf = &self.problem.shape;
+        let d2 = |a: &[f64; 3]| (0..3).map(|k| (a[k] - x[k]).powi(2)).sum::<f64>();
+        let p = (0..c.n_points())
+            .min_by(|&a, &b| d2(&c.point_position[a]).total_cmp(&d2(&c.point_position[b])))?;
+        let sup = sf.supports.of(p);
+        let coords: Vec<[f64; 3]> = sup.iter().map(|&i| c.node_position[i as usize]).collect();
+        let r = coords.iter().map(|y| d2(y).sqrt()).fold(f64::INFINITY, f64::min);
+        if !(r > 0.0) {
+            // x is a node: its own values.
+            let i = sup[coords.iter().position(|y| d2(y) == 0.0)?] as usize;
+            return Some((self.mech.u[i], self.state.theta[i]));
+        }
+        let h = 2.0 * r;
+        let lme = crate::discretization::LmeParams {
+            gamma: self.scene.discretization.gamma_lme,
+            ..Default::default()
+        };
+        let beta = lme.gamma / (h * h);
+        let (mut n, mut grad) = (vec![0.0; sup.len()], vec![[0.0; 3]; sup.len()]);
+        let mut lam = [0.0; 3];
+        crate::discretization::lme_shape_functions(x, &coords, beta, h, &mut lam, &mut n, &mut grad, &lme)
+            .ok()?;
+        let (mut u, mut t) = ([0.0; 3], 0.0);
+        for (k, &i) in sup.iter().enumerate() {
+            for a in 0..3 {
+                u[a] += n[k] * self.mech.u[i as usize][a];
+            }
+            t += n[k] * self.state.theta[i as usize];
+        }
+        Some((u, t))
     }
 
     /// θ_p = Σ N_I θ_I at the current points.
@@ -649,6 +713,8 @@ impl TmRun {
             self.problem.cloud.point_volume.iter().sum::<f64>() / self.problem.cloud.n_points().max(1) as f64;
         let len = mean_v.cbrt();
         TmStep {
+            walls: self.walls.iter().map(|&(g, n, e)| (g as usize, n, e)).collect(),
+            u_n: self.mech.u.clone(),
             p: &self.problem,
             solid: &self.solid,
             f_n: Vec::new(),
@@ -926,6 +992,10 @@ struct TmStep<'a> {
     s_th: f64,
     /// Length scale of the cloud (mean point volume^⅓): constrained u rows are (Δu − Δū)/L.
     len: f64,
+    /// Rigid-wall entries `(local owned node, unit normal, ε_c)` (6.47).
+    walls: Vec<(usize, [f64; 3], f64)>,
+    /// u_n of the local nodes (the wall gap (6.48) is (u_n + Δu)·n).
+    u_n: Vec<[f64; 3]>,
     /// Nodes whose rows this rank assembles (the first local ones).
     n_owned: usize,
     /// Global block row of every local node.
@@ -957,7 +1027,97 @@ fn point_kinematics(
     (df, th, g)
 }
 
+/// One point's dense (4n × 4n) tangent block with its global rows (−1 = not assembled here)
+/// and columns.
+struct PointBlock {
+    rows: Vec<i32>,
+    cols: Vec<i32>,
+    values: Vec<f64>,
+}
+
+/// Per-thread buffers of [`TmStep::point_block`].
+#[derive(Default)]
+struct BlockScratch {
+    xs: Vec<[f64; 3]>,
+    sa: Vec<f64>,
+    sw: Vec<f64>,
+    a_j: Vec<[[f64; 4]; 12]>,
+}
+
 impl TmStep<'_> {
+    /// The tangent block of point `p` at the last residual's iterate: internal force and
+    /// conduction through the kernel's dual-number Jacobian (chain rule to the nodal
+    /// (Δu, θ)), plus the stabilization's constant block. `None` when no row is assembled
+    /// here or the point is inverted.
+    fn point_block(&self, p: usize, s: &mut BlockScratch) -> Option<PointBlock> {
+        let sf = &self.p.shape;
+        let r = sf.range(p);
+        let n = r.len();
+        let nodes = &sf.supports.nodes[r.clone()];
+        let mut rows = Vec::with_capacity(4 * n);
+        let mut cols = Vec::with_capacity(4 * n);
+        for &i in nodes {
+            let i = i as usize;
+            for c in 0..4 {
+                let k = 4 * i + c;
+                let global = (4 * self.rows[i] + c as u64) as i32;
+                cols.push(global);
+                rows.push(if self.constrained[k] || i >= self.n_owned { -1 } else { global });
+            }
+        }
+        if rows.iter().all(|&r| r < 0) {
+            return None;
+        }
+        let mat = &self.p.material;
+        let (df, th, g) = point_kinematics(sf, p, &self.x);
+        let (k, dk) = (mat.conductivity(th), mat.conductivity_slope(th));
+        let (_, jac) = point_tangent(self.solid, &self.f_n[p], &df, th, &g, k, dk)?;
+        let v = self.p.cloud.point_volume[p];
+        // A_J[r][c]: d out_r / d (Δu_{J,c}, θ_J) through ΔF, θ_p and ∇θ_p.
+        s.a_j.clear();
+        for e in r.clone() {
+            let gn = sf.grad_n[e];
+            let mut m = [[0.0; 4]; 12];
+            for (row, mr) in m.iter_mut().enumerate() {
+                for c in 0..3 {
+                    mr[c] = (0..3).map(|l| jac[(row, 3 * c + l)] * gn[l]).sum();
+                }
+                mr[3] = jac[(row, 9)] * sf.n[e] + (0..3).map(|l| jac[(row, 10 + l)] * gn[l]).sum::<f64>();
+            }
+            s.a_j.push(m);
+        }
+        let w = 4 * n;
+        let mut block = vec![0.0; w * w];
+        for (ii, ei) in r.clone().enumerate() {
+            let gi = sf.grad_n[ei];
+            for (jj, m) in s.a_j.iter().enumerate() {
+                for c in 0..4 {
+                    for aa in 0..3 {
+                        let t: f64 = (0..3).map(|kk| gi[kk] * m[3 * aa + kk][c]).sum();
+                        block[(4 * ii + aa) * w + 4 * jj + c] = v * t / self.s_u;
+                    }
+                    let t: f64 = (0..3).map(|kk| gi[kk] * m[9 + kk][c]).sum();
+                    block[(4 * ii + 3) * w + 4 * jj + c] = self.dt * v * t / self.s_th;
+                }
+            }
+        }
+        if self.eps_s > 0.0 {
+            let (mut xs, mut sa, mut sw) =
+                (std::mem::take(&mut s.xs), std::mem::take(&mut s.sa), std::mem::take(&mut s.sw));
+            self.stabilization(p, &mut xs, &mut sa, &mut sw);
+            for jj in 0..n {
+                for kk in 0..n {
+                    let t: f64 = (0..n).map(|i| sw[i] * sa[i * n + jj] * sa[i * n + kk]).sum();
+                    for c in 0..3 {
+                        block[(4 * jj + c) * w + 4 * kk + c] += t / self.s_u;
+                    }
+                }
+            }
+            (s.xs, s.sa, s.sw) = (xs, sa, sw);
+        }
+        Some(PointBlock { rows, cols, values: block })
+    }
+
     /// With the deformation gradients F_n of the points (row-major).
     fn with_f_n(mut self, f: &[[f64; 9]]) -> Self {
         self.f_n = f.iter().map(|f| Matrix3::from_row_slice(f)).collect();
@@ -1074,8 +1234,16 @@ impl NonlinearSystem for TmStep<'_> {
         for &(i, a) in &b.robin {
             robin[i as usize] += a;
         }
+        // Rigid walls (6.47)–(6.48): ε_c g_I n with g_I = (u_n + Δu)·n.
+        let mut wall = vec![[0.0; 3]; self.n_owned];
+        for &(i, n, eps) in &self.walls {
+            let g: f64 = (0..3).map(|c| (self.u_n[i][c] + x[4 * i + c]) * n[c]).sum();
+            for c in 0..3 {
+                wall[i][c] += eps * g * n[c];
+            }
+        }
         for i in 0..self.n_owned {
-            let mut s = [0.0; 4];
+            let mut s = [wall[i][0], wall[i][1], wall[i][2], 0.0];
             for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
                 let v = self.entries[e as usize];
                 for c in 0..4 {
@@ -1106,79 +1274,32 @@ impl NonlinearSystem for TmStep<'_> {
     }
 
     fn jacobian(&mut self, a: &mut Mat<'_>) -> Result<(), PetscError> {
-        let sf = &self.p.shape;
-        let cloud = &self.p.cloud;
-        let mat = &self.p.material;
-        let x = &self.x;
-        let (mut xs, mut sa, mut sw) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut rows, mut cols, mut block) = (Vec::new(), Vec::new(), Vec::new());
-        let mut a_j: Vec<[[f64; 4]; 12]> = Vec::new();
-        for p in 0..sf.n_points() {
-            let r = sf.range(p);
-            let n = r.len();
-            let nodes = &sf.supports.nodes[r.clone()];
-            let (df, th, g) = point_kinematics(sf, p, x);
-            let (k, dk) = (mat.conductivity(th), mat.conductivity_slope(th));
-            let Some((_, jac)) = point_tangent(self.solid, &self.f_n[p], &df, th, &g, k, dk) else {
-                continue;
-            };
-            let v = cloud.point_volume[p];
-            // A_J[r][c]: d out_r / d (Δu_{J,c}, θ_J) through ΔF, θ_p and ∇θ_p.
-            a_j.clear();
-            for e in r.clone() {
-                let gn = sf.grad_n[e];
-                let mut m = [[0.0; 4]; 12];
-                for (row, mr) in m.iter_mut().enumerate() {
-                    for c in 0..3 {
-                        mr[c] = (0..3).map(|l| jac[(row, 3 * c + l)] * gn[l]).sum();
-                    }
-                    mr[3] = jac[(row, 9)] * sf.n[e] + (0..3).map(|l| jac[(row, 10 + l)] * gn[l]).sum::<f64>();
-                }
-                a_j.push(m);
+        // Point blocks are computed in parallel, a wave of points at a time (bounded memory),
+        // and inserted in point order, so the matrix is the same whatever the thread count.
+        const WAVE: usize = 2048;
+        let np = self.p.shape.n_points();
+        let mut p0 = 0;
+        while p0 < np {
+            let p1 = (p0 + WAVE).min(np);
+            let blocks: Vec<Option<PointBlock>> = (p0..p1)
+                .into_par_iter()
+                .with_min_len(64)
+                .map_init(BlockScratch::default, |s, p| self.point_block(p, s))
+                .collect();
+            for b in blocks.into_iter().flatten() {
+                a.add_values(&b.rows, &b.cols, &b.values)?;
             }
-            let w = 4 * n;
-            block.clear();
-            block.resize(w * w, 0.0);
-            for (ii, ei) in r.clone().enumerate() {
-                let gi = sf.grad_n[ei];
-                for (jj, m) in a_j.iter().enumerate() {
-                    for c in 0..4 {
-                        for aa in 0..3 {
-                            let s: f64 = (0..3).map(|kk| gi[kk] * m[3 * aa + kk][c]).sum();
-                            block[(4 * ii + aa) * w + 4 * jj + c] = v * s / self.s_u;
-                        }
-                        let s: f64 = (0..3).map(|kk| gi[kk] * m[9 + kk][c]).sum();
-                        block[(4 * ii + 3) * w + 4 * jj + c] = self.dt * v * s / self.s_th;
-                    }
-                }
-            }
-            if self.eps_s > 0.0 {
-                self.stabilization(p, &mut xs, &mut sa, &mut sw);
-                for jj in 0..n {
-                    for kk in 0..n {
-                        let s: f64 = (0..n).map(|i| sw[i] * sa[i * n + jj] * sa[i * n + kk]).sum();
-                        for c in 0..3 {
-                            block[(4 * jj + c) * w + 4 * kk + c] += s / self.s_u;
-                        }
-                    }
-                }
-            }
-            rows.clear();
-            cols.clear();
-            for &i in nodes {
-                let i = i as usize;
-                for c in 0..4 {
-                    let k = 4 * i + c;
-                    let global = (4 * self.rows[i] + c as u64) as i32;
-                    cols.push(global);
-                    rows.push(if self.constrained[k] || i >= self.n_owned { -1 } else { global });
-                }
-            }
-            if rows.iter().all(|&r| r < 0) {
-                continue;
-            }
-            a.add_values(&rows, &cols, &block)?;
+            p0 = p1;
         }
+        for &(i, n, eps) in &self.walls {
+            let idx: Vec<i32> = (0..3)
+                .map(|c| if self.constrained[4 * i + c] { -1 } else { (4 * self.rows[i] + c as u64) as i32 })
+                .collect();
+            let vals: Vec<f64> = (0..9).map(|k| eps * n[k / 3] * n[k % 3] / self.s_u).collect();
+            let cols: Vec<i32> = (0..3).map(|c| (4 * self.rows[i] + c as u64) as i32).collect();
+            a.add_values(&idx, &cols, &vals)?;
+        }
+        let (mat, x) = (&self.p.material, &self.x);
         let b = &self.p.boundary;
         let mut robin = vec![0.0; self.mass.len()];
         for &(i, al) in &b.robin {

@@ -132,11 +132,19 @@ where
     std::fs::create_dir_all(out).map_err(|e| Failure::Output(format!("{}: {e}", out.display())))?;
     let restart_step = ctx.restart.map(|_| run.state.step);
     let csv_path = out.join("qoi.csv");
+    let probes = &sc.diagnostics.probes;
+    let mut columns: Vec<String> = TM_COLUMNS.iter().map(|c| c.to_string()).collect();
+    for p in probes {
+        for q in ["ux_m", "uy_m", "uz_m", "temperature_K"] {
+            columns.push(format!("probe_{}_{q}", p.name));
+        }
+    }
+    let columns: Vec<&str> = columns.iter().map(String::as_str).collect();
     let mut table = match restart_step {
         Some(s) if csv_path.exists() => {
-            meltpoint_io::QoiTable::append(root, &csv_path, &TM_COLUMNS, Some(s as f64))
+            meltpoint_io::QoiTable::append(root, &csv_path, &columns, Some(s as f64))
         }
-        _ => meltpoint_io::QoiTable::create(root, &csv_path, &TM_COLUMNS),
+        _ => meltpoint_io::QoiTable::create(root, &csv_path, &columns),
     }
     .map_err(|e| Failure::Output(e.to_string()))?;
     let mut series =
@@ -163,30 +171,33 @@ where
         if run.state.step % sc.output.qoi_every_steps.max(1) == 0 || run.state.step == total {
             let e = run.state.energy;
             let last = &run.last;
-            table
-                .row(&[
-                    run.state.step as f64,
-                    run.state.time,
-                    q.theta_max_K,
-                    q.theta_min_K,
-                    e.input,
-                    e.stored - e.stored_start,
-                    e.boundary_loss,
-                    run.relumping_J,
-                    q.max_displacement_m,
-                    q.max_von_mises_Pa,
-                    q.mean_pressure_Pa,
-                    q.volume_ratio,
-                    q.min_det_f,
-                    q.momentum[0],
-                    q.momentum[1],
-                    q.momentum[2],
-                    q.kinetic_J,
-                    q.elastic_J,
-                    last.newton.iter().sum::<usize>() as f64,
-                    last.ksp as f64,
-                ])
-                .map_err(|e| Failure::Output(e.to_string()))?;
+            let mut row = vec![
+                run.state.step as f64,
+                run.state.time,
+                q.theta_max_K,
+                q.theta_min_K,
+                e.input,
+                e.stored - e.stored_start,
+                e.boundary_loss,
+                run.relumping_J,
+                q.max_displacement_m,
+                q.max_von_mises_Pa,
+                q.mean_pressure_Pa,
+                q.volume_ratio,
+                q.min_det_f,
+                q.momentum[0],
+                q.momentum[1],
+                q.momentum[2],
+                q.kinetic_J,
+                q.elastic_J,
+                last.newton.iter().sum::<usize>() as f64,
+                last.ksp as f64,
+            ];
+            for p in probes {
+                let (u, t) = run.probe(&p.position_m).unwrap_or(([f64::NAN; 3], f64::NAN));
+                row.extend([u[0], u[1], u[2], t]);
+            }
+            table.row(&row).map_err(|e| Failure::Output(e.to_string()))?;
         }
         let fields_due = fields_sim.due(run.state.time);
         let stop = STOP_REQUESTED.load(Ordering::SeqCst);
@@ -274,6 +285,9 @@ where
         ("kinetic_J", q.kinetic_J),
         ("elastic_J", q.elastic_J),
         ("absorbed_energy_J", e.input),
+        ("wall_force_x_N", q.wall_force_N[0]),
+        ("wall_force_y_N", q.wall_force_N[1]),
+        ("wall_force_z_N", q.wall_force_N[2]),
     ] {
         qoi.insert(k.to_owned(), v);
     }
