@@ -189,10 +189,13 @@ struct Left {
     latest: Option<u64>,
     chks: Vec<u64>,
     tmps: Vec<PathBuf>,
+    /// Files MPI-IO keeps beside a file while opening it (`chk_*.h5.tmp.locktest.N`), left
+    /// when the kill lands in between; the next checkpoint's `begin` removes them.
+    sidecars: Vec<PathBuf>,
 }
 
 fn inspect(chk: &Path, round: usize) -> Left {
-    let mut left = Left { latest: None, chks: Vec::new(), tmps: Vec::new() };
+    let mut left = Left { latest: None, chks: Vec::new(), tmps: Vec::new(), sidecars: Vec::new() };
     let Ok(rd) = std::fs::read_dir(chk) else { return left };
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
@@ -208,6 +211,8 @@ fn inspect(chk: &Path, round: usize) -> Left {
             left.chks.push(step);
         } else if name.starts_with("chk_") && name.ends_with(".h5.tmp") {
             left.tmps.push(e.path());
+        } else if name.starts_with("chk_") && name.contains(".h5.tmp.") {
+            left.sidecars.push(e.path());
         } else {
             assert_eq!(name, ".latest.h5.tmp", "round {round}: unexpected file {name} in checkpoints/");
             let t = std::fs::read_link(e.path()).expect(".latest.h5.tmp is a symlink");
@@ -438,6 +443,11 @@ fn sigkill_during_checkpoint_writes_leaves_a_restartable_checkpoint() {
         if r.same_dir {
             let after = inspect(&chk, i);
             assert!(after.tmps.is_empty(), "round {i}: .tmp left after resuming: {:?}", after.tmps);
+            assert!(
+                after.sidecars.is_empty(),
+                "round {i}: sidecars left after resuming: {:?}",
+                after.sidecars
+            );
             assert_eq!(after.latest, Some(STEPS), "round {i}: latest after resuming");
         }
         // A newer published checkpoint that latest.h5 does not point to yet is complete too.

@@ -91,12 +91,16 @@ impl CheckpointWriter {
         &self.dir
     }
 
-    /// Starts checkpoint `meta.step` (collective): creates the directory (rank 0), creates
+    /// Starts checkpoint `meta.step` (collective): creates the directory (rank 0), removes the
+    /// sidecar files a killed writer can leave next to a temporary checkpoint
+    /// (`chk_NNNNNN.h5.tmp.*`, e.g. MPI-IO's `.locktest.N` lock probe), creates
     /// `chk_NNNNNN.h5.tmp` and writes the root attributes.
     pub fn begin<C: Communicator>(&self, comm: &C, meta: &CheckpointMeta) -> Result<PendingCheckpoint> {
         let comm = comm.duplicate();
         let made = if comm.rank() == 0 {
-            std::fs::create_dir_all(&self.dir).map_err(|e| IoError::fs("create_dir_all", &self.dir, e))
+            std::fs::create_dir_all(&self.dir)
+                .map_err(|e| IoError::fs("create_dir_all", &self.dir, e))
+                .map(|()| remove_sidecars(&self.dir))
         } else {
             Ok(())
         };
@@ -117,6 +121,19 @@ impl CheckpointWriter {
             file.set_attr("/", name, value)?;
         }
         Ok(PendingCheckpoint { file, comm, tmp, dir: self.dir.clone(), step: meta.step, keep: self.keep })
+    }
+}
+
+/// Removes `chk_*.h5.tmp.*` in `dir`: files MPI-IO creates beside a file it opens (the lock
+/// probe `<file>.locktest.<n>`) and deletes again, left behind when a writer is killed in
+/// between. Best effort: a file that cannot be removed stays.
+fn remove_sidecars(dir: &Path) {
+    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with("chk_") && name.contains(".h5.tmp.") {
+            let _ = std::fs::remove_file(e.path());
+        }
     }
 }
 
