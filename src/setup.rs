@@ -146,6 +146,21 @@ fn jitter_interior(mesh: &mut TetMesh, lo: [f64; 3], hi: [f64; 3], a: f64, seed:
     }
 }
 
+/// Support search and LME parameters of `discretization.*` (the set-up's; a moved cloud's
+/// rebuild adds its volume margin).
+pub fn shape_params(scene: &Scene) -> ShapeParams {
+    let d = &scene.discretization;
+    ShapeParams {
+        search: SearchParams {
+            alpha_ext: d.alpha_ext,
+            c_enla: d.c_enla,
+            max_enlargements: d.max_enlarge,
+            ..SearchParams::default()
+        },
+        lme: crate::discretization::LmeParams { gamma: d.gamma_lme, ..Default::default() },
+    }
+}
+
 /// Build the whole problem of a scene.
 pub fn build(scene: &Scene, scene_dir: &Path) -> Result<Problem, SetupError> {
     let material = material(scene, scene_dir)?;
@@ -155,17 +170,7 @@ pub fn build(scene: &Scene, scene_dir: &Path) -> Result<Problem, SetupError> {
         .map(|(n, m)| Body { name: n.clone(), mesh: m.clone(), density: material.density })
         .collect();
     let cloud = Cloud::from_bodies(&bodies)?;
-    let d = &scene.discretization;
-    let params = ShapeParams {
-        search: SearchParams {
-            alpha_ext: d.alpha_ext,
-            c_enla: d.c_enla,
-            max_enlargements: d.max_enlarge,
-            ..SearchParams::default()
-        },
-        lme: crate::discretization::LmeParams { gamma: d.gamma_lme, ..Default::default() },
-    };
-    let shape = cloud.initial_shape_functions(&params)?;
+    let shape = cloud.initial_shape_functions(&shape_params(scene))?;
     let influence = Influence::build(&shape, &cloud.point_gid, cloud.n_nodes());
     let mut first = 0u64;
     let mut mb = Vec::new();

@@ -188,6 +188,19 @@ fn constrained(petsc: &Petsc) {
     assert!(q.max_displacement_m < 1e-3 * 40e-6 * 3.0 * s.expansion * dtheta * 1e3);
 }
 
+/// Nodal increments Δu_I = G x_I of the run's current nodes.
+fn affine_increment(r: &TmRun, g: &Matrix3<f64>) -> Vec<[f64; 3]> {
+    r.problem()
+        .cloud
+        .node_position
+        .iter()
+        .map(|x| {
+            let v = g * nalgebra::Vector3::from(*x);
+            [v[0], v[1], v[2]]
+        })
+        .collect()
+}
+
 /// The kinematic patch test: nodal increments Δu_I = G x_I move every point with ΔF = 1 + G
 /// (LME reproduces linear fields), to round-off: F, positions and volumes.
 fn kinematic_patch() {
@@ -195,14 +208,7 @@ fn kinematic_patch() {
     let g = Matrix3::new(0.02, -0.01, 0.005, 0.015, -0.03, 0.0, 0.002, 0.01, 0.04);
     let one_g = Matrix3::identity() + g;
     let c0 = r.problem().cloud.clone();
-    let du: Vec<[f64; 3]> = c0
-        .node_position
-        .iter()
-        .map(|x| {
-            let v = g * nalgebra::Vector3::from(*x);
-            [v[0], v[1], v[2]]
-        })
-        .collect();
+    let du = affine_increment(&r, &g);
     r.impose_increment(&du, 1e-6).expect("rebuild on the moved cloud");
     let c = &r.problem().cloud;
     let (mut ef, mut ex, mut ev) = (0.0f64, 0.0f64, 0.0f64);
@@ -262,16 +268,7 @@ fn energy_balance(petsc: &Petsc) {
             &["laser.power_W=0", "time.end_s=2e-6", &format!("time.dt_s={dt:e}")],
         );
         let g = Matrix3::from_diagonal(&nalgebra::Vector3::new(0.01, 0.0, 0.0));
-        let du: Vec<[f64; 3]> = r
-            .problem()
-            .cloud
-            .node_position
-            .iter()
-            .map(|x| {
-                let v = g * nalgebra::Vector3::from(*x);
-                [v[0], v[1], v[2]]
-            })
-            .collect();
+        let du = affine_increment(&r, &g);
         r.impose_increment(&du, 1.0).expect("stretch");
         // Released at rest.
         r.mech.v.iter_mut().for_each(|v| *v = [0.0; 3]);

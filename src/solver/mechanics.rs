@@ -22,7 +22,7 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::diagnostics::stages::Stages;
-use crate::discretization::{compute_shape_functions, SearchParams, ShapeParams};
+use crate::discretization::compute_shape_functions;
 use crate::parallel::Decomposition;
 use crate::petsc::{Mat, Petsc, PetscError};
 use crate::physics::mechanics::{
@@ -500,18 +500,12 @@ impl TmRun {
         let sf = &self.problem.shape;
         let cloud = &mut self.problem.cloud;
         for p in 0..cloud.n_points() {
-            let r = sf.range(p);
-            let mut df = Matrix3::<f64>::identity();
+            let (df, _, _) = point_kinematics(sf, p, x);
             let mut dxp = [0.0; 3];
-            for e in r {
+            for e in sf.range(p) {
                 let i = sf.supports.nodes[e] as usize;
-                let g = sf.grad_n[e];
                 for a in 0..3 {
-                    let du = x[4 * i + a];
-                    dxp[a] += sf.n[e] * du;
-                    for b in 0..3 {
-                        df[(a, b)] += du * g[b];
-                    }
+                    dxp[a] += sf.n[e] * x[4 * i + a];
                 }
             }
             let f = df * Matrix3::<f64>::from_row_slice(&self.mech.f[p]);
@@ -546,17 +540,8 @@ impl TmRun {
     /// Rebuild what derives from positions: supports from the previous ones (6.36), LME shape
     /// functions warm-started from λ, influence domains, lumped masses.
     fn rebuild(&mut self) -> Result<(), SetupError> {
-        let d = &self.scene.discretization;
-        let params = ShapeParams {
-            search: SearchParams {
-                alpha_ext: d.alpha_ext,
-                c_enla: d.c_enla,
-                max_enlargements: d.max_enlarge,
-                volume_margin: crate::discretization::MOVED_CLOUD_VOLUME_MARGIN,
-                ..SearchParams::default()
-            },
-            lme: crate::discretization::LmeParams { gamma: d.gamma_lme, ..Default::default() },
-        };
+        let mut params = crate::setup::shape_params(&self.scene);
+        params.search.volume_margin = crate::discretization::MOVED_CLOUD_VOLUME_MARGIN;
         let c = &self.problem.cloud;
         let old = &self.problem.shape;
         let shape = compute_shape_functions(
@@ -701,8 +686,9 @@ impl TmRun {
 
     /// Cauchy stress of point `p` (row-major), `None` if it is inverted.
     pub fn point_stress(&self, p: usize) -> Option<Matrix3<f64>> {
-        let th = self.point_temperatures();
-        cauchy_stress(&self.solid, &Matrix3::from_row_slice(&self.mech.f[p]), th[p])
+        let sf = &self.problem.shape;
+        let th: f64 = sf.range(p).map(|e| sf.n[e] * self.state.theta[sf.supports.nodes[e] as usize]).sum();
+        cauchy_stress(&self.solid, &Matrix3::from_row_slice(&self.mech.f[p]), th)
     }
 
     /// The system of a step `dt` from the current state with no constrained rows (tests).
