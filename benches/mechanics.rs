@@ -74,6 +74,7 @@ scheme = "implicit"
 
 /// One measurement: runs `steps` steps with the PETSc options `opts`, prints a `RESULT` line.
 fn child(opts: &str, n: usize, steps: usize) {
+    meltpoint_io::select_mpi_io_component();
     let universe = mpi::initialize().expect("MPI");
     let world = universe.world();
     let args: Vec<String> = opts.split_whitespace().map(str::to_owned).collect();

@@ -67,6 +67,7 @@ dt_s = {DT:e}
 }
 
 fn main() {
+    meltpoint_io::select_mpi_io_component();
     let universe = mpi::initialize().expect("MPI");
     let world = universe.world();
     let cells: Vec<usize> = std::env::var("MELTPOINT_BENCH_RAY_CELLS")

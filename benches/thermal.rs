@@ -89,6 +89,7 @@ fn implicit() {
     let text = std::fs::read_to_string(&path).expect("two-particles-ci.toml");
     let sc = parse(&text, &[]).expect("scene").scene;
     let p = std::sync::Arc::new(build(&sc, path.parent().expect("scene dir")).expect("build"));
+    meltpoint_io::select_mpi_io_component();
     let universe = mpi::initialize().expect("MPI");
     let world = universe.world();
     let petsc = meltpoint::petsc::Petsc::init(&world, &[]).expect("PETSc");

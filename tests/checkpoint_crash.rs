@@ -486,3 +486,55 @@ fn sigkill_during_checkpoint_writes_leaves_a_restartable_checkpoint() {
         t0.elapsed().as_secs_f64()
     );
 }
+
+extern "C" {
+    fn sem_open(name: *const std::ffi::c_char, oflag: i32, ...) -> *mut std::ffi::c_void;
+    fn sem_close(sem: *mut std::ffi::c_void) -> i32;
+    fn sem_unlink(name: *const std::ffi::c_char) -> i32;
+}
+const O_CREAT: i32 = 0o100;
+
+/// What a writer SIGKILLed inside `MPI_File_open` under Open MPI's OMPIO leaves behind: the
+/// shared-file-pointer semaphore `/dev/shm/sem.OMPIO_<file>`, taken (value 0). Under OMPIO every
+/// later open of a file of that name waits on it forever (a two-rank run with this semaphore
+/// for `chk_000001.h5.tmp` hung past 60 s before meltpoint selected ROMIO, see
+/// `meltpoint_io::select_mpi_io_component`). A two-rank run (20 steps, a checkpoint after each)
+/// and its restart from the last checkpoint, each beside such semaphores for the files they
+/// open first, must finish as if the semaphores were not there.
+#[test]
+fn a_stale_ompio_semaphore_from_a_killed_writer_does_not_hang_later_runs() {
+    let dir = scratch("checkpoint-stale-semaphore");
+    let names: Vec<std::ffi::CString> =
+        ["/OMPIO_chk_000001.h5.tmp", "/OMPIO_chk_000020.h5", "/OMPIO_chk_000021.h5.tmp"]
+            .iter()
+            .map(|n| std::ffi::CString::new(*n).unwrap())
+            .collect();
+    for n in &names {
+        // SAFETY: a valid NUL-terminated name; mode and initial value as sem_open(3) expects.
+        let sem = unsafe { sem_open(n.as_ptr(), O_CREAT, 0o644 as std::ffi::c_uint, 0 as std::ffi::c_uint) };
+        assert!(!sem.is_null() && sem as isize != -1, "sem_open {n:?}");
+        unsafe { sem_close(sem) };
+    }
+    let out = dir.join("run");
+    let mut args: Vec<String> = vec![SCENE.into(), "--out".into(), s(&out).to_owned()];
+    args.extend(scene_args());
+    args.extend(["--set".into(), "time.end_s=2e-7".into()]);
+    let (code, _, se) = run_to_end(2, &args);
+    let (rcode, _, rse) = run_to_end(
+        2,
+        &[
+            "--restart".into(),
+            s(&out.join("checkpoints/chk_000020.h5")).to_owned(),
+            "--out".into(),
+            s(&dir.join("restart")).to_owned(),
+            "--set".into(),
+            "time.end_s=3e-7".into(),
+        ],
+    );
+    for n in &names {
+        unsafe { sem_unlink(n.as_ptr()) };
+    }
+    assert_eq!(code, Some(0), "run beside a stale OMPIO semaphore:\n{se}");
+    assert!(out.join("checkpoints/chk_000020.h5").is_file(), "the run's last checkpoint");
+    assert_eq!(rcode, Some(0), "restart from chk_000020.h5 beside a stale OMPIO semaphore:\n{rse}");
+}

@@ -7,6 +7,7 @@ use meltpoint::solver::run::{execute, Failure, Input, Outcome, EXIT_BAD_INPUT};
 #[test]
 fn execute_runs_a_scene_and_returns_its_outcome() {
     std::env::set_current_dir(env!("CARGO_MANIFEST_DIR")).unwrap();
+    meltpoint_io::select_mpi_io_component();
     let universe = mpi::initialize().expect("MPI");
     let world = universe.world();
     let out = std::env::temp_dir().join(format!("meltpoint-library-run-{}", std::process::id()));

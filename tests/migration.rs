@@ -193,6 +193,7 @@ fn move_scene(world: &SimpleCommunicator, scene: &str, warm_steps: u64, shift_fr
 
 #[test]
 fn migration_checks() {
+    meltpoint_io::select_mpi_io_component();
     let universe = mpi::initialize().expect("MPI initialization");
     let world = universe.world();
     move_scene(&world, "jobs/scenes/cube-uniform-ci.toml", 200, 0.15, 6);

@@ -117,6 +117,7 @@ fn energy_norm(petsc: &Petsc) {
 #[test]
 fn newton_checks() {
     std::env::set_current_dir(env!("CARGO_MANIFEST_DIR")).unwrap();
+    meltpoint_io::select_mpi_io_component();
     let universe = mpi::initialize().expect("MPI");
     let world = universe.world();
     let petsc = Petsc::init(

@@ -346,6 +346,7 @@ fn quadratic(petsc: &Petsc) {
 #[test]
 fn thermo_elastic_checks() {
     std::env::set_current_dir(env!("CARGO_MANIFEST_DIR")).unwrap();
+    meltpoint_io::select_mpi_io_component();
     let universe = mpi::initialize().expect("MPI");
     let world = universe.world();
     let petsc =

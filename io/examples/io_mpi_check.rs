@@ -9,6 +9,7 @@ mod checks;
 use mpi::traits::*;
 
 fn main() {
+    meltpoint_io::select_mpi_io_component();
     let Some(universe) = mpi::initialize() else {
         eprintln!("io_mpi_check: MPI initialization failed");
         std::process::exit(2);

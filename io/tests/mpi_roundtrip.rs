@@ -11,6 +11,7 @@ const CHILD: &str = "MELTPOINT_IO_MPI_CHILD";
 
 #[test]
 fn parallel_hdf5_checks() {
+    meltpoint_io::select_mpi_io_component();
     let universe = mpi::initialize().expect("MPI initialization");
     let world = universe.world();
     let dir = common::checks::shared_tmp_dir(&world);

@@ -106,6 +106,8 @@ pub fn main() -> i32 {
     if let Command::Study(args) = &cli.command {
         return crate::study::main(args, &petsc_args);
     }
+    // Before MPI_Init: ROMIO, not OMPIO (whose shared-file-pointer semaphores hang a later open after a crash).
+    meltpoint_io::select_mpi_io_component();
     let Some(universe) = mpi::initialize_with_threading(mpi::Threading::Funneled).map(|(u, _)| u) else {
         eprintln!("error: MPI could not be initialized");
         return EXIT_FAILURE;
