@@ -42,6 +42,7 @@ fn relaunch(n: usize) {
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
+    scrub_singleton_env(&mut c);
     let mut child = c.spawn().expect("spawn mpirun");
     let start = Instant::now();
     loop {
@@ -70,4 +71,24 @@ fn parallel_hdf5_checks_mpirun_n2() {
 #[test]
 fn parallel_hdf5_checks_mpirun_n3() {
     relaunch(3);
+}
+
+/// Remove from `cmd` the variables an MPI singleton puts into this process's environment
+/// (`MPI_Init` without mpirun: `OMPI_MCA_ess=singleton`, `OMPI_MCA_orte_*`, `PMIX_*`, …).
+/// An `mpirun` that inherits them exits at once with status 1 and prints nothing; a test
+/// binary whose in-process MPI check initializes while another of its tests spawns `mpirun`
+/// hits exactly that. Variables the command sets itself, and the user's other `OMPI_MCA_*`
+/// choices, are kept. Call just before spawning.
+fn scrub_singleton_env(cmd: &mut Command) {
+    let own: Vec<std::ffi::OsString> = cmd.get_envs().map(|(k, _)| k.to_owned()).collect();
+    for (k, _) in std::env::vars_os() {
+        let Some(name) = k.to_str() else { continue };
+        let singleton = name.starts_with("PMIX_")
+            || name.starts_with("ORTE_")
+            || name.starts_with("OMPI_MCA_orte_")
+            || matches!(name, "OMPI_MCA_ess" | "OMPI_MCA_pmix" | "OMPI_COMMAND" | "OMPI_APP_CTX_NUM_PROCS");
+        if singleton && !own.contains(&k) {
+            cmd.env_remove(&k);
+        }
+    }
 }

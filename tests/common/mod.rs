@@ -57,6 +57,9 @@ pub fn run_limited(mut cmd: Command, limit: Duration) -> Output {
     let _one_mpi_job =
         (cmd.get_program() == "mpirun").then(|| MPI_JOB.lock().unwrap_or_else(|e| e.into_inner()));
     cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).stdin(Stdio::null());
+    if cmd.get_program() == "mpirun" {
+        scrub_singleton_env(&mut cmd);
+    }
     let child = cmd.spawn().expect("spawn");
     let pid = child.id();
     let start = Instant::now();
@@ -73,6 +76,26 @@ pub fn run_limited(mut cmd: Command, limit: Duration) -> Output {
             panic!("command timed out after {limit:?}: {cmd:?}");
         }
         std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Remove from `cmd` the variables an MPI singleton puts into this process's environment
+/// (`MPI_Init` without mpirun: `OMPI_MCA_ess=singleton`, `OMPI_MCA_orte_*`, `PMIX_*`, …).
+/// An `mpirun` that inherits them exits at once with status 1 and prints nothing; a test
+/// binary whose in-process MPI check initializes while another of its tests spawns `mpirun`
+/// hits exactly that. Variables the command sets itself, and the user's other `OMPI_MCA_*`
+/// choices, are kept. Call just before spawning.
+pub fn scrub_singleton_env(cmd: &mut Command) {
+    let own: Vec<std::ffi::OsString> = cmd.get_envs().map(|(k, _)| k.to_owned()).collect();
+    for (k, _) in std::env::vars_os() {
+        let Some(name) = k.to_str() else { continue };
+        let singleton = name.starts_with("PMIX_")
+            || name.starts_with("ORTE_")
+            || name.starts_with("OMPI_MCA_orte_")
+            || matches!(name, "OMPI_MCA_ess" | "OMPI_MCA_pmix" | "OMPI_COMMAND" | "OMPI_APP_CTX_NUM_PROCS");
+        if singleton && !own.contains(&k) {
+            cmd.env_remove(&k);
+        }
     }
 }
 
