@@ -66,8 +66,11 @@ pub struct MaterialData {
     pub latent_heat_vaporization_J_kg: f64,
     /// Transition interval ΔT (§8.1).
     pub transition_interval_K: Option<f64>,
-    /// Initial yield stress σ_Y0.
+    /// Initial yield stress σ_Y0 at [`MaterialData::yield_reference_temperature_K`].
     pub yield_stress_Pa: Option<f64>,
+    /// Temperature θ_Y at which `yield_stress_Pa` is given (table 8.1: 273 K); the yield limit
+    /// softens linearly from there to zero at T_m (4.27), H_θ = 1 / (T_m − θ_Y).
+    pub yield_reference_temperature_K: Option<f64>,
     /// Hardening modulus H_α.
     pub hardening_modulus_Pa: Option<f64>,
     /// Plastic viscosity η_p.
