@@ -1,5 +1,6 @@
 //! Physics terms as kernels over slices: one file per term.
 pub mod boundary;
+pub mod constitutive;
 pub mod limiter;
 pub mod mechanics;
 pub mod terms;
