@@ -562,6 +562,8 @@ const TINY_DEVIATOR: f64 = 1e-12;
 const LOCAL_MAX_ITERATIONS: usize = 50;
 const LOCAL_STEP_TOL: f64 = 1e-15;
 const LOCAL_RESIDUAL_TOL: f64 = 1e-11;
+/// A converged Δγ in [−this, 0] is a trial state on the yield surface to round-off: elastic.
+const LOCAL_NEGATIVE_TOL: f64 = 1e-13;
 
 /// Constants of the local problem of fig. 6.4 at one point.
 struct LocalProblem<'a> {
@@ -597,6 +599,9 @@ fn return_map<D: RealField + Copy>(
     }
     let lp = LocalProblem { m, alpha_n, visc_over_dt: visc.map_or(0.0, |e| e / dt), inv_mu: 1.0 / mu };
     let (b_star, dg, iterations) = principal_return(&lp, &b_re, j_re, th_re)?;
+    if dg <= 0.0 {
+        return Ok((*b_trial, 0.0, iterations));
+    }
     if !lift {
         return Ok((b_star.map(c::<D>), dg, iterations));
     }
@@ -685,16 +690,46 @@ fn principal_return(
     let r_n = lp.m.yield_radius(theta, lp.alpha_n);
     let h_slope = lp.m.softening_factor(theta) * lp.m.hardening;
     let resid = |x: &SVector<f64, 4>| principal_residual(x, &e_tr, mu, r_n, h_slope, lp.visc_over_dt);
-    // Start: radial return of the small-strain (Hencky) problem, s ≈ 2μ ē.
+    // Start: the return along the trial direction, ē(Δγ) = ē^trial − Δγ n^trial (exact when n
+    // does not turn, e.g. axisymmetric states): the yield row is decreasing in Δγ, positive at
+    // 0, ≤ 0 where the deviator vanishes; safeguarded scalar Newton on that bracket.
     let x0 = {
-        let s_tr = e_tr.map(|e| (2.0 * e).exp());
-        let mean = s_tr.sum() / 3.0;
-        let s_tr = (s_tr - Vector3::repeat(mean)) * mu;
-        let n_tr = s_tr * (1.5f64.sqrt() / s_tr.norm());
-        let f_tr = 1.5f64.sqrt() * s_tr.norm() - r_n;
-        let dg0 = (f_tr / (3.0 * mu + h_slope + lp.visc_over_dt)).max(0.0);
-        let e0 = e_tr - n_tr * dg0;
-        SVector::<f64, 4>::new(e0[0], e0[1], e0[2], dg0)
+        // The trial log-strain deviator's direction: the final elastic strain is small, where
+        // Neo-Hooke is Hencky, so ē^trial ≈ Δγ n_{n+1} (the stress direction at a large trial
+        // strain is not).
+        let e_dev = e_tr - Vector3::repeat(e_tr.sum() / 3.0);
+        let n_tr = e_dev * (1.5f64.sqrt() / e_dev.norm());
+        let s_tr = principal_deviator(&e_tr, mu);
+        let row = |dg: f64| {
+            num_dual::first_derivative(
+                |d: num_dual::Dual64| {
+                    let e = e_tr.map(num_dual::Dual64::from) - n_tr.map(num_dual::Dual64::from) * d;
+                    let q = principal_deviator(&e, mu).norm() * 1.5f64.sqrt();
+                    (q - r_n - d * (h_slope + lp.visc_over_dt)) / mu
+                },
+                dg,
+            )
+        };
+        let (mut lo, mut hi) = (0.0, e_dev.norm() / 1.5f64.sqrt());
+        let mut dg = (1.5f64.sqrt() * s_tr.norm() - r_n) / (3.0 * mu + h_slope + lp.visc_over_dt);
+        dg = dg.clamp(lo, hi);
+        for _ in 0..60 {
+            let (g, dgdx) = row(dg);
+            if g > 0.0 {
+                lo = dg;
+            } else {
+                hi = dg;
+            }
+            let newton = dg - g / dgdx;
+            let next = if newton > lo && newton < hi { newton } else { 0.5 * (lo + hi) };
+            if (next - dg).abs() <= 1e-16 * (1.0 + dg) {
+                dg = next;
+                break;
+            }
+            dg = next;
+        }
+        let e0 = e_tr - n_tr * dg;
+        SVector::<f64, 4>::new(e0[0], e0[1], e0[2], dg)
     };
     let mut x = x0;
     let mut iterations = 0;
@@ -723,7 +758,8 @@ fn principal_return(
     }
     let residual = resid(&x).amax();
     let dg = x[3];
-    if !(converged || residual <= 1e-15) || !(residual <= LOCAL_RESIDUAL_TOL) || !(dg >= 0.0) {
+    if !(converged || residual <= 1e-15) || !(residual <= LOCAL_RESIDUAL_TOL) || !(dg >= -LOCAL_NEGATIVE_TOL)
+    {
         return Err(ConstitutiveError::ReturnMapping { iterations, residual, delta_gamma: dg });
     }
     let j23 = j.powf(2.0 / 3.0);
@@ -731,6 +767,15 @@ fn principal_return(
     let q = eig.eigenvectors;
     let b = q * Matrix3::from_diagonal(&lam) * q.transpose();
     Ok(((b + b.transpose()) * 0.5, dg, iterations))
+}
+
+/// Principal values of dev τ for Neo-Hooke (4.23) at deviatoric log strains ē:
+/// s_i = μ (exp(2ē_i) − mean_j exp(2ē_j)).
+fn principal_deviator<S: RealField + Copy>(e: &Vector3<S>, mu: f64) -> Vector3<S> {
+    // exp(2ē) − 1 without cancellation: the deviator of small strains keeps its digits.
+    let ex = e.map(|v| (v * c(2.0)).exp_m1());
+    let mean = (ex[0] + ex[1] + ex[2]) / c(3.0);
+    (ex - Vector3::repeat(mean)) * c::<S>(mu)
 }
 
 /// Residual of [`principal_return`] at x = (ē_1, ē_2, ē_3, Δγ).
@@ -742,9 +787,7 @@ fn principal_residual<S: RealField + Copy>(
     h_slope: f64,
     visc_over_dt: f64,
 ) -> SVector<S, 4> {
-    let ex = Vector3::new(x[0], x[1], x[2]).map(|e| (e * c(2.0)).exp());
-    let mean = (ex[0] + ex[1] + ex[2]) / c(3.0);
-    let s = (ex - Vector3::repeat(mean)) * c::<S>(mu);
+    let s = principal_deviator(&Vector3::new(x[0], x[1], x[2]), mu);
     let norm = s.norm();
     let n = s * (c::<S>(1.5f64.sqrt()) / norm);
     let dg = x[3];

@@ -664,3 +664,66 @@ fn history_round_trips_through_serde_bitwise_in_bincode() {
     assert_eq!(back, h);
     assert!(back.c_p_inv.iter().zip(h.c_p_inv.iter()).all(|(a, b)| a.to_bits() == b.to_bits()));
 }
+
+#[test]
+fn return_mapping_converges_over_large_increments_and_all_solid_temperatures() {
+    // Shear increments from 0.1 % to 50 % in one step, with stretch, at temperatures across
+    // the solid, visco-plastic and mushy ranges, from a virgin and from a plastic state.
+    let m = ss316l();
+    let mut worst_iterations = 0;
+    let mut worst_residual: f64 = 0.0;
+    let mut n_plastic = 0;
+    for theta in [300.0, 700.0, 849.0, 851.0, 1200.0, 1599.0, 1650.0, 1750.0, 1799.0] {
+        for dt in [1e-7, 1e-4] {
+            for g in [1e-3, 1e-2, 0.1, 0.3, 0.5] {
+                let (h, f_n) = plastic_state(&m, 400.0);
+                let h = PointHistory { phase: m.phase(theta), ..h };
+                let df = Matrix3::new(1.0 + 0.2 * g, g, 0.1 * g, 0.0, 1.0 - 0.1 * g, 0.3 * g, 0.0, 0.0, 1.0);
+                let u = point_update(&m, &h, &f_n, &df, theta, dt)
+                    .unwrap_or_else(|e| panic!("θ = {theta}, Δt = {dt}, γ = {g}: {e}"));
+                if u.delta_gamma > 0.0 {
+                    n_plastic += 1;
+                    worst_iterations = worst_iterations.max(u.local_iterations);
+                    // The tensor residual of fig. 6.4 at the result.
+                    let f = df * f_n;
+                    let b_e = f * u.history.c_p_inv * f.transpose();
+                    let mu = m.shear_modulus(theta);
+                    let visc = m.bingham_viscosity(m.phase(theta)).map_or(0.0, |e| e / dt);
+                    let lp = LocalProblem { m: &m, alpha_n: h.alpha, visc_over_dt: visc, inv_mu: 1.0 / mu };
+                    let hv = SVector::<f64, 7>::from([
+                        b_e[(0, 0)],
+                        b_e[(1, 1)],
+                        b_e[(2, 2)],
+                        b_e[(0, 1)],
+                        b_e[(0, 2)],
+                        b_e[(1, 2)],
+                        u.delta_gamma,
+                    ]);
+                    let b_tr = f * h.c_p_inv * f.transpose();
+                    let q = local_residual(&lp, &hv, &b_tr, f.determinant(), theta);
+                    worst_residual = worst_residual.max(q.amax() / b_tr.amax());
+                }
+            }
+        }
+    }
+    println!(
+        "return mapping sweep: {n_plastic} plastic returns, max {worst_iterations} local iterations, max |Q|/|b_trial| {worst_residual:e}"
+    );
+    assert!(n_plastic >= 70, "{n_plastic}");
+    assert!(worst_iterations <= 6 && worst_residual < 1e-12, "{worst_iterations} {worst_residual:e}");
+}
+
+#[test]
+fn a_state_on_the_yield_surface_reloaded_without_increment_stays_put() {
+    // f_trial = 0 to round-off: Δγ is zero to round-off (a negative round-off Δγ is elastic,
+    // not a failure), the stress is unchanged.
+    let m = ss316l();
+    let (h, f) = plastic_state(&m, 400.0);
+    let again = point_update(&m, &h, &f, &Matrix3::identity(), 400.0, 1e-6).unwrap();
+    let first =
+        point_update(&m, &PointHistory::virgin(&m, 400.0), &Matrix3::identity(), &f, 400.0, 1e-6).unwrap();
+    assert!(again.delta_gamma.abs() <= 1e-15, "{}", again.delta_gamma);
+    assert!((again.history.alpha - h.alpha).abs() <= 1e-15);
+    let err = (again.tau - first.tau).amax() / first.tau.amax();
+    assert!(err < 1e-12, "{err:e}");
+}
