@@ -431,7 +431,7 @@ pub fn on_phase_change(
         if to.is_solid() {
             out.resolidified = true;
         } else {
-            out.melt_count += 1;
+            out.melt_count = out.melt_count.saturating_add(1);
         }
     }
     Ok(out)
@@ -444,10 +444,11 @@ pub struct PointUpdate {
     pub tau: Matrix3<f64>,
     /// History at t_{n+1}.
     pub history: PointHistory,
-    /// Plastic increment Δγ of the step (≥ 0); the dissipation (4.34) is
-    /// (√(3/2) |dev τ| − H_α α) Δγ per unit reference volume.
+    /// Plastic increment Δγ of the step (≥ 0). The plastic work of the step per unit reference
+    /// volume, J times (4.34) over Δt, is (√(3/2) |dev τ| − H_α(θ) α_{n+1}) Δγ (= σ_Y0(θ) Δγ
+    /// on the yield surface); (4.35) takes the fraction χ of it.
     pub delta_gamma: f64,
-    /// Local Newton iterations of the return mapping (0 for elastic, liquid and
+    /// Local Newton iterations of the return mapping (0 for elastic trial states, liquid and
     /// phase-change steps).
     pub local_iterations: usize,
 }
@@ -483,7 +484,7 @@ fn check_inputs(
         return Err(ConstitutiveError::TimeStep { dt });
     }
     if !finite(&h.c_p_inv) || !h.alpha.is_finite() || h.alpha < 0.0 {
-        return Err(ConstitutiveError::NonFinite { what: "history (C_p^-1 or alpha)" });
+        return Err(ConstitutiveError::NonFinite { what: "history (C_p^-1, or alpha not finite and >= 0)" });
     }
     let dcp = h.c_p_inv.determinant();
     if !(dcp > 0.0) {
