@@ -61,7 +61,7 @@ impl Model {
     /// The terms `scene` needs.
     pub fn of(scene: &Scene) -> Self {
         let mut terms =
-            vec![Term::Conduction(scene.physics.conduction), Term::LatentHeat(scene.physics.capacity)];
+            vec![Term::Conduction(scene.physics.conduction_form()), Term::LatentHeat(scene.physics.capacity)];
         if let Some(l) = &scene.laser {
             terms.push(if l.source == SourceModel::Rays { Term::Rays } else { Term::LaserSource(l.source) });
         }

@@ -2,7 +2,7 @@
 //! two-particle scene (22 W Gusarov track, implicit Δt = 2e-6 s, 10 µm edges, 0.3 ms) keeps
 //! every node at or above the initial temperature − 1 K where Galerkin OTM undershoots by
 //! more than 1000 K, never exceeds the Galerkin maximum, keeps the energy audit, and gives
-//! the same answer on 1 and 2 ranks. Figures print with `--nocapture`.
+//! the same answer on 1, 2 and 3 ranks. Figures print with `--nocapture`.
 
 mod common;
 use common::*;
@@ -35,10 +35,11 @@ fn limited_conduction_keeps_the_maximum_principle_on_two_particles() {
     let g = run("limiter-galerkin", 1, "galerkin");
     let l = run("limiter-limited", 1, "limited");
     let l2 = run("limiter-limited-2", 2, "limited");
+    let l3 = run("limiter-limited-3", 3, "limited");
     let t0 = f(&l["scene"]["material"]["initial_temperature_K"]);
     let q = |s: &serde_json::Value, k: &str| f(&s["qoi"][k]);
     println!(
-        "two-particles 10 µm, 0.3 ms: Galerkin θ {:.1} .. {:.1} K ({} nodes below θ0 − 1 K), {} Newton; limited θ {:.3} .. {:.1} K, {} Newton, audit {:.2e}; 2 ranks max |Δ| of θmax {:.2e}",
+        "two-particles 10 µm, 0.3 ms: Galerkin θ {:.1} .. {:.1} K ({} nodes below θ0 − 1 K), {} Newton; limited θ {:.3} .. {:.1} K, {} Newton, audit {:.2e}; 2 / 3 ranks max |Δ| of θmax {:.2e} / {:.2e}",
         q(&g, "min_temperature_K"),
         q(&g, "max_temperature_K"),
         q(&g, "max_nodes_below_initial"),
@@ -47,7 +48,8 @@ fn limited_conduction_keeps_the_maximum_principle_on_two_particles() {
         q(&l, "max_temperature_K"),
         l["counts"]["newton_iterations"],
         f(&l["energy"]["relative_error"]),
-        (q(&l, "max_temperature_K") - q(&l2, "max_temperature_K")).abs()
+        (q(&l, "max_temperature_K") - q(&l2, "max_temperature_K")).abs(),
+        (q(&l, "max_temperature_K") - q(&l3, "max_temperature_K")).abs()
     );
     assert!(
         q(&g, "min_temperature_K") < t0 - 100.0,
@@ -59,10 +61,13 @@ fn limited_conduction_keeps_the_maximum_principle_on_two_particles() {
     assert!(q(&l, "max_temperature_K") <= q(&g, "max_temperature_K"), "{} vs {}", l["qoi"], g["qoi"]);
     assert!(f(&l["energy"]["relative_error"]) <= 1e-11, "{}", l["energy"]);
     for k in ["max_temperature_K", "min_temperature_K", "melt_depth_m", "molten_volume_m3"] {
-        let (a, b) = (q(&l, k), q(&l2, k));
-        assert!((a - b).abs() <= 1e-10 * a.abs().max(1e-30), "{k}: 1 rank {a}, 2 ranks {b}");
+        for (ranks, other) in [(2, &l2), (3, &l3)] {
+            let (a, b) = (q(&l, k), q(other, k));
+            assert!((a - b).abs() <= 1e-10 * a.abs().max(1e-30), "{k}: 1 rank {a}, {ranks} ranks {b}");
+        }
     }
     assert!(f(&l2["energy"]["relative_error"]) <= 1e-11, "{}", l2["energy"]);
+    assert!(f(&l3["energy"]["relative_error"]) <= 1e-11, "{}", l3["energy"]);
 }
 
 /// The explicit scheme (forward Euler at Δt = 2e-8 s, 40 µs of the same track): Galerkin

@@ -446,17 +446,16 @@ pub struct Physics {
     /// Energy form of the capacity term.
     #[serde(default)]
     pub capacity: CapacityForm,
-    /// Form of the conduction operator.
-    #[serde(default)]
-    pub conduction: ConductionForm,
+    /// Form of the conduction operator; absent = [`Physics::conduction_form`]'s default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub conduction: Option<ConductionForm>,
 }
 
 /// The conduction operator (6.15).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ConductionForm {
     /// K_IJ = Σ_p v_p k ∇N_I·∇N_J as it is (not an M-matrix: nodes can under- and overshoot).
-    #[default]
     Galerkin,
     /// Algebraic flux correction: the low-order M-matrix operator plus the antidiffusive
     /// fluxes its bounds allow (a discrete maximum principle), explicit and implicit.
@@ -470,8 +469,21 @@ impl Default for Physics {
             mechanics: Mechanics::default(),
             surface_tension_N_m: None,
             capacity: CapacityForm::default(),
-            conduction: ConductionForm::default(),
+            conduction: None,
         }
+    }
+}
+
+impl Physics {
+    /// The conduction operator of the run: the scene's choice, else `"limited"` (a discrete
+    /// maximum principle: no node below the coldest or above the hottest of its neighbours,
+    /// where Galerkin gave −996 K on the README's main job), except in thermo-elastic runs,
+    /// whose conduction is not flux-corrected yet (`"galerkin"`).
+    pub fn conduction_form(&self) -> ConductionForm {
+        self.conduction.unwrap_or(match self.mechanics {
+            Mechanics::ThermoElastic => ConductionForm::Galerkin,
+            Mechanics::Off => ConductionForm::Limited,
+        })
     }
 }
 

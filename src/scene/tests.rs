@@ -475,3 +475,18 @@ fn newton_keys_are_range_checked() {
         assert_eq!(e.path, path, "{set}: {e}");
     }
 }
+
+#[test]
+fn conduction_defaults_to_limited_except_in_thermo_elastic_runs() {
+    let s = parse(GOOD, &[]).expect("valid").scene;
+    assert_eq!(s.physics.conduction, None);
+    assert_eq!(s.physics.conduction_form(), ConductionForm::Limited);
+    let g = parse(GOOD, &["physics.conduction=\"galerkin\"".into()]).expect("valid").scene;
+    assert_eq!(g.physics.conduction_form(), ConductionForm::Galerkin);
+    let tm = parse(&thermo_elastic(), &[]).expect("valid").scene;
+    assert_eq!(tm.physics.conduction_form(), ConductionForm::Galerkin);
+    // The stored scene (checkpoints, summary.json) keeps an absent key absent, so a restart
+    // resolves the same default; an explicit choice is kept.
+    assert!(!toml::to_string(&s).unwrap().contains("conduction"));
+    assert!(toml::to_string(&g).unwrap().contains("conduction = \"galerkin\""));
+}

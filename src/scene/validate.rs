@@ -586,7 +586,7 @@ impl Scene {
                  runs take the volumetric sources or [heating])",
             ));
         }
-        if self.physics.conduction == ConductionForm::Limited {
+        if self.physics.conduction == Some(ConductionForm::Limited) {
             return Err(SceneError::new(
                 "physics.conduction",
                 "the flux-corrected conduction is not built for thermo-elastic runs yet (use \"galerkin\")",

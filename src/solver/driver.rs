@@ -18,24 +18,28 @@ use crate::solver::thermal::{StepOutcome, SystemError, ThermalSystem};
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     /// The explicit step exceeds the stability bound and the scene says refuse.
-    #[error("time.dt_s: {dt:e} s exceeds the explicit stability bound {bound:e} s (Gershgorin of C⁻¹K; (6.10) gives {fr:e} s); set time.over_limit = \"substep\" or a smaller dt")]
+    #[error("time.dt_s: {dt:e} s exceeds the explicit step bound {bound:e} s ({why}; (6.10) gives {fr:e} s); set time.over_limit = \"substep\" or a smaller dt")]
     Unstable {
         /// Requested step.
         dt: f64,
-        /// Gershgorin bound 2/λ_max.
+        /// The bound the explicit step must keep ([`StabilityInfo::step_dt`]).
         bound: f64,
+        /// Where the bound comes from.
+        why: &'static str,
         /// (6.10) with C = 1.
         fr: f64,
     },
     /// The stable step is so short that substepping would not finish (nearly coincident nodes).
-    #[error("time.dt_s: {dt:e} s would need {substeps:e} explicit substeps (stability bound {bound:e} s, Gershgorin of C⁻¹K; at most time.max_substeps = {max} allowed): the cloud has nearly coincident nodes or a tiny support — coarsen or merge nodes, or use time.scheme = \"implicit\"")]
+    #[error("time.dt_s: {dt:e} s would need {substeps:e} explicit substeps (step bound {bound:e} s, {why}; at most time.max_substeps = {max} allowed): the cloud has nearly coincident nodes or a tiny support — coarsen or merge nodes, or use time.scheme = \"implicit\"")]
     TooManySubsteps {
         /// The limit (`time.max_substeps`).
         max: u64,
         /// Requested step.
         dt: f64,
-        /// Gershgorin bound.
+        /// The bound the explicit step must keep.
         bound: f64,
+        /// Where the bound comes from.
+        why: &'static str,
         /// Substeps it would take.
         substeps: f64,
     },
@@ -153,6 +157,12 @@ pub struct ExtremeNode {
 pub struct StabilityInfo {
     /// Gershgorin bound 2/λ_max(C⁻¹K).
     pub gershgorin_dt: f64,
+    /// The bound explicit steps keep: the Gershgorin bound, or half of it with the
+    /// flux-corrected conduction (whose local bounds hold for Δt ≤ C_I/(2 L_II), see
+    /// [`crate::physics::limiter`]).
+    pub step_dt: f64,
+    /// Where `step_dt` comes from.
+    pub step_dt_reason: &'static str,
     /// (6.10) with C = 1.
     pub fried_rheinboldt_dt: f64,
     /// Substeps per step.
@@ -217,7 +227,7 @@ impl<'p> ThermalRun<'p> {
             no,
             (scene.laser.is_some() && !surface_flux) || scene.heating.is_some(),
             surface_flux,
-            scene.physics.conduction == crate::scene::ConductionForm::Limited,
+            scene.physics.conduction_form() == crate::scene::ConductionForm::Limited,
         );
         let n = system.n_nodes();
         let mut theta = vec![scene.material.initial_temperature_K; n];
@@ -251,16 +261,21 @@ impl<'p> ThermalRun<'p> {
         let ng = global.cloud.n_points();
         let mean_v = global.cloud.point_volume.iter().sum::<f64>() / ng.max(1) as f64;
         let fr = fried_rheinboldt_dt(m.density, m.heat_capacity(300.0), m.conductivity(300.0), mean_v, 1.0);
+        let (step_dt, why) = if system.limited() {
+            (0.5 * gershgorin_dt, "half the Gershgorin bound of C⁻¹K: the limited conduction's local bounds")
+        } else {
+            (gershgorin_dt, "Gershgorin of C⁻¹K")
+        };
         let dt = scene.time.dt_s;
         let mut substeps = 1;
-        if scene.time.scheme == Scheme::Explicit && dt > 0.95 * gershgorin_dt {
+        if scene.time.scheme == Scheme::Explicit && dt > 0.95 * step_dt {
             if scene.time.over_limit == OverLimit::Refuse {
-                return Err(RunError::Unstable { dt, bound: gershgorin_dt, fr });
+                return Err(RunError::Unstable { dt, bound: step_dt, why, fr });
             }
-            let n = (dt / (0.95 * gershgorin_dt)).ceil();
+            let n = (dt / (0.95 * step_dt)).ceil();
             let max = scene.time.max_substeps;
             if !(n <= max as f64) {
-                return Err(RunError::TooManySubsteps { max, dt, bound: gershgorin_dt, substeps: n });
+                return Err(RunError::TooManySubsteps { max, dt, bound: step_dt, why, substeps: n });
             }
             substeps = n as u64;
         }
@@ -288,7 +303,13 @@ impl<'p> ThermalRun<'p> {
                 qoi,
                 counters: Counters::default(),
             },
-            stability: StabilityInfo { gershgorin_dt, fried_rheinboldt_dt: fr, substeps },
+            stability: StabilityInfo {
+                gershgorin_dt,
+                step_dt,
+                step_dt_reason: why,
+                fried_rheinboldt_dt: fr,
+                substeps,
+            },
             last_newton_history: Vec::new(),
             nodes_below_initial: 0,
             body_mean_mass: Vec::new(),

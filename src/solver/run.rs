@@ -605,11 +605,19 @@ where
     let s = run.stability;
     if root {
         println!(
-            "  explicit dt   : Gershgorin bound 2/λmax(C⁻¹K) = {:.3e} s, (6.10) with C=1: {:.3e} s{}",
+            "  explicit dt   : Gershgorin bound 2/λmax(C⁻¹K) = {:.3e} s, (6.10) with C=1: {:.3e} s{}{}",
             s.gershgorin_dt,
             s.fried_rheinboldt_dt,
+            if s.step_dt < s.gershgorin_dt {
+                format!("; limited conduction keeps half: {:.3e} s", s.step_dt)
+            } else {
+                String::new()
+            },
             if s.substeps > 1 && sc.time.scheme == crate::scene::Scheme::Explicit {
-                format!(" — dt = {:e} s is above it: {} stable substeps per step", sc.time.dt_s, s.substeps)
+                format!(
+                    " — dt = {:e} s is above the step bound: {} stable substeps per step",
+                    sc.time.dt_s, s.substeps
+                )
             } else {
                 String::new()
             }
@@ -831,6 +839,7 @@ where
         x.insert("restarted_from_step".into(), serde_json::json!(r.step));
     }
     qoi.insert("explicit_dt_bound_s".into(), s.gershgorin_dt);
+    qoi.insert("explicit_dt_limit_s".into(), s.step_dt);
     qoi.insert("fried_rheinboldt_dt_s".into(), s.fried_rheinboldt_dt);
     if root {
         println!(

@@ -126,6 +126,11 @@ struct TangentRows {
 }
 
 impl ThermalSystem {
+    /// Whether the conduction is flux-corrected (`physics.conduction = "limited"`).
+    pub fn limited(&self) -> bool {
+        self.limited
+    }
+
     /// Build over a discretization (shape functions, influence domains, point volumes and
     /// masses, material, boundary sets); the first `n_owned` nodes are owned (all of them on
     /// one rank). `with_source`: the scene has a volumetric heat source (else no point source
