@@ -60,8 +60,10 @@ pub struct Model {
 impl Model {
     /// The terms `scene` needs.
     pub fn of(scene: &Scene) -> Self {
-        let mut terms =
-            vec![Term::Conduction(scene.physics.conduction_form()), Term::LatentHeat(scene.physics.capacity)];
+        let mut terms = vec![
+            Term::Conduction(scene.physics.conduction_form(scene.time.scheme)),
+            Term::LatentHeat(scene.physics.capacity),
+        ];
         if let Some(l) = &scene.laser {
             terms.push(if l.source == SourceModel::Rays { Term::Rays } else { Term::LaserSource(l.source) });
         }

@@ -38,13 +38,15 @@ fn f(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
 }
 
-/// `meltpoint run SCENE --out DIR ARGS...` with a 120 s deadline (a hang fails the test).
+/// `meltpoint run SCENE --out DIR ARGS...` with a 600 s deadline, a hang guard only: the
+/// heaviest case (200 W, implicit with the limited conduction and LU) takes about 90 s on a
+/// loaded 2-core machine.
 fn run(name: &str, scene: &str, args: &[&str]) -> Run {
     let out = scratch(&format!("extremes-{name}"));
     let mut c = std::process::Command::new(bin());
     c.arg("run").arg(root().join(scene)).arg("--out").arg(&out).args(args);
     let t = Instant::now();
-    let o = run_limited(c, Duration::from_secs(120));
+    let o = run_limited(c, Duration::from_secs(600));
     let secs = t.elapsed().as_secs_f64();
     let (so, se) = text(&o);
     let s = std::fs::read_to_string(out.join("summary.json"))
@@ -177,8 +179,22 @@ fn e3_explicit_dt_at_and_above_the_bound() {
     let scene = "jobs/scenes/cube-uniform-ci.toml";
     let r0 = run("bound", scene, &args(&sets(&["time.end_s=1e-7"]), &[]));
     completed("3 bound probe", &r0, AUDIT);
-    let bound = r0.qoi("explicit_dt_bound_s");
+    // The step bound explicit runs keep: the Gershgorin bound with the Galerkin conduction (the
+    // explicit default), half of it with the flux-corrected one (see e3 with "limited" below).
+    let bound = r0.qoi("explicit_dt_limit_s");
     assert!(bound.is_finite() && bound > 0.0, "{bound}");
+    assert_eq!(bound, r0.qoi("explicit_dt_bound_s"), "explicit Galerkin keeps the Gershgorin bound");
+    let rl = run(
+        "bound-limited",
+        scene,
+        &args(&sets(&["time.end_s=1e-7", "physics.conduction=\"limited\""]), &[]),
+    );
+    completed("3 bound probe, limited", &rl, AUDIT);
+    assert_eq!(
+        rl.qoi("explicit_dt_limit_s"),
+        0.5 * bound,
+        "limited conduction keeps half the Gershgorin bound"
+    );
     // Substepping starts above 0.95 × bound; stay a hair below it against decimal round-off.
     let at = 0.95 * bound * (1.0 - 1e-9);
     let over = 3.0 * bound;

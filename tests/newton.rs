@@ -43,11 +43,18 @@ fn run(petsc: &Petsc, scene: &str, set: &[&str], steps: Option<u64>) -> Finished
 }
 
 /// Two-particles-ci (SS316L, temperature-dependent k and c, 22 W Gusarov track) with a direct
-/// solve: every step converges in at most 5 Newton updates, and once the residual is out of
-/// the pre-asymptotic range it falls quadratically: e_{k+1} ≤ 10 e_k² (e = ‖F‖∞ / ‖F_0‖∞)
-/// until it reaches round-off.
+/// solve and the Galerkin conduction (the limited one freezes its limiter after
+/// `solver.newton.limiter_iterations` residuals, and is not differentiable before): every
+/// step converges in at most 5 Newton updates, and once the residual is out of the
+/// pre-asymptotic range it falls quadratically: e_{k+1} ≤ 10 e_k² (e = ‖F‖∞ / ‖F_0‖∞) until
+/// it reaches round-off.
 fn quadratic_convergence(petsc: &Petsc) {
-    let r = run(petsc, "jobs/scenes/two-particles-ci.toml", &["time.end_s=1e-4"], None);
+    let r = run(
+        petsc,
+        "jobs/scenes/two-particles-ci.toml",
+        &["time.end_s=1e-4", "physics.conduction=\"galerkin\""],
+        None,
+    );
     assert_eq!(r.steps, 10);
     let mut pairs = 0;
     for (s, h) in r.histories.iter().enumerate() {

@@ -232,3 +232,69 @@ fn extreme_nodes_and_conduction_rows_are_reported() {
     let contacts = so.lines().find(|l| l.contains("at contacts")).unwrap_or_else(|| panic!("{so}"));
     assert!(contacts.contains("row ratio"), "{contacts}");
 }
+
+/// The melt-pool QoIs on the bare plate scanned along +x at 0.5 m/s: while the spot runs, every
+/// qoi.csv row with a pool has its depth within the deepest melt seen, its length and width
+/// within the longest and widest seen, G > 0 at the trailing point, 0 < R ≤ v (the front's
+/// normal speed cannot exceed the spot's) and G·R = cooling rate; once the spot is off and
+/// the plate has cooled below T_m the columns are NaN.
+#[test]
+fn melt_pool_qois_on_a_scanned_plate() {
+    let out = scratch("melt-pool-plate");
+    let mut c = std::process::Command::new(bin());
+    c.arg("run").arg(root().join("jobs/scenes/plate-track-ci.toml")).arg("--out").arg(&out);
+    c.args(["--set", "output.qoi_every_steps=1"]);
+    let o = run_limited(c, Duration::from_secs(600));
+    let (_, se) = text(&o);
+    assert!(o.status.success(), "{se}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let q = |k: &str| f(&s["qoi"][k]);
+    let csv = std::fs::read_to_string(out.join("qoi.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let (it, il, iw, id, ig, ir, ic) = (
+        col("time_s"),
+        col("pool_length_m"),
+        col("pool_width_m"),
+        col("pool_depth_m"),
+        col("pool_gradient_K_m"),
+        col("pool_solidification_rate_m_s"),
+        col("pool_cooling_rate_K_s"),
+    );
+    let (v, track_end) = (0.5, 140e-6 / 0.5);
+    let (mut with_pool, mut rows) = (0, 0);
+    let mut last = Vec::new();
+    for line in lines {
+        let r: Vec<f64> = line.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
+        rows += 1;
+        last = r.clone();
+        if r[il].is_nan() {
+            continue;
+        }
+        with_pool += 1;
+        assert!(
+            r[id] > 0.0 && r[id] <= q("melt_depth_m") * (1.0 + 1e-12),
+            "depth {} at t = {}",
+            r[id],
+            r[it]
+        );
+        assert!(r[il] <= q("max_pool_length_m") && r[iw] <= q("max_pool_width_m"));
+        assert!(r[ig] > 0.0, "G {} at t = {}", r[ig], r[it]);
+        if r[it] < track_end {
+            assert!(r[ir] > 0.0 && r[ir] <= v * (1.0 + 1e-12), "R {} at t = {}", r[ir], r[it]);
+            assert!((r[ic] - r[ig] * r[ir]).abs() <= 1e-9 * r[ic].abs(), "G·R at t = {}", r[it]);
+        }
+    }
+    println!(
+        "plate-track-ci: {with_pool} of {rows} rows with a pool; longest {:.1} µm, widest {:.1} µm, deepest {:.1} µm",
+        q("max_pool_length_m") * 1e6,
+        q("max_pool_width_m") * 1e6,
+        q("melt_depth_m") * 1e6
+    );
+    assert!(with_pool >= 5, "a pool in only {with_pool} rows");
+    assert!(q("max_pool_length_m") > 0.0 && q("max_pool_width_m") > 0.0);
+    // The scene ends 120 µs after the track, cooled from below: no pool is left.
+    assert!(last[il].is_nan() && s["qoi"].get("pool_length_m").is_none(), "a pool at the end: {}", s["qoi"]);
+}

@@ -38,6 +38,15 @@ pub struct ThermalQoi {
     /// Most nodes at once below the initial temperature minus 1 K (the discrete maximum
     /// principle's violation count; heat sources never cool).
     pub max_nodes_below_initial: u64,
+    /// The melt pool after the last step (derived from the state, not checkpointed).
+    #[serde(default)]
+    pub pool: Option<MeltPool>,
+    /// Longest pool seen (along the scan direction) [m].
+    #[serde(default)]
+    pub max_pool_length: f64,
+    /// Widest pool seen (across the scan direction) [m].
+    #[serde(default)]
+    pub max_pool_width: f64,
 }
 
 impl ThermalQoi {
@@ -90,6 +99,15 @@ impl ThermalQoi {
         }
     }
 
+    /// Take the pool of the step just ended (`None`: nothing molten).
+    pub fn set_pool(&mut self, pool: Option<MeltPool>) {
+        if let Some(p) = &pool {
+            self.max_pool_length = self.max_pool_length.max(p.length);
+            self.max_pool_width = self.max_pool_width.max(p.width);
+        }
+        self.pool = pool;
+    }
+
     /// The QoIs for `summary.json` (unit as key suffix); absent ones are left out.
     pub fn to_map(&self) -> BTreeMap<String, f64> {
         let mut m = BTreeMap::new();
@@ -109,8 +127,130 @@ impl ThermalQoi {
         if let Some(g) = self.gap_indicator {
             m.insert("gap_indicator".into(), g);
         }
+        if self.melted {
+            m.insert("max_pool_length_m".into(), self.max_pool_length);
+            m.insert("max_pool_width_m".into(), self.max_pool_width);
+        }
+        if let Some(p) = &self.pool {
+            m.insert("pool_length_m".into(), p.length);
+            m.insert("pool_width_m".into(), p.width);
+            m.insert("pool_depth_m".into(), p.depth);
+            m.insert("pool_gradient_K_m".into(), p.gradient);
+            if let Some(r) = p.rate {
+                m.insert("pool_solidification_rate_m_s".into(), r);
+            }
+            if let Some(c) = p.cooling_rate {
+                m.insert("pool_cooling_rate_K_s".into(), c);
+            }
+        }
         m
     }
+}
+
+/// The melt pool now, measured on the material points with θ_p ≥ T_m (so to within about a
+/// point spacing): its extents along the scan direction d (length) and across it in the
+/// horizontal plane (width), its depth below the part's initial top, and at its trailing
+/// point — the molten point farthest behind the spot, next to where the melt solidifies —
+/// the thermal gradient G = |∇θ_p|, the solidification rate R = v (∇θ_p·d)/G (the normal
+/// speed of a front that moves with the spot at speed v) and the cooling rate G·R = v ∇θ_p·d
+/// (−∂θ/∂t of a field steady in the spot's frame).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MeltPool {
+    /// Extent along the scan direction [m].
+    pub length: f64,
+    /// Extent across the scan direction, horizontal [m].
+    pub width: f64,
+    /// Depth below the initial top [m].
+    pub depth: f64,
+    /// G at the trailing point [K/m].
+    pub gradient: f64,
+    /// R at the trailing point [m/s] (`None` while the spot does not move along a track).
+    pub rate: Option<f64>,
+    /// G·R [K/s] (`None` with `rate`).
+    pub cooling_rate: Option<f64>,
+}
+
+/// One rank's part of [`MeltPool`]: with s = x·d and w = x·d⊥ (d the horizontal scan
+/// direction), the extremes of s, w and z over the molten points, and at the trailing point
+/// (smallest s; among ties the smallest G, so the choice is the same on any rank count) its
+/// G and ∇θ·d. Reduce with min/max over the ranks, then [`Self::trailing_from`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoolPartial {
+    /// Smallest s (+∞ when nothing is molten).
+    pub s_min: f64,
+    /// Largest s.
+    pub s_max: f64,
+    /// Smallest w.
+    pub w_min: f64,
+    /// Largest w.
+    pub w_max: f64,
+    /// Lowest z.
+    pub z_min: f64,
+    /// G at the trailing point.
+    pub gradient: f64,
+    /// ∇θ·d at the trailing point.
+    pub along: f64,
+}
+
+impl PoolPartial {
+    /// The part of the points given (positions, θ_p, ∇θ_p) at melting temperature `tm`, for
+    /// the horizontal unit direction `dir`.
+    pub fn of(positions: &[[f64; 3]], theta_p: &[f64], grad_p: &[[f64; 3]], tm: f64, dir: [f64; 2]) -> Self {
+        let mut p = Self {
+            s_min: f64::INFINITY,
+            s_max: f64::NEG_INFINITY,
+            w_min: f64::INFINITY,
+            w_max: f64::NEG_INFINITY,
+            z_min: f64::INFINITY,
+            gradient: f64::INFINITY,
+            along: f64::NAN,
+        };
+        for ((x, &th), g) in positions.iter().zip(theta_p).zip(grad_p) {
+            if !(th >= tm) {
+                continue;
+            }
+            let s = x[0] * dir[0] + x[1] * dir[1];
+            let w = -x[0] * dir[1] + x[1] * dir[0];
+            let gn = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+            if s < p.s_min || (s == p.s_min && gn < p.gradient) {
+                p.s_min = s;
+                p.gradient = gn;
+                p.along = g[0] * dir[0] + g[1] * dir[1];
+            }
+            p.s_max = p.s_max.max(s);
+            p.w_min = p.w_min.min(w);
+            p.w_max = p.w_max.max(w);
+            p.z_min = p.z_min.min(z_of(x));
+        }
+        p
+    }
+
+    /// Whether no point is molten.
+    pub fn is_empty(&self) -> bool {
+        !(self.s_min <= self.s_max)
+    }
+
+    /// The pool of the reduced partial: `top_z` the part's initial top, `speed` the spot's
+    /// speed along `dir` (`None` when it does not move). `None` when nothing is molten.
+    pub fn pool(&self, top_z: f64, speed: Option<f64>) -> Option<MeltPool> {
+        if self.is_empty() {
+            return None;
+        }
+        let g = self.gradient;
+        let rate = speed.filter(|_| g > 0.0).map(|v| v * self.along / g);
+        Some(MeltPool {
+            length: self.s_max - self.s_min,
+            width: self.w_max - self.w_min,
+            depth: top_z - self.z_min,
+            gradient: g,
+            rate,
+            cooling_rate: rate.map(|r| g * r),
+        })
+    }
+}
+
+fn z_of(x: &[f64; 3]) -> f64 {
+    x[2]
 }
 
 /// What one rank contributes to the QoIs of a step: nodal extrema, molten volume Σ v_p over
@@ -165,4 +305,70 @@ pub fn gap_indicator(lo: [f64; 3], hi: [f64; 3], positions: &[[f64; 3]], volume:
         .map(|(_, v)| v)
         .sum();
     1.0 - inside / vbox
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An ellipsoidal pool θ = T_m (1 + (1 − q)/2), q = (ξ/a)² + (y/b)² + (z/c)², ξ = x − x0,
+    /// sampled on a cell-centred grid of spacing h below z = 0, scanned along +x at speed v:
+    /// length 2a, width 2b, depth c to within the grid; at the trailing point (ξ ≈ −a)
+    /// ∇θ = T_m (−ξ/a², −y/b², −z/c²), so G = T_m/a, R = v and G·R = v T_m/a to O(h/a).
+    #[test]
+    fn an_ellipsoidal_pool_is_measured_to_the_grid() {
+        let (tm, h, x0, a, b, c, v) = (1700.0, 0.5e-6, 50e-6, 20e-6, 10e-6, 8e-6, 0.8);
+        let (mut x, mut th, mut g) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..200 {
+            for j in 0..80 {
+                for k in 0..40 {
+                    let p = [(i as f64 + 0.5) * h, (j as f64 + 0.5) * h - 20e-6, -(k as f64 + 0.5) * h];
+                    let xi = p[0] - x0;
+                    let q = (xi / a).powi(2) + (p[1] / b).powi(2) + (p[2] / c).powi(2);
+                    x.push(p);
+                    th.push(tm * (1.0 + 0.5 * (1.0 - q)));
+                    g.push([-tm * xi / (a * a), -tm * p[1] / (b * b), -tm * p[2] / (c * c)]);
+                }
+            }
+        }
+        let part = PoolPartial::of(&x, &th, &g, tm, [1.0, 0.0]);
+        let pool = part.pool(0.0, Some(v)).expect("a pool");
+        assert!((pool.length - 2.0 * a).abs() <= 2.0 * h, "length {:e}", pool.length);
+        assert!((pool.width - 2.0 * b).abs() <= 2.0 * h, "width {:e}", pool.width);
+        assert!((pool.depth - c).abs() <= h, "depth {:e}", pool.depth);
+        let rel = |u: f64, w: f64| (u / w - 1.0).abs();
+        assert!(rel(pool.gradient, tm / a) < 0.05, "G {:e} against {:e}", pool.gradient, tm / a);
+        assert!(rel(pool.rate.unwrap(), v) < 0.01, "R {:?}", pool.rate);
+        assert!(rel(pool.cooling_rate.unwrap(), v * tm / a) < 0.05, "G·R {:?}", pool.cooling_rate);
+        // Scanned along −y instead: length and width swap, the trailing point is at y ≈ +b.
+        let turned = PoolPartial::of(&x, &th, &g, tm, [0.0, -1.0]).pool(0.0, Some(v)).unwrap();
+        assert!((turned.length - 2.0 * b).abs() <= 2.0 * h && (turned.width - 2.0 * a).abs() <= 2.0 * h);
+        assert!(rel(turned.gradient, tm / b) < 0.05, "G {:e}", turned.gradient);
+        // Without a moving spot there is no R; without molten points no pool.
+        let still = part.pool(0.0, None).unwrap();
+        assert_eq!((still.rate, still.cooling_rate), (None, None));
+        assert_eq!(PoolPartial::of(&x, &th, &g, 1e9, [1.0, 0.0]).pool(0.0, Some(v)), None);
+    }
+
+    /// The trailers of a ThermalQoi: the longest and widest pools seen survive a step without
+    /// a pool, and the summary lists them once something melted.
+    #[test]
+    fn pool_extremes_are_kept() {
+        let mut q = ThermalQoi::new(0.0, Some(1700.0));
+        let pool = |l: f64, w: f64| MeltPool {
+            length: l,
+            width: w,
+            depth: 1e-6,
+            gradient: 1e7,
+            rate: Some(0.5),
+            cooling_rate: Some(5e6),
+        };
+        q.melted = true;
+        q.set_pool(Some(pool(3e-5, 1e-5)));
+        q.set_pool(Some(pool(2e-5, 2e-5)));
+        q.set_pool(None);
+        let m = q.to_map();
+        assert_eq!((m["max_pool_length_m"], m["max_pool_width_m"]), (3e-5, 2e-5));
+        assert!(!m.contains_key("pool_length_m"));
+    }
 }

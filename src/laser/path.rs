@@ -135,6 +135,14 @@ impl ScanPath {
         self.segments.last().map_or([0.0; 2], |s| s.to)
     }
 
+    /// Spot velocity dx_laser/dt (x1, x2) [m/s] while a track runs at `t`; `None` for a fixed
+    /// spot or while the laser waits between or after tracks.
+    pub fn velocity(&self, t: f64) -> Option<[f64; 2]> {
+        let s = self.segments.iter().find(|s| t >= s.t_on && t < s.t_off)?;
+        let d = s.t_off - s.t_on;
+        (d > 0.0).then(|| [(s.to[0] - s.from[0]) / d, (s.to[1] - s.from[1]) / d])
+    }
+
     /// The lit pieces of `[t0, t1)`, one per track it overlaps, in time order, each with the spot
     /// center at the piece's midpoint (the position a step uses: midpoint rule in time).
     pub fn lit_intervals(&self, t0: f64, t1: f64) -> Vec<LitInterval> {

@@ -204,6 +204,11 @@ impl RayTracer {
         })
     }
 
+    /// The beam it traces (power, path, profile).
+    pub fn beam(&self) -> &Beam {
+        &self.beam
+    }
+
     /// A tracer that continues from `ckpt` (same parameters and beam as the checkpointed run).
     pub fn restore(
         params: &RayParams,

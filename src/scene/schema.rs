@@ -477,12 +477,14 @@ impl Default for Physics {
 impl Physics {
     /// The conduction operator of the run: the scene's choice, else `"limited"` (a discrete
     /// maximum principle: no node below the coldest or above the hottest of its neighbours,
-    /// where Galerkin gave −996 K on the README's main job), except in thermo-elastic runs,
-    /// whose conduction is not flux-corrected yet (`"galerkin"`).
-    pub fn conduction_form(&self) -> ConductionForm {
-        self.conduction.unwrap_or(match self.mechanics {
-            Mechanics::ThermoElastic => ConductionForm::Galerkin,
-            Mechanics::Off => ConductionForm::Limited,
+    /// where Galerkin gave −996 K on the README's main job) for implicit thermal runs, and
+    /// `"galerkin"` for explicit ones (there the limiter assembles K every step and halves the
+    /// stable step: 5–13× the cost of a Galerkin run on the shipped scenes, docs/accuracy.md)
+    /// and for thermo-elastic runs (their conduction is not flux-corrected yet).
+    pub fn conduction_form(&self, scheme: Scheme) -> ConductionForm {
+        self.conduction.unwrap_or(match (self.mechanics, scheme) {
+            (Mechanics::Off, Scheme::Implicit) => ConductionForm::Limited,
+            (Mechanics::Off, Scheme::Explicit) | (Mechanics::ThermoElastic, _) => ConductionForm::Galerkin,
         })
     }
 }

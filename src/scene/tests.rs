@@ -477,14 +477,21 @@ fn newton_keys_are_range_checked() {
 }
 
 #[test]
-fn conduction_defaults_to_limited_except_in_thermo_elastic_runs() {
-    let s = parse(GOOD, &[]).expect("valid").scene;
+fn conduction_defaults_to_limited_in_implicit_thermal_runs() {
+    let implicit = ["time.scheme=\"implicit\"".to_owned()];
+    let s = parse(GOOD, &implicit).expect("valid").scene;
     assert_eq!(s.physics.conduction, None);
-    assert_eq!(s.physics.conduction_form(), ConductionForm::Limited);
-    let g = parse(GOOD, &["physics.conduction=\"galerkin\"".into()]).expect("valid").scene;
-    assert_eq!(g.physics.conduction_form(), ConductionForm::Galerkin);
+    assert_eq!(s.physics.conduction_form(s.time.scheme), ConductionForm::Limited);
+    let e = parse(GOOD, &[]).expect("valid").scene;
+    assert_eq!(e.time.scheme, Scheme::Explicit);
+    assert_eq!(e.physics.conduction_form(e.time.scheme), ConductionForm::Galerkin);
+    let el = parse(GOOD, &["physics.conduction=\"limited\"".into()]).expect("valid").scene;
+    assert_eq!(el.physics.conduction_form(el.time.scheme), ConductionForm::Limited);
+    let g =
+        parse(GOOD, &[implicit[0].clone(), "physics.conduction=\"galerkin\"".into()]).expect("valid").scene;
+    assert_eq!(g.physics.conduction_form(g.time.scheme), ConductionForm::Galerkin);
     let tm = parse(&thermo_elastic(), &[]).expect("valid").scene;
-    assert_eq!(tm.physics.conduction_form(), ConductionForm::Galerkin);
+    assert_eq!(tm.physics.conduction_form(tm.time.scheme), ConductionForm::Galerkin);
     // The stored scene (checkpoints, summary.json) keeps an absent key absent, so a restart
     // resolves the same default; an explicit choice is kept.
     assert!(!toml::to_string(&s).unwrap().contains("conduction"));

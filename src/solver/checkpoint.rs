@@ -24,6 +24,7 @@
 //! | `rays/{reflections,level,index}` | u64 `[r]` | |
 //! | `surface/audit` | f64 `[3]` | with a lit surface (surface flux, on-body layer): discrete and continuum energy on it [J], largest relative error of a step |
 //! | `surface/deposits` | u64 `[1]` | deposits it counted (optional group: files without it restart the audit from zero) |
+//! | `qoi/pool_extents_m` | f64 `[2]` | longest and widest melt pool seen (optional: files without it restart them from zero) |
 //!
 //! The root attribute `scene_dir` is the directory relative scene paths are resolved against,
 //! `state_version` is [`STATE_VERSION`]. The writer chunk tables of `nodes/*` and `points/*`
@@ -108,6 +109,9 @@ fn unflat3(v: &[f64]) -> Vec<[f64; 3]> {
     v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
 
+/// Longest and widest melt pool seen [m] (optional: files without it restart them from zero).
+const POOL_EXTENTS: &str = "qoi/pool_extents_m";
+
 /// The replicated f64 scalars of a state, by column name.
 fn f64_scalars(s: &ThermalState, dt: f64) -> [(&'static str, f64); 17] {
     let (e, q) = (&s.energy, &s.qoi);
@@ -178,6 +182,7 @@ pub fn write_state(
     }
     f.write_column("state/fingerprint", 1, &only_u(&fingerprint))?;
     f.write_text("state/scene", scene)?;
+    f.write_column(POOL_EXTENTS, 1, &only(&[s.qoi.max_pool_length, s.qoi.max_pool_width]))?;
     if let Some(a) = &s.surface {
         f.write_column("surface/audit", 1, &only(&[a.discrete_j, a.continuum_j, a.max_relative_error]))?;
         f.write_column("surface/deposits", 1, &only_u(&[a.deposits]))?;
@@ -320,6 +325,12 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
     } else {
         None
     };
+    // Written since session 6; older checkpoints have not seen a pool's extents.
+    let pool_extents = if f.exists(POOL_EXTENTS)? {
+        exact(f.read_all::<f64>(POOL_EXTENTS)?, 2, POOL_EXTENTS)?
+    } else {
+        vec![0.0, 0.0]
+    };
     let rays = if u["state/rays_on"] != 0 {
         let s = exact(f.read_all::<f64>("rays/scalars")?, 10, "rays/scalars")?;
         let c = exact(f.read_all::<u64>("rays/counters")?, 6, "rays/counters")?;
@@ -362,6 +373,9 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         point_max_temperature: x["qoi/point_max_temperature_K"],
         point_min_temperature: x["qoi/point_min_temperature_K"],
         max_nodes_below_initial: u["qoi/max_nodes_below_initial"],
+        pool: None,
+        max_pool_length: pool_extents[0],
+        max_pool_width: pool_extents[1],
     };
     let state = ThermalState {
         node_gid,

@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use crate::diagnostics::qoi::{gap_indicator, QoiPartial, ThermalQoi};
+use crate::diagnostics::qoi::{gap_indicator, PoolPartial, QoiPartial, ThermalQoi};
 use crate::diagnostics::stages::Stages;
 use crate::parallel::Decomposition;
 use crate::petsc::Petsc;
@@ -18,7 +18,7 @@ use crate::solver::thermal::{StepOutcome, SystemError, ThermalSystem};
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     /// The explicit step exceeds the stability bound and the scene says refuse.
-    #[error("time.dt_s: {dt:e} s exceeds the explicit step bound {bound:e} s ({why}; (6.10) gives {fr:e} s); set time.over_limit = \"substep\" or a smaller dt")]
+    #[error("time.dt_s: {dt:e} s exceeds the explicit stability bound {bound:e} s ({why}; (6.10) gives {fr:e} s); set time.over_limit = \"substep\" or a smaller dt")]
     Unstable {
         /// Requested step.
         dt: f64,
@@ -30,7 +30,7 @@ pub enum RunError {
         fr: f64,
     },
     /// The stable step is so short that substepping would not finish (nearly coincident nodes).
-    #[error("time.dt_s: {dt:e} s would need {substeps:e} explicit substeps (step bound {bound:e} s, {why}; at most time.max_substeps = {max} allowed): the cloud has nearly coincident nodes or a tiny support — coarsen or merge nodes, or use time.scheme = \"implicit\"")]
+    #[error("time.dt_s: {dt:e} s would need {substeps:e} explicit substeps (stability bound {bound:e} s, {why}; at most time.max_substeps = {max} allowed): the cloud has nearly coincident nodes or a tiny support — coarsen or merge nodes, or use time.scheme = \"implicit\"")]
     TooManySubsteps {
         /// The limit (`time.max_substeps`).
         max: u64,
@@ -227,7 +227,7 @@ impl<'p> ThermalRun<'p> {
             no,
             (scene.laser.is_some() && !surface_flux) || scene.heating.is_some(),
             surface_flux,
-            scene.physics.conduction_form() == crate::scene::ConductionForm::Limited,
+            scene.physics.conduction_form(scene.time.scheme) == crate::scene::ConductionForm::Limited,
         );
         let n = system.n_nodes();
         let mut theta = vec![scene.material.initial_temperature_K; n];
@@ -562,6 +562,44 @@ impl<'p> ThermalRun<'p> {
         self.nodes_below_initial = d.sum_u64(below);
         q.max_nodes_below_initial = q.max_nodes_below_initial.max(self.nodes_below_initial);
         q.apply(self.state.time, &g, heating_over);
+        let pool = self.melt_pool();
+        self.state.qoi.set_pool(pool);
+    }
+
+    /// The melt pool now ([`crate::diagnostics::qoi::MeltPool`]), measured along the scan
+    /// direction of the step just taken (+x while the spot does not move). Collective.
+    fn melt_pool(&self) -> Option<crate::diagnostics::qoi::MeltPool> {
+        let tm = self.state.qoi.melting_temperature?;
+        let np = self.dist.n_owned_points();
+        let t_mid = self.state.time - 0.5 * self.scene.time.dt_s.min(self.state.time);
+        let v = self.source.scan_velocity(t_mid);
+        let speed = v.map(|v| v[0].hypot(v[1])).filter(|&s| s > 0.0);
+        let dir = match (v, speed) {
+            (Some(v), Some(s)) => [v[0] / s, v[1] / s],
+            _ => [1.0, 0.0],
+        };
+        let p = PoolPartial::of(
+            &self.problem.cloud.point_position[..np],
+            &self.theta_p[..np],
+            &self.grad_p[..np],
+            tm,
+            dir,
+        );
+        let d = &self.dist;
+        let s_min = d.min(p.s_min);
+        let gradient = d.min(if p.s_min == s_min { p.gradient } else { f64::INFINITY });
+        let holds = p.s_min == s_min && p.gradient == gradient;
+        let along = d.min(if holds && p.along.is_finite() { p.along } else { f64::INFINITY });
+        let g = PoolPartial {
+            s_min,
+            s_max: d.max(p.s_max),
+            w_min: d.min(p.w_min),
+            w_max: d.max(p.w_max),
+            z_min: d.min(p.z_min),
+            gradient,
+            along: if along.is_finite() { along } else { f64::NAN },
+        };
+        g.pool(self.state.qoi.top_z, speed)
     }
 
     /// Nodes below the initial temperature minus 1 K after the last step.

@@ -663,6 +663,12 @@ where
         "hottest_supports",
         "hottest_row_ratio",
         "hottest_mass_relative",
+        "pool_length_m",
+        "pool_width_m",
+        "pool_depth_m",
+        "pool_gradient_K_m",
+        "pool_solidification_rate_m_s",
+        "pool_cooling_rate_K_s",
     ];
     let csv_path = out.join("qoi.csv");
     if root {
@@ -716,6 +722,7 @@ where
             for coldest in [true, false] {
                 row.extend(extreme_columns(run.extreme_node(coldest), run.global_problem()));
             }
+            row.extend(pool_columns(run.state.qoi.pool.as_ref()));
             table.row(&row).map_err(|e| Failure::Output(e.to_string()))?;
         }
         let fields_due = fields_sim.due(run.state.time);
@@ -851,6 +858,22 @@ where
         );
     }
     Ok((run.state.step, run.state.time))
+}
+
+/// The CSV columns of the current melt pool (NaN where there is none, and for R and G·R while
+/// the spot does not move along a track).
+fn pool_columns(p: Option<&crate::diagnostics::qoi::MeltPool>) -> [f64; 6] {
+    match p {
+        Some(p) => [
+            p.length,
+            p.width,
+            p.depth,
+            p.gradient,
+            p.rate.unwrap_or(f64::NAN),
+            p.cooling_rate.unwrap_or(f64::NAN),
+        ],
+        None => [f64::NAN; 6],
+    }
 }
 
 /// The CSV columns of an extreme node: gid, position, body index, supports, row ratio, mass

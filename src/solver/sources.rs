@@ -202,6 +202,15 @@ pub fn laser_params(scene: &Scene) -> Option<LaserParams> {
 }
 
 impl Sources {
+    /// The laser spot's velocity at `t` while it runs along a track (`None` otherwise, or
+    /// without a laser): the direction and speed the melt-pool QoIs are measured along.
+    pub fn scan_velocity(&self, t: f64) -> Option<[f64; 2]> {
+        if let Some(l) = &self.laser {
+            return l.path.velocity(t);
+        }
+        self.rays.as_ref().and_then(|r| r.tracer.beam().path.velocity(t))
+    }
+
     /// Build for points at `positions` with `volumes` (depths are computed once: the cloud does
     /// not move in a thermal-only run).
     pub fn new(scene: &Scene, problem: &crate::setup::Problem, top_z: f64) -> Result<Self, String> {
