@@ -1,7 +1,7 @@
 //! The model a scene implies: which terms are active and how many dofs a node carries.
 //! The solver builds exactly these terms and nothing else.
 
-use crate::scene::{CapacityForm, ConductionForm, Mechanics, Scene, Scheme, SourceModel};
+use crate::scene::{CapacityForm, ConductionForm, Scene, Scheme, SourceModel};
 
 /// One active term of the model.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -76,7 +76,7 @@ impl Model {
         }
         // Validation refuses `thermo-elastic` and `surface_tension_N_m` until they are built;
         // the terms are listed here for when they are.
-        let mechanics = scene.physics.mechanics == Mechanics::ThermoElastic;
+        let mechanics = scene.physics.mechanics.is_mechanical();
         if mechanics {
             terms.push(Term::Mechanics);
         }

@@ -474,6 +474,7 @@ fn restrict(global: &Problem, node_global: &[usize], point_global: &[usize], n_o
         shape,
         influence,
         material: global.material.clone(),
+        data: None,
         boundary: ThermalBoundary { robin, ambient: b.ambient, fixed, radiation },
     }
 }

@@ -56,6 +56,9 @@ pub struct Problem {
     pub influence: Influence,
     /// Thermal material.
     pub material: Thermal,
+    /// The material data file it came from (`None` for `material.constant`): the constitutive
+    /// model of `physics.mechanics = "full"` reads it.
+    pub data: Option<MaterialData>,
     /// Boundary node sets.
     pub boundary: ThermalBoundary,
 }
@@ -66,6 +69,19 @@ pub fn material(scene: &Scene, scene_dir: &Path) -> Result<Thermal, SetupError> 
     if let Some(c) = &m.constant {
         return Ok(Thermal::constant(c.density_kg_m3, c.conductivity_W_mK, c.heat_capacity_J_kgK));
     }
+    match material_data(scene, scene_dir)? {
+        Some(data) => Ok(Thermal::from_data(&data)?),
+        None => Err(SetupError::File { path: "material".into(), reason: "no material data".into() }),
+    }
+}
+
+/// The scene's material data file (`material.library` or `material.file`); `None` for
+/// `material.constant`.
+pub fn material_data(scene: &Scene, scene_dir: &Path) -> Result<Option<MaterialData>, SetupError> {
+    let m = &scene.material;
+    if m.constant.is_some() {
+        return Ok(None);
+    }
     let data = if let Some(lib) = &m.library {
         MaterialData::library(lib)?
     } else {
@@ -75,7 +91,7 @@ pub fn material(scene: &Scene, scene_dir: &Path) -> Result<Thermal, SetupError> 
             .map_err(|e| SetupError::File { path: p.display().to_string(), reason: e.to_string() })?;
         MaterialData::parse(&p.display().to_string(), &text)?
     };
-    Ok(Thermal::from_data(&data)?)
+    Ok(Some(data))
 }
 
 /// Mesh every body of the scene, in declaration order: boxes, spheres, meshes, powder.
@@ -163,7 +179,11 @@ pub fn shape_params(scene: &Scene) -> ShapeParams {
 
 /// Build the whole problem of a scene.
 pub fn build(scene: &Scene, scene_dir: &Path) -> Result<Problem, SetupError> {
-    let material = material(scene, scene_dir)?;
+    let data = material_data(scene, scene_dir)?;
+    let material = match &data {
+        Some(d) => Thermal::from_data(d)?,
+        None => material(scene, scene_dir)?,
+    };
     let meshes = mesh_bodies(scene, scene_dir)?;
     let bodies: Vec<Body> = meshes
         .iter()
@@ -180,7 +200,7 @@ pub fn build(scene: &Scene, scene_dir: &Path) -> Result<Problem, SetupError> {
         first += n;
     }
     let boundary = boundary(scene, &mb);
-    Ok(Problem { bodies: mb, cloud, shape, influence, material, boundary })
+    Ok(Problem { bodies: mb, cloud, shape, influence, material, data, boundary })
 }
 
 /// Bodies a scene name refers to: a body, or `powder` for every powder particle.

@@ -135,12 +135,29 @@ pub struct MechanicalFields<'a> {
     pub pressure: &'a [f64],
     /// von Mises stress of each point [Pa].
     pub von_mises: &'a [f64],
+    /// The chapter-4 history (`physics.mechanics = "full"`).
+    pub constitutive: Option<ConstitutiveFields<'a>>,
+}
+
+/// Per-point arrays of `physics.mechanics = "full"`.
+#[derive(Debug, Clone, Copy)]
+pub struct ConstitutiveFields<'a> {
+    /// Accumulated plastic strain α (4.31).
+    pub plastic_strain: &'a [f64],
+    /// Mechanical phase code (0 solid, 1 visco-plastic, 2 mushy, 3 liquid, 4 vapor).
+    pub mechanical_phase: &'a [u8],
+    /// 1 where the point has re-solidified.
+    pub resolidified: &'a [u8],
+    /// Cauchy stress σ, row-major [Pa].
+    pub stress: &'a [f64],
 }
 
 /// Writes one thermo-elastic step: the arrays of [`write_step`] plus `displacement [n, 3]`,
 /// `velocity [n, 3]` on the nodes (at their current positions) and `det_F [p]`,
 /// `pressure [p]`, `von_mises [p]` on the points (ParaView: "Warp By Vector" needs none —
-/// the positions are the current ones).
+/// the positions are the current ones); under `physics.mechanics = "full"` also
+/// `plastic_strain [p]`, `mechanical_phase [p]` (u8), `resolidified [p]` (u8) and
+/// `stress [p, 9]` (Cauchy, row-major).
 #[allow(clippy::too_many_arguments)]
 pub fn write_mechanical_step<C: mpi::traits::Communicator>(
     series: &mut XdmfSeries,
@@ -181,5 +198,14 @@ pub fn write_mechanical_step<C: mpi::traits::Communicator>(
             ],
         },
     ];
+    let mut grids = grids;
+    if let Some(c) = m.constitutive {
+        grids[1].arrays.extend([
+            PointArray { name: "plastic_strain", width: 1, data: ArrayData::F64(c.plastic_strain) },
+            PointArray { name: "mechanical_phase", width: 1, data: ArrayData::U8(c.mechanical_phase) },
+            PointArray { name: "resolidified", width: 1, data: ArrayData::U8(c.resolidified) },
+            PointArray { name: "stress", width: 9, data: ArrayData::F64(c.stress) },
+        ]);
+    }
     series.write_step(comm, step, time, &grids)
 }

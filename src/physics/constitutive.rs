@@ -90,6 +90,21 @@ pub enum Phase {
 }
 
 impl Phase {
+    /// Every phase, in the order of [`Phase::code`].
+    pub const ALL: [Phase; 5] =
+        [Phase::Solid, Phase::ViscoPlastic, Phase::Mushy, Phase::Liquid, Phase::Vapor];
+
+    /// The stored code (fields, checkpoints): 0 solid, 1 visco-plastic, 2 mushy, 3 liquid,
+    /// 4 vapor.
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The phase of a stored code.
+    pub fn from_code(c: u64) -> Option<Phase> {
+        Self::ALL.get(c as usize).copied()
+    }
+
     /// The phase indicator φ of (4.3), (4.9): `true` (φ = 1) where isochoric elastic energy is
     /// stored (powder, consolidated and mushy material), `false` (φ = 0) for liquid and vapor.
     /// A change of φ is a phase change in the sense of the fading memory (4.5).

@@ -116,6 +116,50 @@ pub fn point_response<D: RealField + Copy>(
     Some((p, q))
 }
 
+/// The conduction part of [`point_response`] alone: Q̃ = det(ΔF) k ΔF⁻¹ ΔF⁻ᵀ ∇θ (6.15), for
+/// solids whose stress comes from another kernel ([`crate::physics::constitutive`]). `None`
+/// when det ΔF ≤ 0.
+pub fn pulled_back_flux<D: RealField + Copy>(df: &Matrix3<D>, k: D, g: &Vector3<D>) -> Option<Vector3<D>> {
+    let jd = df.determinant();
+    if !(jd > D::zero()) {
+        return None;
+    }
+    let inv = df.try_inverse()?;
+    Some(inv * (inv.transpose() * g) * (jd * k))
+}
+
+/// [`pulled_back_flux`] with its exact derivatives with respect to the inputs of
+/// [`point_tangent`] (ΔF row-major, θ_p, ∇θ_p); `k`, `dk` are k(θ_p) and its slope.
+pub fn flux_tangent(
+    df: &Matrix3<f64>,
+    theta: f64,
+    g: &Vector3<f64>,
+    k: f64,
+    dk: f64,
+) -> Option<(Vector3<f64>, SMatrix<f64, 3, N_IN>)> {
+    let mut x = SVector::<f64, N_IN>::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            x[3 * i + j] = df[(i, j)];
+        }
+    }
+    x[9] = theta;
+    for l in 0..3 {
+        x[10 + l] = g[l];
+    }
+    pulled_back_flux(df, k, g)?;
+    let (v, jac) = num_dual::jacobian(
+        |x: SVector<DualSVec64<N_IN>, N_IN>| {
+            let df = Matrix3::from_fn(|i, j| x[3 * i + j]);
+            let kd = (x[9] - DualSVec64::<N_IN>::from_re(theta)) * dk + k;
+            let g = Vector3::new(x[10], x[11], x[12]);
+            pulled_back_flux(&df, kd, &g).unwrap_or(Vector3::from_element(DualSVec64::from_re(f64::NAN)))
+        },
+        x,
+    );
+    Some((v, jac))
+}
+
 /// Inputs of [`point_tangent`]: ΔF row-major (9), θ_p, ∇θ_p (3).
 pub const N_IN: usize = 13;
 /// Outputs: P̃ row-major (9), Q̃ (3).

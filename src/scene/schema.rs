@@ -345,6 +345,9 @@ pub struct UniformHeating {
     pub power_W: f64,
     /// Heating stops at this time (else it lasts the whole run).
     pub until_s: Option<f64>,
+    /// From `until_s` on, this power is removed, spread like the heating (a uniform heat
+    /// sink: uniform cooling of an insulated body); needs `until_s`.
+    pub cooling_W: Option<f64>,
 }
 
 /// Rectangular pulsing (5.2).
@@ -436,8 +439,8 @@ pub struct Physics {
     /// Heat transfer (6.1)–(6.9). Must stay `true`: meltpoint is thermal-only for now.
     #[serde(default = "yes")]
     pub thermal: bool,
-    /// Thermo-mechanics (6.13)–(6.21): `"off"` (default) or `"thermo-elastic"` (not built
-    /// yet, refused by validation).
+    /// Thermo-mechanics (6.13)–(6.21): `"off"` (default), `"thermo-elastic"` or `"full"`
+    /// (chapter 4); `"melt-pool"` is refused (not built yet).
     #[serde(default)]
     pub mechanics: Mechanics,
     /// Surface tension γ (CSF, 6.16); absent = no CSF pass. Not built yet: validation refuses
@@ -480,16 +483,16 @@ impl Default for Physics {
 #[serde(deny_unknown_fields)]
 #[allow(non_snake_case)]
 pub struct MechanicsParams {
-    /// Compression modulus K (the seed's perfectly elastic solid: 130 MPa).
-    pub bulk_modulus_Pa: f64,
-    /// Poisson's ratio ν, μ = 3K(1 − 2ν)/(2(1 + ν)) (8.4).
-    #[serde(default = "default_poisson")]
-    pub poisson_ratio: f64,
-    /// Thermal expansion coefficient α_θ of J_θ = exp(3 α_θ (θ − θ0)) (4.2).
-    pub expansion_1_K: f64,
-    /// Stress-free reference temperature θ0 (4.2).
-    #[serde(default = "default_ambient")]
-    pub reference_temperature_K: f64,
+    /// Compression modulus K (the seed's perfectly elastic solid: 130 MPa). Thermo-elastic
+    /// runs only (required there); `"full"` takes K(θ) from E(θ) and ν of the data file.
+    pub bulk_modulus_Pa: Option<f64>,
+    /// Poisson's ratio ν, μ = 3K(1 − 2ν)/(2(1 + ν)) (8.4); thermo-elastic runs only.
+    pub poisson_ratio: Option<f64>,
+    /// Thermal expansion coefficient α_θ of J_θ = exp(3 α_θ (θ − θ0)) (4.2); thermo-elastic
+    /// runs only (required there), `"full"` takes (8.5) from the data file.
+    pub expansion_1_K: Option<f64>,
+    /// Stress-free reference temperature θ0 (4.2); thermo-elastic runs only.
+    pub reference_temperature_K: Option<f64>,
     /// Inertia M a with Newmark γ = 0.5, β = 0.25 (6.20); `false` solves each step
     /// quasi-statically (no M a term: a body needs enough fixed components then).
     #[serde(default = "yes")]
@@ -506,6 +509,33 @@ pub struct MechanicsParams {
     /// Rigid walls (6.47)–(6.48): `[[mechanics.wall]]`.
     #[serde(default, rename = "wall")]
     pub walls: Vec<RigidWall>,
+}
+
+impl MechanicsParams {
+    /// The keys of the thermo-elastic solid, which `"full"` takes from the data file.
+    pub const SOLID_KEYS: [&'static str; 4] =
+        ["bulk_modulus_Pa", "poisson_ratio", "expansion_1_K", "reference_temperature_K"];
+
+    /// ν of the thermo-elastic solid (default 0.25).
+    pub fn poisson(&self) -> f64 {
+        self.poisson_ratio.unwrap_or_else(default_poisson)
+    }
+
+    /// θ0 of the thermo-elastic solid (default 300 K).
+    pub fn reference_temperature(&self) -> f64 {
+        self.reference_temperature_K.unwrap_or_else(default_ambient)
+    }
+
+    /// Which of [`Self::SOLID_KEYS`] the scene sets.
+    pub fn solid_keys_set(&self) -> Vec<&'static str> {
+        let set = [
+            self.bulk_modulus_Pa.is_some(),
+            self.poisson_ratio.is_some(),
+            self.expansion_1_K.is_some(),
+            self.reference_temperature_K.is_some(),
+        ];
+        Self::SOLID_KEYS.iter().zip(set).filter(|(_, s)| *s).map(|(k, _)| *k).collect()
+    }
 }
 
 /// A rigid wall held against the nodes of a face by the penalty force ε_c g_I n (6.47), with
@@ -551,19 +581,29 @@ pub enum Mechanics {
     /// Thermal only: one dof (θ) per node.
     #[default]
     Off,
-    /// Thermo-elasticity (6.13)–(6.21): four dofs (ux uy uz θ) per node, implicit, one rank.
+    /// Thermo-elasticity (6.13)–(6.21): four dofs (ux uy uz θ) per node, implicit.
     ThermoElastic,
+    /// The phase-change model of chapter 4 on the thermo-elastic run: J2 plasticity with
+    /// thermal softening, Bingham visco-plasticity, the Newtonian liquid and fading memory
+    /// ([`crate::physics::constitutive`]), parameters from the material data file.
+    Full,
 }
 
 impl Mechanics {
     /// The scene spellings, in declaration order.
-    pub const NAMES: [&'static str; 2] = ["off", "thermo-elastic"];
+    pub const NAMES: [&'static str; 3] = ["off", "thermo-elastic", "full"];
+
+    /// Whether the run solves momentum (four dofs per node).
+    pub fn is_mechanical(self) -> bool {
+        self != Mechanics::Off
+    }
 
     /// The scene spelling of this choice.
     pub fn name(self) -> &'static str {
         match self {
             Mechanics::Off => Self::NAMES[0],
             Mechanics::ThermoElastic => Self::NAMES[1],
+            Mechanics::Full => Self::NAMES[2],
         }
     }
 }
@@ -576,18 +616,23 @@ impl<'de> Deserialize<'de> for Mechanics {
         impl serde::de::Visitor<'_> for V {
             type Value = Mechanics;
             fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                write!(f, "\"off\" | \"thermo-elastic\"")
+                write!(f, "\"off\" | \"thermo-elastic\" | \"full\"")
             }
             fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Mechanics, E> {
                 match v {
                     "off" => Ok(Mechanics::Off),
                     "thermo-elastic" => Ok(Mechanics::ThermoElastic),
+                    "full" => Ok(Mechanics::Full),
+                    "melt-pool" => Err(E::custom(
+                        "\"melt-pool\" (momentum in the melt pool and a band of solid only) is not built yet: \
+                         use \"full\"",
+                    )),
                     _ => Err(E::unknown_variant(v, &Mechanics::NAMES)),
                 }
             }
             fn visit_bool<E: serde::de::Error>(self, v: bool) -> Result<Mechanics, E> {
                 Err(E::custom(format!(
-                    "is a choice, not a switch: expected \"off\" | \"thermo-elastic\", got the boolean {v}{}",
+                    "is a choice, not a switch: expected \"off\" | \"thermo-elastic\" | \"full\", got the boolean {v}{}",
                     if v { "" } else { " (write \"off\")" }
                 )))
             }

@@ -178,7 +178,41 @@ fn mechanics_is_a_choice_with_its_own_table() {
     assert!(e.reason.contains("\"off\" | \"thermo-elastic\""), "{e}");
     let e = err(GOOD, &["physics.mechanics=elastic"]);
     assert_eq!(e.path, "physics.mechanics");
-    assert!(e.reason.contains("unknown variant `elastic`, expected `off` or `thermo-elastic`"), "{e}");
+    assert!(
+        e.reason.contains("unknown variant `elastic`, expected one of `off`, `thermo-elastic`, `full`"),
+        "{e}"
+    );
+    let e = err(GOOD, &["physics.mechanics=melt-pool"]);
+    assert_eq!(e.path, "physics.mechanics");
+    assert!(e.reason.contains("\"melt-pool\"") && e.reason.contains("not built yet"), "{e}");
+}
+
+/// `"full"` keeps the boundary keys of `[mechanics]` and takes the solid from the data file:
+/// the thermo-elastic solid's keys and a constant material are refused, naming the key.
+#[test]
+fn the_full_model_takes_its_solid_from_the_data_file() {
+    let full = thermo_elastic()
+        .replace("mechanics = \"thermo-elastic\"", "mechanics = \"full\"")
+        .replace("bulk_modulus_Pa = 130e6\nexpansion_1_K = 1.5e-5\n", "");
+    let s = parse(&full, &[]).expect("valid").scene;
+    assert_eq!(s.physics.mechanics, Mechanics::Full);
+    assert_eq!(crate::model::Model::of(&s).dofs_per_node, 4);
+    for key in MechanicsParams::SOLID_KEYS {
+        let e = err(&full, &[&format!("mechanics.{key}=0.3")]);
+        assert_eq!(e.path, format!("mechanics.{key}"));
+        assert!(e.reason.contains("from the material data file"), "{e}");
+    }
+    let e = err(&full, &["physics.mechanics=\"thermo-elastic\""]);
+    assert_eq!((e.path.as_str(), e.reason.as_str()), ("mechanics.bulk_modulus_Pa", "missing required key"));
+    let e = err(GOOD, &["physics.mechanics=full"]);
+    assert_eq!(e.path, "mechanics");
+    assert!(e.reason.contains("physics.mechanics = \"full\" needs a [mechanics] table"), "{e}");
+    let e = err(&full, &["heating.power_W=1", "heating.cooling_W=1"]);
+    assert_eq!(e.path, "heating.cooling_W");
+    assert!(e.reason.contains("needs heating.until_s"), "{e}");
+    let e = err(GOOD, &["heating.power_W=1", "heating.until_s=1e-6", "heating.cooling_W=1"]);
+    assert_eq!(e.path, "heating.cooling_W");
+    assert!(e.reason.contains("thermo-mechanical runs only"), "{e}");
 }
 
 /// A thermo-elastic variant of GOOD: implicit, volumetric laser, plate bottom fixed.
@@ -197,7 +231,7 @@ fn thermo_elastic() -> String {
 fn the_mechanics_table_is_checked_key_by_key() {
     let s = parse(&thermo_elastic(), &[]).expect("valid").scene;
     let m = s.mechanics.as_ref().unwrap();
-    assert_eq!((m.poisson_ratio, m.reference_temperature_K, m.stabilization_N), (0.25, 300.0, 1e-8));
+    assert_eq!((m.poisson(), m.reference_temperature(), m.stabilization_N), (0.25, 300.0, 1e-8));
     assert!(m.inertia);
     assert_eq!(m.fixed[0].components, "xyz");
     assert_eq!(crate::model::Model::of(&s).dofs_per_node, 4);

@@ -64,6 +64,21 @@ impl Scene {
             if let Some(t) = h.until_s {
                 non_negative("heating.until_s", t, "s")?;
             }
+            if let Some(c) = h.cooling_W {
+                non_negative("heating.cooling_W", c, "W")?;
+                if h.until_s.is_none() {
+                    return Err(SceneError::new(
+                        "heating.cooling_W",
+                        "needs heating.until_s (when cooling starts)",
+                    ));
+                }
+                if !self.physics.mechanics.is_mechanical() {
+                    return Err(SceneError::new(
+                        "heating.cooling_W",
+                        "is read by thermo-mechanical runs only so far (it would be ignored)",
+                    ));
+                }
+            }
         }
         self.boundary.validate(&self.body_names())?;
         self.physics.validate()?;
@@ -489,16 +504,26 @@ impl Scene {
         Ok(())
     }
 
-    /// The `[mechanics]` table: present exactly when `physics.mechanics = "thermo-elastic"`,
-    /// every value finite and in range, and only what the thermo-elastic run supports.
+    /// The `[mechanics]` table: present exactly when `physics.mechanics` is `"thermo-elastic"`
+    /// or `"full"`, every value finite and in range, and only what the run supports. The
+    /// solid's keys (K, ν, α_θ, θ0) belong to the thermo-elastic solid; `"full"` takes its
+    /// parameters from the material data file and refuses them.
     fn validate_mechanics(&self) -> R {
-        let on = self.physics.mechanics == Mechanics::ThermoElastic;
+        let mode = self.physics.mechanics;
+        let on = mode.is_mechanical();
         let Some(m) = &self.mechanics else {
             if on {
                 return Err(SceneError::new(
                     "mechanics",
-                    "physics.mechanics = \"thermo-elastic\" needs a [mechanics] table \
-                     (bulk_modulus_Pa, expansion_1_K, ...)",
+                    format!(
+                        "physics.mechanics = \"{}\" needs a [mechanics] table ({})",
+                        mode.name(),
+                        if mode == Mechanics::Full {
+                            "fixed, wall, inertia, ..."
+                        } else {
+                            "bulk_modulus_Pa, expansion_1_K, ..."
+                        }
+                    ),
                 ));
             }
             return Ok(());
@@ -506,25 +531,49 @@ impl Scene {
         if !on {
             return Err(SceneError::new(
                 "mechanics",
-                "a [mechanics] table needs physics.mechanics = \"thermo-elastic\" (it would be ignored)",
+                "a [mechanics] table needs physics.mechanics = \"thermo-elastic\" or \"full\" (it would be ignored)",
             ));
         }
-        positive("mechanics.bulk_modulus_Pa", m.bulk_modulus_Pa, "Pa")?;
-        finite("mechanics.poisson_ratio", m.poisson_ratio, "(dimensionless)")?;
-        if !(m.poisson_ratio > -1.0 && m.poisson_ratio < 0.5) {
-            return Err(SceneError::new(
-                "mechanics.poisson_ratio",
-                format!("must be in (-1, 0.5), got {}", m.poisson_ratio),
-            ));
+        if mode == Mechanics::Full {
+            if let Some(k) = m.solid_keys_set().first() {
+                return Err(SceneError::new(
+                    format!("mechanics.{k}"),
+                    "belongs to the thermo-elastic solid: physics.mechanics = \"full\" takes E(θ), ν, \
+                     α_θ(θ) (8.3)-(8.5) and the plastic data of table 8.1 from the material data file \
+                     (remove the key)",
+                ));
+            }
+            if self.material.constant.is_some() {
+                return Err(SceneError::new(
+                    "material.constant",
+                    "physics.mechanics = \"full\" needs a material data file (material.library or \
+                     material.file) with E(θ), ν, α_θ(θ) and the plastic data of table 8.1",
+                ));
+            }
+        } else {
+            let need = |key: &str, v: Option<f64>| {
+                v.ok_or_else(|| SceneError::new(format!("mechanics.{key}"), "missing required key"))
+            };
+            let bulk = need("bulk_modulus_Pa", m.bulk_modulus_Pa)?;
+            let expansion = need("expansion_1_K", m.expansion_1_K)?;
+            positive("mechanics.bulk_modulus_Pa", bulk, "Pa")?;
+            let nu = m.poisson();
+            finite("mechanics.poisson_ratio", nu, "(dimensionless)")?;
+            if !(nu > -1.0 && nu < 0.5) {
+                return Err(SceneError::new(
+                    "mechanics.poisson_ratio",
+                    format!("must be in (-1, 0.5), got {nu}"),
+                ));
+            }
+            non_negative("mechanics.expansion_1_K", expansion, "1/K")?;
+            if expansion > 1e-3 {
+                return Err(SceneError::new(
+                    "mechanics.expansion_1_K",
+                    format!("must be at most 1e-3 1/K (metals: ~1e-5), got {expansion}"),
+                ));
+            }
+            positive("mechanics.reference_temperature_K", m.reference_temperature(), "K")?;
         }
-        non_negative("mechanics.expansion_1_K", m.expansion_1_K, "1/K")?;
-        if m.expansion_1_K > 1e-3 {
-            return Err(SceneError::new(
-                "mechanics.expansion_1_K",
-                format!("must be at most 1e-3 1/K (metals: ~1e-5), got {}", m.expansion_1_K),
-            ));
-        }
-        positive("mechanics.reference_temperature_K", m.reference_temperature_K, "K")?;
         non_negative("mechanics.stabilization_N", m.stabilization_N, "N")?;
         all_finite("mechanics.gravity_m_s2", &m.gravity_m_s2, "m/s^2")?;
         let bodies = self.body_names();
@@ -565,7 +614,7 @@ impl Scene {
         if self.time.scheme != Scheme::Implicit {
             return Err(SceneError::new(
                 "time.scheme",
-                "thermo-elastic runs are implicit (6.20): set time.scheme = \"implicit\"",
+                "thermo-mechanical runs are implicit (6.20): set time.scheme = \"implicit\"",
             ));
         }
         if !m.inertia && m.fixed.is_empty() && m.walls.is_empty() {

@@ -394,8 +394,9 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
 }
 
 /// Version of the mechanical columns (root attribute `mechanics_state`), present only in
-/// checkpoints of thermo-elastic runs.
-pub const MECHANICS_VERSION: u32 = 1;
+/// checkpoints of thermo-mechanical runs: 2 adds the constitutive history of
+/// `physics.mechanics = "full"` (version 1, without it, still restarts thermo-elastic scenes).
+pub const MECHANICS_VERSION: u32 = 2;
 
 /// What a thermo-elastic checkpoint holds beyond the thermal columns. A moved cloud's
 /// supports, N, ∇N and λ are stored with it: each support search starts from the previous
@@ -413,6 +414,17 @@ pub const MECHANICS_VERSION: u32 = 1;
 /// | `shape/n`, `shape/grad_n` | f64 `[s]`, `[s, 3]` | N_I(x_p), ∇N_I(x_p) |
 /// | `mechanics/scalars` | f64 `[1]` | enthalpy moved by re-lumping [J] |
 /// | `mechanics/counters` | u64 `[2 + 2k]` | support enlargements, assembly mallocs, then (Newton iterations, steps) pairs |
+///
+/// and under `physics.mechanics = "full"` the history of [`crate::physics::constitutive::PointHistory`]:
+///
+/// | column | type | content |
+/// | --- | --- | --- |
+/// | `points/plastic_metric` | f64 `[p, 9]` | C_p⁻¹ (row-major) |
+/// | `points/plastic_strain` | f64 `[p]` | α |
+/// | `points/mechanical_phase` | u64 `[p]` | phase code ([`crate::physics::constitutive::Phase::code`]) |
+/// | `points/melt_count` | u64 `[p]` | times melted |
+/// | `points/resolidified` | u64 `[p]` | 1 if re-solidified |
+/// | `points/kirchhoff_stress` | f64 `[p, 9]` | τ at the end of the step (row-major) |
 #[derive(Debug, Clone, PartialEq)]
 pub struct MechanicsState {
     /// u_I.
@@ -443,7 +455,22 @@ pub struct MechanicsState {
     pub mallocs: u64,
     /// Newton iterations → steps.
     pub newton_histogram: Vec<(u64, u64)>,
+    /// Whether the run carries the constitutive history (the same on every rank).
+    pub constitutive: bool,
+    /// Per-point history (`"full"`; empty otherwise and on ranks that write no rows).
+    pub history: Vec<crate::physics::constitutive::PointHistory>,
+    /// Per-point τ (`"full"`).
+    pub tau: Vec<[f64; 9]>,
 }
+
+const HISTORY_COLUMNS: [&str; 6] = [
+    "points/plastic_metric",
+    "points/plastic_strain",
+    "points/mechanical_phase",
+    "points/melt_count",
+    "points/resolidified",
+    "points/kirchhoff_stress",
+];
 
 /// Writes the mechanical columns. The state of a thermo-elastic run is replicated: `root`
 /// passes every row (and the scalars), the other ranks an empty state.
@@ -466,7 +493,19 @@ pub fn write_mechanics(f: &mut ParFile, m: &MechanicsState, root: bool) -> Resul
     for &(k, v) in &m.newton_histogram {
         c.extend([k, v]);
     }
-    f.write_column("mechanics/counters", 1, if root { &c[..] } else { &[] })
+    f.write_column("mechanics/counters", 1, if root { &c[..] } else { &[] })?;
+    if m.constitutive {
+        let h = &m.history;
+        let cp: Vec<f64> = h.iter().flat_map(|h| (0..9).map(move |k| h.c_p_inv[(k / 3, k % 3)])).collect();
+        f.write_column(HISTORY_COLUMNS[0], 9, &cp)?;
+        f.write_column(HISTORY_COLUMNS[1], 1, &h.iter().map(|h| h.alpha).collect::<Vec<_>>())?;
+        f.write_column(HISTORY_COLUMNS[2], 1, &h.iter().map(|h| h.phase.code() as u64).collect::<Vec<_>>())?;
+        f.write_column(HISTORY_COLUMNS[3], 1, &h.iter().map(|h| h.melt_count as u64).collect::<Vec<_>>())?;
+        f.write_column(HISTORY_COLUMNS[4], 1, &h.iter().map(|h| h.resolidified as u64).collect::<Vec<_>>())?;
+        let tau: Vec<f64> = m.tau.iter().flatten().copied().collect();
+        f.write_column(HISTORY_COLUMNS[5], 9, &tau)?;
+    }
+    Ok(())
 }
 
 /// Reads what [`write_mechanics`] wrote, for `n` nodes and `p` points; refuses a checkpoint
@@ -478,9 +517,9 @@ pub fn read_mechanics(f: &mut ParFile, n: usize, p: usize) -> Result<MechanicsSt
             f.path().display()
         ))
     })?;
-    if v != u64::from(MECHANICS_VERSION) {
+    if !(1..=u64::from(MECHANICS_VERSION)).contains(&v) {
         return Err(CheckpointError::Refused(format!(
-            "{}: mechanics_state {v}, this build reads {MECHANICS_VERSION}",
+            "{}: mechanics_state {v}, this build reads 1 to {MECHANICS_VERSION}",
             f.path().display()
         )));
     }
@@ -505,7 +544,37 @@ pub fn read_mechanics(f: &mut ParFile, n: usize, p: usize) -> Result<MechanicsSt
     if c.len() < 2 || c.len() % 2 != 0 {
         return Err(CheckpointError::Refused("mechanics/counters: bad length".into()));
     }
+    let constitutive = v >= 2 && f.exists(HISTORY_COLUMNS[0])?;
+    let (mut history, mut tau) = (Vec::new(), Vec::new());
+    if constitutive {
+        use crate::physics::constitutive::{Phase, PointHistory};
+        let cp = exact(f.read_all::<f64>(HISTORY_COLUMNS[0])?, 9 * p, HISTORY_COLUMNS[0])?;
+        let alpha = exact(f.read_all::<f64>(HISTORY_COLUMNS[1])?, p, HISTORY_COLUMNS[1])?;
+        let phase = exact(f.read_all::<u64>(HISTORY_COLUMNS[2])?, p, HISTORY_COLUMNS[2])?;
+        let melts = exact(f.read_all::<u64>(HISTORY_COLUMNS[3])?, p, HISTORY_COLUMNS[3])?;
+        let resol = exact(f.read_all::<u64>(HISTORY_COLUMNS[4])?, p, HISTORY_COLUMNS[4])?;
+        let t = exact(f.read_all::<f64>(HISTORY_COLUMNS[5])?, 9 * p, HISTORY_COLUMNS[5])?;
+        for k in 0..p {
+            let phase = Phase::from_code(phase[k]).ok_or_else(|| {
+                CheckpointError::Refused(format!(
+                    "{}: phase code {} of point {k}",
+                    HISTORY_COLUMNS[2], phase[k]
+                ))
+            })?;
+            history.push(PointHistory {
+                c_p_inv: nalgebra::Matrix3::from_row_slice(&cp[9 * k..9 * k + 9]),
+                alpha: alpha[k],
+                phase,
+                melt_count: u32::try_from(melts[k]).unwrap_or(u32::MAX),
+                resolidified: resol[k] != 0,
+            });
+            tau.push(std::array::from_fn(|i| t[9 * k + i]));
+        }
+    }
     Ok(MechanicsState {
+        constitutive,
+        history,
+        tau,
         displacement,
         velocity,
         acceleration,

@@ -18,22 +18,23 @@
 //! tolerance (`solver.newton.rtol`) means the same for both fields.
 
 use mpi::traits::Communicator;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 use rayon::prelude::*;
 
 use crate::diagnostics::stages::Stages;
 use crate::discretization::compute_shape_functions;
 use crate::parallel::Decomposition;
-use crate::petsc::{Mat, Petsc, PetscError};
-use crate::physics::mechanics::{
-    cauchy_stress, point_response, point_tangent, pressure_and_von_mises, stabilization_operator,
-    ElasticSolid, Newmark,
-};
-use crate::physics::thermal::{Influence, CHUNK};
-use crate::scene::{MechanicsParams, Scene};
+use crate::petsc::{Mat, Petsc};
+use crate::physics::constitutive::{self as cm, ConstitutiveModel, PointHistory};
+use crate::physics::mechanics::{cauchy_stress, pressure_and_von_mises, ElasticSolid, Newmark};
+use crate::physics::thermal::Influence;
+use crate::scene::{Mechanics, MechanicsParams, Scene};
 use crate::setup::{Problem, SetupError};
 use crate::solver::driver::RunError;
 use crate::solver::newton::{LinearWorkspace, NewtonOutcome, NonlinearSystem, SystemError};
+
+mod step;
+use step::{point_kinematics, Law, Solved, TmStep};
 
 /// The mechanical state a thermo-elastic run evolves besides θ: nodal displacement (from
 /// the initial positions), velocity and acceleration, and each point's deformation gradient.
@@ -47,6 +48,14 @@ pub struct MechState {
     pub a: Vec<[f64; 3]>,
     /// F_p (row-major).
     pub f: Vec<[f64; 9]>,
+    /// The named history of every point under `physics.mechanics = "full"` (C_p⁻¹, α,
+    /// phase, melt count, re-solidified), committed on accepted steps only; empty for
+    /// thermo-elastic runs.
+    pub history: Vec<PointHistory>,
+    /// Kirchhoff stress τ_p at the end of the last accepted step (row-major), `"full"` only:
+    /// the liquid's viscous part depends on the step's rate, so it is kept rather than
+    /// re-derived.
+    pub tau: Vec<[f64; 9]>,
 }
 
 /// Work and results of one thermo-elastic step.
@@ -93,6 +102,23 @@ pub struct TmQoi {
     pub min_det_f: f64,
     /// Σ ε_c g_I n over the rigid walls: the force the body exerts on the walls' penalty [N].
     pub wall_force_N: [f64; 3],
+    /// The chapter-4 model's history (`"full"` only).
+    pub constitutive: Option<ConstitutiveQoi>,
+}
+
+/// Quantities of interest of the per-point history of `physics.mechanics = "full"`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+#[allow(non_snake_case)]
+pub struct ConstitutiveQoi {
+    /// Σ_p α_p v_p⁰: the accumulated plastic strain (4.31) integrated over the reference
+    /// volume [m³] (divide by Σ v_p⁰ for the mean).
+    pub plastic_strain_m3: f64,
+    /// max_p α_p.
+    pub max_plastic_strain: f64,
+    /// Volume fractions Σ v_p / Σ v of the phases of [`crate::physics::constitutive::Phase::ALL`] (current volumes).
+    pub phase_fraction: [f64; 5],
+    /// Volume fraction of re-solidified material.
+    pub resolidified_fraction: f64,
 }
 
 /// A thermo-elastic run on one rank.
@@ -101,7 +127,11 @@ pub struct TmRun {
     scene: Scene,
     /// The current discretization (positions of step n, supports and shape functions there).
     problem: Problem,
+    /// The thermo-elastic solid; under `"full"` the model's K(θ) and μ(θ) at the initial
+    /// temperature (the stiffness scale s_u of the momentum rows, nothing else).
     solid: ElasticSolid,
+    /// The chapter-4 model (`physics.mechanics = "full"`).
+    model: Option<ConstitutiveModel>,
     params: MechanicsParams,
     /// Time, step, θ, energy totals, work counters.
     pub state: crate::solver::driver::RunState,
@@ -141,18 +171,44 @@ pub enum TmSetupError {
     /// The sources could not be built.
     #[error("laser: {0}")]
     Source(String),
+    /// The constitutive model could not be built from the material data.
+    #[error("{0}")]
+    Material(String),
 }
 
 impl TmRun {
     /// Set up over the initial discretization of `scene`.
     pub fn new(scene: &Scene, problem: Problem) -> Result<Self, TmSetupError> {
         let params = scene.mechanics.clone().ok_or(TmSetupError::NoTable)?;
-        let solid = ElasticSolid::from_bulk_poisson(
-            params.bulk_modulus_Pa,
-            params.poisson_ratio,
-            params.expansion_1_K,
-            params.reference_temperature_K,
-        );
+        let theta_init = scene.material.initial_temperature_K;
+        let model = match scene.physics.mechanics {
+            Mechanics::Full => {
+                let d = problem.data.as_ref().ok_or_else(|| {
+                    TmSetupError::Material("physics.mechanics = \"full\" needs a material data file".into())
+                })?;
+                Some(ConstitutiveModel::from_data(d).map_err(|e| TmSetupError::Material(e.to_string()))?)
+            }
+            _ => None,
+        };
+        let solid = match &model {
+            None => {
+                let need = |k: &str, v: Option<f64>| {
+                    v.ok_or_else(|| TmSetupError::Material(format!("mechanics.{k}: missing")))
+                };
+                ElasticSolid::from_bulk_poisson(
+                    need("bulk_modulus_Pa", params.bulk_modulus_Pa)?,
+                    params.poisson(),
+                    need("expansion_1_K", params.expansion_1_K)?,
+                    params.reference_temperature(),
+                )
+            }
+            Some(m) => ElasticSolid {
+                bulk: m.bulk_modulus(theta_init),
+                shear: m.shear_modulus(theta_init),
+                expansion: 0.0,
+                reference_temperature: theta_init,
+            },
+        };
         let (nn, np) = (problem.cloud.n_nodes(), problem.cloud.n_points());
         let mut theta = vec![scene.material.initial_temperature_K; nn];
         for &(i, t) in &problem.boundary.fixed {
@@ -170,12 +226,15 @@ impl TmRun {
             v: vec![[0.0; 3]; nn],
             a: vec![[0.0; 3]; nn],
             f: vec![ident; np],
+            history: Vec::new(),
+            tau: Vec::new(),
         };
         let mut run = Self {
             scene: scene.clone(),
             volume0: problem.cloud.point_volume.clone(),
             problem,
             solid,
+            model,
             params,
             state: crate::solver::driver::RunState {
                 time: 0.0,
@@ -200,6 +259,9 @@ impl TmRun {
             comm: None,
         };
         run.mass = run.lumped_mass();
+        if run.model.is_some() {
+            run.init_history().map_err(TmSetupError::Material)?;
+        }
         // Prescribed displacements act from the first step on; the initial state is the mesh.
         let stored = run.stored_enthalpy();
         run.state.energy.stored_start = stored;
@@ -219,9 +281,34 @@ impl TmRun {
         &self.problem
     }
 
-    /// The elastic solid.
+    /// The elastic solid (under `"full"`: the moduli at the initial temperature).
     pub fn solid(&self) -> &ElasticSolid {
         &self.solid
+    }
+
+    /// The chapter-4 model of a `"full"` run.
+    pub fn model(&self) -> Option<&ConstitutiveModel> {
+        self.model.as_ref()
+    }
+
+    /// Virgin histories in the phase of each point's θ_p and the stress of the undeformed
+    /// state there (F = 1: the thermal pressure of J_θ(θ_p) (4.22) if θ_p ≠ θ0).
+    fn init_history(&mut self) -> Result<(), String> {
+        let Some(m) = &self.model else { return Ok(()) };
+        let th = self.point_temperatures();
+        let id = Matrix3::identity();
+        let dt = self.scene.time.dt_s;
+        let (mut hist, mut tau) = (Vec::with_capacity(th.len()), Vec::with_capacity(th.len()));
+        for (p, &t) in th.iter().enumerate() {
+            let h = PointHistory::virgin(m, t);
+            let u = cm::point_update(m, &h, &id, &id, t, dt)
+                .map_err(|e| format!("material point {}: {e}", self.problem.cloud.point_gid[p]))?;
+            hist.push(u.history);
+            tau.push(row_major(&u.tau));
+        }
+        self.mech.history = hist;
+        self.mech.tau = tau;
+        Ok(())
     }
 
     /// Steps to the end time.
@@ -273,7 +360,9 @@ impl TmRun {
                     self.state.energy.input += h_now * input_w;
                     self.state.energy.boundary_loss += h_now * self.robin_power(&x);
                     let before = self.momentum();
-                    stages.time("point_update", || self.update(&x, h_now));
+                    stages.time("point_update", || self.update(&x, h_now)).map_err(|e| {
+                        RunError::Source(format!("point update at t = {:e} s: {e}", ta + h_now))
+                    })?;
                     let after = self.momentum();
                     for a in 0..3 {
                         report.momentum_change = report.momentum_change.max((after[a] - before[a]).abs());
@@ -336,7 +425,7 @@ impl TmRun {
             x[4 * i..4 * i + 3].copy_from_slice(d);
             x[4 * i + 3] = self.state.theta[i];
         }
-        self.update(&x, dt);
+        self.update(&x, dt).map_err(|e| SetupError::File { path: "point update".into(), reason: e })?;
         self.rebuild()
     }
 
@@ -438,7 +527,12 @@ impl TmRun {
             walls,
             u_n: ng.iter().map(|&g| self.mech.u[g]).collect(),
             p: lp,
-            solid: &self.solid,
+            law: match &self.model {
+                None => Law::Elastic(&self.solid),
+                Some(m) => {
+                    Law::Full { model: m, history: pg.iter().map(|&p| self.mech.history[p]).collect() }
+                }
+            },
             f_n: pg.iter().map(|&p| Matrix3::from_row_slice(&self.mech.f[p])).collect(),
             mass,
             v_n: ng.iter().map(|&g| self.mech.v[g]).collect(),
@@ -494,10 +588,30 @@ impl TmRun {
     }
 
     /// The point update (6.23)–(6.26) and the nodal update (positions, Newmark v and a, θ)
-    /// from the converged increments `x`.
-    fn update(&mut self, x: &[f64], dt: f64) {
+    /// from the converged increments `x`; under `"full"` the history and stress of every
+    /// point are committed here (and only here: Newton's iterates commit nothing).
+    fn update(&mut self, x: &[f64], dt: f64) -> Result<(), String> {
         let nn = self.problem.cloud.n_nodes();
         let sf = &self.problem.shape;
+        if let Some(m) = &self.model {
+            // The accepted step's constitutive update, from the same (F_n, ΔF, θ_p) as the
+            // converged residual.
+            let (f, hist, gid) = (&self.mech.f, &self.mech.history, &self.problem.cloud.point_gid);
+            let out: Vec<Result<cm::PointUpdate, String>> = (0..sf.n_points())
+                .into_par_iter()
+                .with_min_len(64)
+                .map(|p| {
+                    let (df, th, _) = point_kinematics(sf, p, x);
+                    cm::point_update(m, &hist[p], &Matrix3::from_row_slice(&f[p]), &df, th, dt)
+                        .map_err(|e| format!("material point {}: {e}", gid[p]))
+                })
+                .collect();
+            for (p, u) in out.into_iter().enumerate() {
+                let u = u?;
+                self.mech.history[p] = u.history;
+                self.mech.tau[p] = row_major(&u.tau);
+            }
+        }
         let cloud = &mut self.problem.cloud;
         for p in 0..cloud.n_points() {
             let (df, _, _) = point_kinematics(sf, p, x);
@@ -535,6 +649,7 @@ impl TmRun {
             }
             self.state.theta[i] = x[4 * i + 3];
         }
+        Ok(())
     }
 
     /// Rebuild what derives from positions: supports from the previous ones (6.36), LME shape
@@ -604,12 +719,30 @@ impl TmRun {
             q.min_det_f = q.min_det_f.min(j);
             vol += c.point_volume[p];
             vol0 += self.volume0[p];
-            if let Some(sig) = cauchy_stress(&self.solid, &f, theta_p[p]) {
+            if let Some(m) = &self.model {
+                let sig = Matrix3::from_row_slice(&self.mech.tau[p]) / j;
+                let (pr, vm) = pressure_and_von_mises(&sig);
+                q.max_von_mises_Pa = q.max_von_mises_Pa.max(vm);
+                pv += pr * c.point_volume[p];
+                let h = &self.mech.history[p];
+                q.elastic_J += self.volume0[p] * full_energy_density(m, h, &f, theta_p[p]);
+                let cq = q.constitutive.get_or_insert_with(Default::default);
+                cq.plastic_strain_m3 += h.alpha * self.volume0[p];
+                cq.max_plastic_strain = cq.max_plastic_strain.max(h.alpha);
+                cq.phase_fraction[h.phase.code() as usize] += c.point_volume[p];
+                if h.resolidified {
+                    cq.resolidified_fraction += c.point_volume[p];
+                }
+            } else if let Some(sig) = cauchy_stress(&self.solid, &f, theta_p[p]) {
                 let (pr, vm) = pressure_and_von_mises(&sig);
                 q.max_von_mises_Pa = q.max_von_mises_Pa.max(vm);
                 pv += pr * c.point_volume[p];
                 q.elastic_J += self.volume0[p] * elastic_energy_density(&self.solid, &f, theta_p[p]);
             }
+        }
+        if let Some(cq) = &mut q.constitutive {
+            cq.phase_fraction.iter_mut().for_each(|v| *v /= vol);
+            cq.resolidified_fraction /= vol;
         }
         for &(i, n, eps) in &self.walls {
             let g: f64 = (0..3).map(|c| self.mech.u[i as usize][c] * n[c]).sum();
@@ -676,8 +809,12 @@ impl TmRun {
         for (k, f) in self.mech.f.iter().enumerate() {
             let f = Matrix3::from_row_slice(f);
             j.push(f.determinant());
-            let (pr, v) = cauchy_stress(&self.solid, &f, th[k])
-                .map_or((f64::NAN, f64::NAN), |s| pressure_and_von_mises(&s));
+            let sig = if self.model.is_some() {
+                Some(Matrix3::from_row_slice(&self.mech.tau[k]) / f.determinant())
+            } else {
+                cauchy_stress(&self.solid, &f, th[k])
+            };
+            let (pr, v) = sig.map_or((f64::NAN, f64::NAN), |s| pressure_and_von_mises(&s));
             p.push(pr);
             vm.push(v);
         }
@@ -686,6 +823,10 @@ impl TmRun {
 
     /// Cauchy stress of point `p` (row-major), `None` if it is inverted.
     pub fn point_stress(&self, p: usize) -> Option<Matrix3<f64>> {
+        if self.model.is_some() {
+            let f = Matrix3::from_row_slice(&self.mech.f[p]);
+            return Some(Matrix3::from_row_slice(&self.mech.tau[p]) / f.determinant());
+        }
         let sf = &self.problem.shape;
         let th: f64 = sf.range(p).map(|e| sf.n[e] * self.state.theta[sf.supports.nodes[e] as usize]).sum();
         cauchy_stress(&self.solid, &Matrix3::from_row_slice(&self.mech.f[p]), th)
@@ -702,7 +843,10 @@ impl TmRun {
             walls: self.walls.iter().map(|&(g, n, e)| (g as usize, n, e)).collect(),
             u_n: self.mech.u.clone(),
             p: &self.problem,
-            solid: &self.solid,
+            law: match &self.model {
+                None => Law::Elastic(&self.solid),
+                Some(m) => Law::Full { model: m, history: self.mech.history.clone() },
+            },
             f_n: Vec::new(),
             mass: self.mass.clone(),
             v_n: self.mech.v.clone(),
@@ -808,6 +952,9 @@ impl TmRun {
             enlargements: self.rebuild_enlargements,
             mallocs: self.assembly_mallocs,
             newton_histogram: self.newton_histogram.iter().map(|(&k, &v)| (k as u64, v)).collect(),
+            constitutive: self.model.is_some(),
+            history: self.mech.history.clone(),
+            tau: self.mech.tau.clone(),
         };
         (thermal, mech)
     }
@@ -839,6 +986,8 @@ impl TmRun {
             support_gid: Vec::new(),
             n: Vec::new(),
             grad_n: Vec::new(),
+            history: Vec::new(),
+            tau: Vec::new(),
             ..m
         };
         (t, m)
@@ -858,6 +1007,19 @@ impl TmRun {
         }
         if t.point_mass != c.point_mass {
             return Err("the stored point masses are not this scene's".into());
+        }
+        match (self.model.is_some(), m.constitutive) {
+            (true, false) => {
+                return Err("it holds no constitutive history (a thermo-elastic run's checkpoint, or \
+                            mechanics_state 1): physics.mechanics = \"full\" cannot continue from it"
+                    .into())
+            }
+            (false, true) => {
+                return Err("it holds the history of physics.mechanics = \"full\": a thermo-elastic \
+                            scene cannot continue from it"
+                    .into())
+            }
+            _ => {}
         }
         let np = c.n_points();
         let mut offsets = Vec::with_capacity(np + 1);
@@ -889,8 +1051,14 @@ impl TmRun {
         };
         self.problem.influence = Influence::build(&self.problem.shape, &c.point_gid, c.n_nodes());
         self.mass = self.lumped_mass();
-        self.mech =
-            MechState { u: m.displacement, v: m.velocity, a: m.acceleration, f: m.deformation_gradient };
+        self.mech = MechState {
+            u: m.displacement,
+            v: m.velocity,
+            a: m.acceleration,
+            f: m.deformation_gradient,
+            history: m.history,
+            tau: m.tau,
+        };
         self.volume0 = m.initial_volume;
         self.state.theta = t.theta;
         self.state.time = t.time;
@@ -917,6 +1085,24 @@ impl TmRun {
         self.state.energy.stored_start = s;
         self.state.energy.stored = s;
     }
+}
+
+/// Row-major copy of a 3×3 matrix.
+fn row_major(a: &Matrix3<f64>) -> [f64; 9] {
+    std::array::from_fn(|k| a[(k / 3, k % 3)])
+}
+
+/// ψ per reference volume of the chapter-4 model (4.9) with the history h: ½ K(θ) (ln J_e)²
+/// + φ ½ μ(θ) (tr b̄_e − 3), b̄_e = J^{−2/3} F C_p⁻¹ Fᵀ, φ = 0 for liquid and vapor [J/m³].
+pub fn full_energy_density(m: &ConstitutiveModel, h: &PointHistory, f: &Matrix3<f64>, theta: f64) -> f64 {
+    let j = f.determinant();
+    let ln_je = j.ln() - m.ln_thermal_jacobian(theta);
+    let vol = 0.5 * m.bulk_modulus(theta) * ln_je * ln_je;
+    if !h.phase.is_solid() {
+        return vol;
+    }
+    let be = f * h.c_p_inv * f.transpose() * j.powf(-2.0 / 3.0);
+    vol + 0.5 * m.shear_modulus(theta) * (be.trace() - 3.0)
 }
 
 /// ψ per reference volume of (4.9): ½ K (ln J_e)² + ½ μ (tr b̄ − 3) [J/m³].
@@ -948,373 +1134,4 @@ fn gather_owned(dist: &Decomposition, x: &[f64], n_global: usize) -> Result<Vec<
         return Err(RunError::Source("gather of the increments: a node is owned by no rank".into()));
     }
     Ok(out)
-}
-
-enum Solved {
-    Converged { x: Vec<f64>, newton: usize, ksp: usize, history: Vec<f64> },
-    Diverged(String),
-}
-
-/// One thermo-elastic step as the nonlinear system Newton solves: unknowns per node
-/// (Δu_x, Δu_y, Δu_z, θ); rows scaled by `s_u` (momentum) and `s_th` (energy).
-struct TmStep<'a> {
-    p: &'a Problem,
-    solid: &'a ElasticSolid,
-    f_n: Vec<Matrix3<f64>>,
-    mass: Vec<f64>,
-    v_n: Vec<[f64; 3]>,
-    a_n: Vec<[f64; 3]>,
-    h_n: Vec<f64>,
-    /// Newmark (6.20) for u; `None` = quasi-static.
-    newmark: Option<Newmark>,
-    dt: f64,
-    power: Vec<f64>,
-    gravity: [f64; 3],
-    eps_s: f64,
-    /// Rows held at `target` (fixed components and temperatures, nodes in no support).
-    constrained: Vec<bool>,
-    target: Vec<f64>,
-    s_u: f64,
-    s_th: f64,
-    /// Length scale of the cloud (mean point volume^⅓): constrained u rows are (Δu − Δū)/L.
-    len: f64,
-    /// Rigid-wall entries `(local owned node, unit normal, ε_c)` (6.47).
-    walls: Vec<(usize, [f64; 3], f64)>,
-    /// u_n of the local nodes (the wall gap (6.48) is (u_n + Δu)·n).
-    u_n: Vec<[f64; 3]>,
-    /// Nodes whose rows this rank assembles (the first local ones).
-    n_owned: usize,
-    /// Global block row of every local node.
-    rows: Vec<u64>,
-    x: Vec<f64>,
-    bad: Option<String>,
-    entries: Vec<[f64; 4]>,
-}
-
-/// Kinematics of a point from the nodal increments: ΔF (6.25), θ_p, ∇θ_p in x_pn.
-fn point_kinematics(
-    sf: &crate::discretization::ShapeFunctions,
-    p: usize,
-    x: &[f64],
-) -> (Matrix3<f64>, f64, Vector3<f64>) {
-    let mut df = Matrix3::identity();
-    let (mut th, mut g) = (0.0, Vector3::zeros());
-    for e in sf.range(p) {
-        let i = sf.supports.nodes[e] as usize;
-        let gn = sf.grad_n[e];
-        for a in 0..3 {
-            for b in 0..3 {
-                df[(a, b)] += x[4 * i + a] * gn[b];
-            }
-            g[a] += gn[a] * x[4 * i + 3];
-        }
-        th += sf.n[e] * x[4 * i + 3];
-    }
-    (df, th, g)
-}
-
-/// One point's dense (4n × 4n) tangent block with its global rows (−1 = not assembled here)
-/// and columns.
-struct PointBlock {
-    rows: Vec<i32>,
-    cols: Vec<i32>,
-    values: Vec<f64>,
-}
-
-/// Per-thread buffers of [`TmStep::point_block`].
-#[derive(Default)]
-struct BlockScratch {
-    xs: Vec<[f64; 3]>,
-    sa: Vec<f64>,
-    sw: Vec<f64>,
-    a_j: Vec<[[f64; 4]; 12]>,
-}
-
-impl TmStep<'_> {
-    /// The tangent block of point `p` at the last residual's iterate: internal force and
-    /// conduction through the kernel's dual-number Jacobian (chain rule to the nodal
-    /// (Δu, θ)), plus the stabilization's constant block. `None` when no row is assembled
-    /// here or the point is inverted.
-    fn point_block(&self, p: usize, s: &mut BlockScratch) -> Option<PointBlock> {
-        let sf = &self.p.shape;
-        let r = sf.range(p);
-        let n = r.len();
-        let nodes = &sf.supports.nodes[r.clone()];
-        let mut rows = Vec::with_capacity(4 * n);
-        let mut cols = Vec::with_capacity(4 * n);
-        for &i in nodes {
-            let i = i as usize;
-            for c in 0..4 {
-                let k = 4 * i + c;
-                let global = (4 * self.rows[i] + c as u64) as i32;
-                cols.push(global);
-                rows.push(if self.constrained[k] || i >= self.n_owned { -1 } else { global });
-            }
-        }
-        if rows.iter().all(|&r| r < 0) {
-            return None;
-        }
-        let mat = &self.p.material;
-        let (df, th, g) = point_kinematics(sf, p, &self.x);
-        let (k, dk) = (mat.conductivity(th), mat.conductivity_slope(th));
-        let (_, jac) = point_tangent(self.solid, &self.f_n[p], &df, th, &g, k, dk)?;
-        let v = self.p.cloud.point_volume[p];
-        // A_J[r][c]: d out_r / d (Δu_{J,c}, θ_J) through ΔF, θ_p and ∇θ_p.
-        s.a_j.clear();
-        for e in r.clone() {
-            let gn = sf.grad_n[e];
-            let mut m = [[0.0; 4]; 12];
-            for (row, mr) in m.iter_mut().enumerate() {
-                for c in 0..3 {
-                    mr[c] = (0..3).map(|l| jac[(row, 3 * c + l)] * gn[l]).sum();
-                }
-                mr[3] = jac[(row, 9)] * sf.n[e] + (0..3).map(|l| jac[(row, 10 + l)] * gn[l]).sum::<f64>();
-            }
-            s.a_j.push(m);
-        }
-        let w = 4 * n;
-        let mut block = vec![0.0; w * w];
-        for (ii, ei) in r.clone().enumerate() {
-            let gi = sf.grad_n[ei];
-            for (jj, m) in s.a_j.iter().enumerate() {
-                for c in 0..4 {
-                    for aa in 0..3 {
-                        let t: f64 = (0..3).map(|kk| gi[kk] * m[3 * aa + kk][c]).sum();
-                        block[(4 * ii + aa) * w + 4 * jj + c] = v * t / self.s_u;
-                    }
-                    let t: f64 = (0..3).map(|kk| gi[kk] * m[9 + kk][c]).sum();
-                    block[(4 * ii + 3) * w + 4 * jj + c] = self.dt * v * t / self.s_th;
-                }
-            }
-        }
-        if self.eps_s > 0.0 {
-            let (mut xs, mut sa, mut sw) =
-                (std::mem::take(&mut s.xs), std::mem::take(&mut s.sa), std::mem::take(&mut s.sw));
-            self.stabilization(p, &mut xs, &mut sa, &mut sw);
-            for jj in 0..n {
-                for kk in 0..n {
-                    let t: f64 = (0..n).map(|i| sw[i] * sa[i * n + jj] * sa[i * n + kk]).sum();
-                    for c in 0..3 {
-                        block[(4 * jj + c) * w + 4 * kk + c] += t / self.s_u;
-                    }
-                }
-            }
-            (s.xs, s.sa, s.sw) = (xs, sa, sw);
-        }
-        Some(PointBlock { rows, cols, values: block })
-    }
-
-    /// With the deformation gradients F_n of the points (row-major).
-    fn with_f_n(mut self, f: &[[f64; 9]]) -> Self {
-        self.f_n = f.iter().map(|f| Matrix3::from_row_slice(f)).collect();
-        self
-    }
-
-    /// The stabilization operator of point `p` (6.33)–(6.35), into `a`, `w`.
-    fn stabilization(&self, p: usize, xs: &mut Vec<[f64; 3]>, a: &mut Vec<f64>, w: &mut Vec<f64>) {
-        let sf = &self.p.shape;
-        let r = sf.range(p);
-        xs.clear();
-        xs.extend(sf.supports.nodes[r.clone()].iter().map(|&i| self.p.cloud.node_position[i as usize]));
-        stabilization_operator(
-            self.eps_s,
-            &self.p.cloud.point_position[p],
-            xs,
-            &sf.n[r.clone()],
-            &sf.grad_n[r],
-            a,
-            w,
-        );
-    }
-}
-
-impl NonlinearSystem for TmStep<'_> {
-    fn block_size(&self) -> usize {
-        4
-    }
-
-    fn residual(&mut self, x: &[f64], f: &mut [f64]) -> Result<(), SystemError> {
-        let sf = &self.p.shape;
-        let cloud = &self.p.cloud;
-        let mat = &self.p.material;
-        let mut entries = std::mem::take(&mut self.entries);
-        entries.clear();
-        entries.resize(sf.n.len(), [0.0; 4]);
-        let np = sf.n_points();
-        let offsets = &sf.supports.offsets;
-        // Per-point contributions into each point's own support entries, in parallel chunks.
-        let mut rest = &mut entries[..];
-        let mut chunks = Vec::with_capacity(np / CHUNK + 1);
-        let mut p0 = 0;
-        while p0 < np {
-            let p1 = (p0 + CHUNK).min(np);
-            let (a, b) = std::mem::take(&mut rest).split_at_mut(offsets[p1] - offsets[p0]);
-            chunks.push((p0..p1, a));
-            rest = b;
-            p0 = p1;
-        }
-        let this = &*self;
-        let bad: Option<u64> = chunks
-            .into_par_iter()
-            .map(|(range, o)| {
-                let e0 = offsets[range.start];
-                let (mut xs, mut sa, mut sw) = (Vec::new(), Vec::new(), Vec::new());
-                for p in range {
-                    let (df, th, g) = point_kinematics(sf, p, x);
-                    let k = mat.conductivity(th);
-                    let Some((pk, q)) = point_response(this.solid, &this.f_n[p], &df, th, k, &g) else {
-                        return Some(cloud.point_gid[p]);
-                    };
-                    let v = cloud.point_volume[p];
-                    let (m, pw) = (cloud.point_mass[p], this.power[p]);
-                    for e in sf.range(p) {
-                        let gn = Vector3::from(sf.grad_n[e]);
-                        let fu = pk * gn * v;
-                        let o = &mut o[e - e0];
-                        for a in 0..3 {
-                            o[a] += fu[a] - sf.n[e] * m * this.gravity[a];
-                        }
-                        o[3] += this.dt * v * gn.dot(&q) - this.dt * sf.n[e] * pw;
-                    }
-                    if this.eps_s > 0.0 {
-                        this.stabilization(p, &mut xs, &mut sa, &mut sw);
-                        let r = sf.range(p);
-                        let n = r.len();
-                        let nodes = &sf.supports.nodes[r.clone()];
-                        for i in 0..n {
-                            let mut e = [0.0; 3];
-                            for k in 0..n {
-                                let j = nodes[k] as usize;
-                                for c in 0..3 {
-                                    e[c] += sa[i * n + k] * x[4 * j + c];
-                                }
-                            }
-                            for jj in 0..n {
-                                let wa = sw[i] * sa[i * n + jj];
-                                for c in 0..3 {
-                                    o[r.start + jj - e0][c] += wa * e[c];
-                                }
-                            }
-                        }
-                    }
-                }
-                None
-            })
-            .reduce(
-                || None,
-                |a, b| match (a, b) {
-                    (Some(x), Some(y)) => Some(x.min(y)),
-                    (a, b) => a.or(b),
-                },
-            );
-        self.entries = entries;
-        self.bad = bad.map(|g| format!("material point {g} is inverted (det ΔF or det F <= 0)"));
-        if self.bad.is_some() {
-            f.iter_mut().for_each(|v| *v = f64::NAN);
-            return Ok(());
-        }
-        // Nodal sums over the influence domains in ascending point id, then the nodal terms.
-        let infl = &self.p.influence;
-        let b = &self.p.boundary;
-        let mut robin = vec![0.0; self.mass.len()];
-        for &(i, a) in &b.robin {
-            robin[i as usize] += a;
-        }
-        // Rigid walls (6.47)–(6.48): ε_c g_I n with g_I = (u_n + Δu)·n.
-        let mut wall = vec![[0.0; 3]; self.n_owned];
-        for &(i, n, eps) in &self.walls {
-            let g: f64 = (0..3).map(|c| (self.u_n[i][c] + x[4 * i + c]) * n[c]).sum();
-            for c in 0..3 {
-                wall[i][c] += eps * g * n[c];
-            }
-        }
-        for i in 0..self.n_owned {
-            let mut s = [wall[i][0], wall[i][1], wall[i][2], 0.0];
-            for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
-                let v = self.entries[e as usize];
-                for c in 0..4 {
-                    s[c] += v[c];
-                }
-            }
-            for c in 0..3 {
-                if let Some(nm) = &self.newmark {
-                    s[c] += self.mass[i] * nm.acceleration(x[4 * i + c], self.v_n[i][c], self.a_n[i][c]);
-                }
-            }
-            s[3] += self.mass[i] * (mat.enthalpy(x[4 * i + 3]) - self.h_n[i])
-                + self.dt * robin[i] * (x[4 * i + 3] - b.ambient);
-            for c in 0..4 {
-                let k = 4 * i + c;
-                f[k] = if self.constrained[k] {
-                    (x[k] - self.target[k]) / if c < 3 { self.len } else { 1000.0 }
-                } else if c < 3 {
-                    s[c] / self.s_u
-                } else {
-                    s[3] / self.s_th
-                };
-            }
-        }
-        self.x.clear();
-        self.x.extend_from_slice(x);
-        Ok(())
-    }
-
-    fn jacobian(&mut self, a: &mut Mat<'_>) -> Result<(), PetscError> {
-        // Point blocks are computed in parallel, a wave of points at a time (bounded memory),
-        // and inserted in point order, so the matrix is the same whatever the thread count.
-        const WAVE: usize = 2048;
-        let np = self.p.shape.n_points();
-        let mut p0 = 0;
-        while p0 < np {
-            let p1 = (p0 + WAVE).min(np);
-            let blocks: Vec<Option<PointBlock>> = (p0..p1)
-                .into_par_iter()
-                .with_min_len(64)
-                .map_init(BlockScratch::default, |s, p| self.point_block(p, s))
-                .collect();
-            for b in blocks.into_iter().flatten() {
-                a.add_values(&b.rows, &b.cols, &b.values)?;
-            }
-            p0 = p1;
-        }
-        for &(i, n, eps) in &self.walls {
-            let idx: Vec<i32> = (0..3)
-                .map(|c| if self.constrained[4 * i + c] { -1 } else { (4 * self.rows[i] + c as u64) as i32 })
-                .collect();
-            let vals: Vec<f64> = (0..9).map(|k| eps * n[k / 3] * n[k % 3] / self.s_u).collect();
-            let cols: Vec<i32> = (0..3).map(|c| (4 * self.rows[i] + c as u64) as i32).collect();
-            a.add_values(&idx, &cols, &vals)?;
-        }
-        let (mat, x) = (&self.p.material, &self.x);
-        let b = &self.p.boundary;
-        let mut robin = vec![0.0; self.mass.len()];
-        for &(i, al) in &b.robin {
-            robin[i as usize] += al;
-        }
-        for i in 0..self.n_owned {
-            for c in 0..4 {
-                let k = 4 * i + c;
-                let g = (4 * self.rows[i] + c as u64) as i32;
-                let d = if self.constrained[k] {
-                    1.0 / if c < 3 { self.len } else { 1000.0 }
-                } else if c < 3 {
-                    self.newmark.map_or(0.0, |nm| self.mass[i] * nm.acceleration_slope()) / self.s_u
-                } else {
-                    (self.mass[i] * mat.apparent_capacity(x[k]) + self.dt * robin[i]) / self.s_th
-                };
-                if d != 0.0 {
-                    a.add_values(&[g], &[g], &[d])?;
-                }
-            }
-        }
-        Ok(())
-    }
-
-    fn inadmissible(&self, _x: &[f64], _dist: &Decomposition) -> Option<String> {
-        None
-    }
-
-    fn not_finite_reason(&self) -> Option<String> {
-        self.bad.clone()
-    }
 }

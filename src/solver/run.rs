@@ -304,10 +304,10 @@ where
             )));
         }
         ("stack-test".to_owned(), 1u64, 0.0)
-    } else if sc.physics.mechanics == crate::scene::Mechanics::ThermoElastic {
+    } else if sc.physics.mechanics.is_mechanical() {
         let ctx = RunContext { loaded: &loaded, scene_dir: &scene_dir, out, restart: restart.as_ref() };
         let r = tm::run(&petsc, world, &ctx, &mut stages, &mut qoi, &mut counts, &mut energy)?;
-        ("thermo-elastic".to_owned(), r.0, r.1)
+        (sc.physics.mechanics.name().to_owned(), r.0, r.1)
     } else {
         let ctx = RunContext { loaded: &loaded, scene_dir: &scene_dir, out, restart: restart.as_ref() };
         let r = thermal_run(&petsc, world, &ctx, &mut stages, &mut qoi, &mut counts, &mut energy)?;

@@ -118,6 +118,8 @@ pub struct Sources {
     pub rays: Option<Rays>,
     depths: Vec<f64>,
     uniform: Option<(f64, f64)>,
+    /// Power removed from `until` on by `heating.cooling_W` (thermo-mechanical runs) [W].
+    cooling: f64,
     /// Emitted laser energy so far [J] (before absorptance).
     pub emitted: f64,
     /// Ray steps (one ray advanced over one thermal step) done by this rank.
@@ -281,6 +283,7 @@ impl Sources {
             rays: None,
             depths,
             uniform,
+            cooling: scene.heating.as_ref().and_then(|h| h.cooling_W).unwrap_or(0.0),
             emitted: 0.0,
             ray_steps_here: 0,
         })
@@ -455,7 +458,10 @@ impl Sources {
         if let Some((power, until)) = self.uniform {
             let on = (t1.min(until) - t0).max(0.0);
             let vtot: f64 = volumes.iter().sum();
-            let p_avg = power * on / (t1 - t0);
+            let mut p_avg = power * on / (t1 - t0);
+            if self.cooling != 0.0 {
+                p_avg -= self.cooling * (t1 - t0 - on) / (t1 - t0);
+            }
             for (p, &v) in out.iter_mut().zip(volumes) {
                 *p += p_avg * v / vtot;
             }

@@ -51,6 +51,24 @@ pub const TM_COLUMNS: [&str; 20] = [
     "ksp_iterations",
 ];
 
+/// Columns `qoi.csv` adds under `physics.mechanics = "full"` (after [`TM_COLUMNS`]).
+pub const FULL_COLUMNS: [&str; 8] = [
+    "plastic_strain_m3",
+    "max_plastic_strain",
+    "phase_fraction_solid",
+    "phase_fraction_visco_plastic",
+    "phase_fraction_mushy",
+    "phase_fraction_liquid",
+    "phase_fraction_vapor",
+    "resolidified_fraction",
+];
+
+/// The values of [`FULL_COLUMNS`].
+fn full_values(c: &crate::solver::mechanics::ConstitutiveQoi) -> [f64; 8] {
+    let f = c.phase_fraction;
+    [c.plastic_strain_m3, c.max_plastic_strain, f[0], f[1], f[2], f[3], f[4], c.resolidified_fraction]
+}
+
 /// Runs a thermo-elastic scene on one rank; returns (steps, simulated time).
 pub(super) fn run<C>(
     petsc: &Petsc,
@@ -84,11 +102,29 @@ where
         run = run.with_ranks(world.duplicate());
     }
     let s = *run.solid();
-    say!(
-        root,
-        "  solid         : Neo-Hooke thermo-elastic (4.21)-(4.23), K = {:e} Pa, mu = {:e} Pa, alpha = {:e} 1/K, theta0 = {} K",
-        s.bulk, s.shear, s.expansion, s.reference_temperature
-    );
+    if let Some(cm) = run.model() {
+        say!(
+            root,
+            "  solid         : chapter 4: J2 on Neo-Hooke with thermal softening (4.25)-(4.27), Bingham eta_p = {:e} Pa s (4.33) from {:.0} K, mushy [{}, {}) K, Newtonian liquid eta = {:e} Pa s (4.24), fading memory (4.5); sigma_Y0 = {:e} Pa at {} K, H = {:e} Pa, E({} K) = {:e} Pa, nu = {}",
+            cm.plastic_viscosity,
+            0.5 * cm.melting_temperature,
+            cm.solidus,
+            cm.liquidus,
+            cm.liquid_viscosity,
+            cm.yield_stress,
+            cm.yield_reference_temperature,
+            cm.hardening,
+            s.reference_temperature,
+            cm.young_modulus(s.reference_temperature),
+            cm.poisson
+        );
+    } else {
+        say!(
+            root,
+            "  solid         : Neo-Hooke thermo-elastic (4.21)-(4.23), K = {:e} Pa, mu = {:e} Pa, alpha = {:e} 1/K, theta0 = {} K",
+            s.bulk, s.shear, s.expansion, s.reference_temperature
+        );
+    }
     let m = sc.mechanics.as_ref().expect("validated");
     say!(
         root,
@@ -134,6 +170,9 @@ where
     let csv_path = out.join("qoi.csv");
     let probes = &sc.diagnostics.probes;
     let mut columns: Vec<String> = TM_COLUMNS.iter().map(|c| c.to_string()).collect();
+    if run.model().is_some() {
+        columns.extend(FULL_COLUMNS.iter().map(|c| c.to_string()));
+    }
     for p in probes {
         for q in ["ux_m", "uy_m", "uz_m", "temperature_K"] {
             columns.push(format!("probe_{}_{q}", p.name));
@@ -193,6 +232,9 @@ where
                 last.newton.iter().sum::<usize>() as f64,
                 last.ksp as f64,
             ];
+            if let Some(c) = &q.constitutive {
+                row.extend(full_values(c));
+            }
             for p in probes {
                 let (u, t) = run.probe(&p.position_m).unwrap_or(([f64::NAN; 3], f64::NAN));
                 row.extend([u[0], u[1], u[2], t]);
@@ -291,6 +333,11 @@ where
     ] {
         qoi.insert(k.to_owned(), v);
     }
+    if let Some(c) = &q.constitutive {
+        for (k, v) in FULL_COLUMNS.iter().zip(full_values(c)) {
+            qoi.insert((*k).to_owned(), v);
+        }
+    }
     counts.nodes = run.problem().cloud.n_nodes() as u64;
     counts.points = run.problem().cloud.n_points() as u64;
     let x = &mut counts.extra;
@@ -376,12 +423,28 @@ fn write_fields<C: Communicator>(
     };
     let points =
         fields::Owned { gid: &c.point_gid[..np], position: &c.point_position[..np], temperature: &tp[..np] };
+    let full = run.model().is_some();
+    let hist = &run.mech.history;
+    let alpha: Vec<f64> = hist.iter().map(|h| h.alpha).collect();
+    let phase: Vec<u8> = hist.iter().map(|h| h.phase.code()).collect();
+    let resol: Vec<u8> = hist.iter().map(|h| h.resolidified as u8).collect();
+    let stress: Vec<f64> = if full {
+        (0..c.n_points()).flat_map(|k| run.point_stress(k).map_or([f64::NAN; 9], |s| row9(&s))).collect()
+    } else {
+        Vec::new()
+    };
     let m = fields::MechanicalFields {
         displacement: &run.mech.u[..n],
         velocity: &run.mech.v[..n],
         det_f: &j[..np],
         pressure: &p[..np],
         von_mises: &vm[..np],
+        constitutive: full.then(|| fields::ConstitutiveFields {
+            plastic_strain: &alpha[..np],
+            mechanical_phase: &phase[..np],
+            resolidified: &resol[..np],
+            stress: &stress[..9 * np],
+        }),
     };
     stages
         .time("io", || {
@@ -398,4 +461,8 @@ fn write_fields<C: Communicator>(
         })
         .map_err(|e| Failure::Output(format!("fields at step {}: {e}", run.state.step)))?;
     Ok(())
+}
+
+fn row9(a: &nalgebra::Matrix3<f64>) -> [f64; 9] {
+    std::array::from_fn(|k| a[(k / 3, k % 3)])
 }
