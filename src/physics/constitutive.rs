@@ -578,6 +578,8 @@ const TINY_DEVIATOR: f64 = 1e-12;
 const LOCAL_MAX_ITERATIONS: usize = 50;
 const LOCAL_STEP_TOL: f64 = 1e-15;
 const LOCAL_RESIDUAL_TOL: f64 = 1e-11;
+/// Newton steps on the tensor residual of fig. 6.4 after the principal return (at most).
+const POLISH_ITERATIONS: usize = 3;
 /// A converged Δγ in [−this, 0] is a trial state on the yield surface to round-off: elastic.
 const LOCAL_NEGATIVE_TOL: f64 = 1e-13;
 
@@ -618,12 +620,7 @@ fn return_map<D: RealField + Copy>(
     if dg <= 0.0 {
         return Ok((*b_trial, 0.0, iterations));
     }
-    if !lift {
-        return Ok((b_star.map(c::<D>), dg, iterations));
-    }
-    // (6.44)–(6.46): h = (b_e, Δγ) solves Q(h; b_trial, J, θ) = 0, so
-    // dh = −A⁻¹ ∂Q/∂(b_trial, J, θ) d(…), A = ∂Q/∂h at the converged h.
-    let h_star = SVector::<f64, 7>::from([
+    let mut h_star = SVector::<f64, 7>::from([
         b_star[(0, 0)],
         b_star[(1, 1)],
         b_star[(2, 2)],
@@ -632,10 +629,35 @@ fn return_map<D: RealField + Copy>(
         b_star[(1, 2)],
         dg,
     ]);
-    let (q_star, a) = num_dual::jacobian(
-        |h: SVector<DualSVec64<7>, 7>| local_residual(&lp, &h, &b_re.map(c), c(j_re), c(th_re)),
-        h_star,
-    );
+    let residual_at = |h: &SVector<f64, 7>| {
+        num_dual::jacobian(
+            |h: SVector<DualSVec64<7>, 7>| local_residual(&lp, &h, &b_re.map(c), c(j_re), c(th_re)),
+            *h,
+        )
+    };
+    // Polish on the tensor residual of fig. 6.4: the principal return rebuilds b_e from the
+    // eigenvectors of b_trial, whose error near repeated eigenvalues (a uniaxial state) is far
+    // above round-off and not smooth in b_trial; Newton on Q(h) = 0 is basis-free, so the
+    // polished h is a smooth function of (b_trial, J, θ) and the one the lift differentiates.
+    let (mut q_star, mut a) = residual_at(&h_star);
+    for _ in 0..POLISH_ITERATIONS {
+        let Some(a_inv) = a.try_inverse() else { break };
+        let dh = a_inv * q_star;
+        h_star -= dh;
+        (q_star, a) = residual_at(&h_star);
+        if dh.amax() <= 1e-16 * (1.0 + h_star.amax()) {
+            break;
+        }
+    }
+    let dg = h_star[6];
+    if !(dg > 0.0) {
+        return Ok((*b_trial, 0.0, iterations));
+    }
+    if !lift {
+        return Ok((sym_from(&h_star).map(c::<D>), dg, iterations));
+    }
+    // (6.44)–(6.46): h = (b_e, Δγ) solves Q(h; b_trial, J, θ) = 0, so
+    // dh = −A⁻¹ ∂Q/∂(b_trial, J, θ) d(…), A = ∂Q/∂h at the converged h.
     let residual = q_star.amax();
     let a_inv =
         a.try_inverse().ok_or(ConstitutiveError::ReturnMapping { iterations, residual, delta_gamma: dg })?;
