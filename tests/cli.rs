@@ -347,3 +347,91 @@ fn thermo_elastic_restart_after_motion_is_bitwise() {
     assert_eq!(sa["energy"]["input_J"], sb["energy"]["input_J"]);
     assert_eq!(sa["counts"]["newton_histogram"], sb["counts"]["newton_histogram"]);
 }
+
+/// `physics.mechanics = "full"` through the binary across melting and re-solidification: the
+/// free bar of `bar-heat-cool-ci` (the x+ end released) heated to the liquid and cooled back,
+/// restarted from the checkpoint of step 10 (liquid) ends bitwise where the uninterrupted run
+/// ends — u, θ, positions, F, the stress tensor, plastic strain, phase and re-solidified flag
+/// come from the file (`mechanics_state` 2).
+#[test]
+fn full_mechanics_restart_across_a_phase_change_is_bitwise() {
+    let straight = scratch("cli-full-straight");
+    let resumed = scratch("cli-full-resumed");
+    let set = [
+        "heating.power_W=7",
+        "heating.cooling_W=7",
+        "mechanics.fixed.1.face=\"x-\"",
+        "solver.petsc_options=\"-tm_ksp_type preonly -tm_pc_type lu\"",
+        "output.checkpoint_every_steps=10",
+    ];
+    let mut c = std::process::Command::new(bin());
+    c.current_dir(root()).args(["run", "jobs/scenes/bar-heat-cool-ci.toml"]);
+    for s in set {
+        c.args(["--set", s]);
+    }
+    c.arg("--out").arg(&straight);
+    let o = run_limited(c, Duration::from_secs(300));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    assert!(so.contains("solid         : chapter 4"), "{so}");
+    let sa = summary_of(&straight);
+    assert_eq!(sa["mode"], "full");
+    // It melted (the qoi table saw liquid) and came back re-solidified, as solid.
+    let csv = std::fs::read_to_string(straight.join("qoi.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("{name}"));
+    let rows: Vec<Vec<f64>> =
+        csv.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    let liquid = col("phase_fraction_liquid");
+    assert!(rows.iter().any(|r| r[liquid] == 1.0), "the bar melted");
+    assert!(
+        rows[9][liquid] == 1.0 && rows[10][liquid] == 1.0,
+        "liquid at the checkpoint (step 10) and after"
+    );
+    assert_eq!(sa["qoi"]["resolidified_fraction"].as_f64(), Some(1.0));
+    assert_eq!(sa["qoi"]["phase_fraction_solid"].as_f64(), Some(1.0));
+    let mut c = std::process::Command::new(bin());
+    c.current_dir(root()).arg("run").arg("--restart").arg(straight.join("checkpoints/chk_000010.h5"));
+    c.arg("--out").arg(&resumed);
+    let o = run_limited(c, Duration::from_secs(300));
+    let (so, se) = text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    assert!(so.contains("restarted     : step 10"), "{so}");
+    let (a, b) = (straight.join("fields/field_000020.h5"), resumed.join("fields/field_000020.h5"));
+    for set in [
+        "/nodes/displacement",
+        "/nodes/temperature",
+        "/nodes/positions",
+        "/points/det_F",
+        "/points/stress",
+        "/points/plastic_strain",
+        "/points/von_mises",
+    ] {
+        let (x, y) = (h5_f64(&a, set), h5_f64(&b, set));
+        assert!(!x.is_empty() && x.len() == y.len(), "{set}");
+        assert!(x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()), "{set} differs after restart");
+    }
+    for set in ["/points/mechanical_phase", "/points/resolidified"] {
+        let (x, y) = (h5_bytes(&a, set), h5_bytes(&b, set));
+        assert!(!x.is_empty() && x == y, "{set} differs after restart");
+        if set.ends_with("resolidified") {
+            assert!(x.iter().all(|&v| v == 1), "every point re-solidified");
+        }
+    }
+    let sb = summary_of(&resumed);
+    assert_eq!(sa["counts"]["newton_histogram"], sb["counts"]["newton_histogram"]);
+    assert_eq!(sa["qoi"]["max_von_mises_Pa"], sb["qoi"]["max_von_mises_Pa"]);
+}
+
+/// `"full"` refuses the thermo-elastic solid's keys and `"melt-pool"` is not built: exit 2.
+#[test]
+fn full_mechanics_keys_exit_2() {
+    let scene = root().join("jobs/scenes/bar-heat-cool-ci.toml");
+    let (code, err) = cli_on("check", &scene, &["mechanics.bulk_modulus_Pa=130e6"], "cli-full-bulk");
+    assert_eq!(code, 2, "{err}");
+    assert_one_error_line(&err, "error: mechanics.bulk_modulus_Pa: belongs to the thermo-elastic solid");
+    let (code, err) = cli_on("run", &scene, &["physics.mechanics=melt-pool"], "cli-full-melt-pool");
+    assert_eq!(code, 2, "{err}");
+    assert_one_error_line(&err, "error: physics.mechanics: \"melt-pool\"");
+    assert!(err.contains("not built yet"), "{err}");
+}

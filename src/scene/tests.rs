@@ -171,7 +171,10 @@ fn mechanics_is_a_choice_with_its_own_table() {
     {
         let e = err(&text, &[]);
         assert_eq!(e.path, "physics.mechanics");
-        assert!(e.reason.contains("expected \"off\" | \"thermo-elastic\", got the boolean"), "{e}");
+        assert!(
+            e.reason.contains("expected \"off\" | \"thermo-elastic\" | \"full\", got the boolean"),
+            "{e}"
+        );
     }
     let e = err(GOOD, &["physics.mechanics=true"]);
     assert_eq!(e.path, "physics.mechanics");
