@@ -234,6 +234,45 @@ fn thermo_elastic_same_on_1_2_3_ranks() {
     }
 }
 
+/// `physics.mechanics = "full"` on 1 and 2 ranks: the bar of `bar-heat-cool-ci` heated past
+/// yield and cooled past reverse yield (every point plastic, then re-yielding); the points'
+/// history is updated from the gathered increments on every rank alike.
+#[test]
+fn full_mechanics_same_on_1_2_ranks() {
+    // Newton to 1e-15: the bar's u is small (the ends are held), so the default 1e-13 leaves
+    // 2e-10 of max |u| between rank counts (where Newton stops); the liquid needs a direct solve
+    // (MUMPS on both rank counts: GMRES + ILU(0) stalls without shear stiffness).
+    let tight = "solver.newton.rtol=1e-15";
+    let lu =
+        "solver.petsc_options=\"-tm_ksp_type preonly -tm_pc_type lu -tm_pc_factor_mat_solver_type mumps\"";
+    for (tag, extra) in [("bar", vec!["--set", tight])] {
+        let scene = "jobs/scenes/bar-heat-cool-ci.toml";
+        let dirs: Vec<PathBuf> =
+            [1, 2].into_iter().map(|n| run_on(n, scene, &format!("full-{tag}"), &extra)).collect();
+        let file = |d: &Path| d.join("fields/field_000020.h5");
+        let s = summary_of(&dirs[1]);
+        assert_eq!(s["mode"], "full");
+        assert_eq!(s["ranks"].as_u64(), Some(2));
+        assert_eq!(s["counts"]["assembly_mallocs"].as_u64(), Some(0), "{tag}");
+        for (set, offset) in [
+            ("/nodes/displacement", 0.0),
+            ("/nodes/temperature", 0.0),
+            ("/points/det_F", 1.0),
+            ("/points/stress", 0.0),
+            ("/points/plastic_strain", 0.0),
+        ] {
+            let (a, b) = (h5_f64(&file(&dirs[0]), set), h5_f64(&file(&dirs[1]), set));
+            assert_eq!(a.len(), b.len());
+            let scale = a.iter().fold(0.0f64, |m, v| m.max((v - offset).abs())).max(1e-300);
+            let diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max) / scale;
+            eprintln!("full {tag}, 20 steps, 1 vs 2 ranks: {set} differs by {diff:.2e} (relative)");
+            assert!(diff <= 1e-10, "{tag} {set}: {diff:e}");
+        }
+        let q = |d: &Path| summary_of(d)["qoi"]["max_plastic_strain"].as_f64().unwrap();
+        assert!(q(&dirs[0]) > 1e-3 && (q(&dirs[0]) - q(&dirs[1])).abs() <= 1e-10 * q(&dirs[0]));
+    }
+}
+
 /// A thermo-elastic checkpoint written on one rank after motion (step 3 of 5) continues on 2
 /// ranks (the replicated state is read whole) to the one-rank answer within 1e-10.
 #[test]
@@ -285,6 +324,8 @@ fn every_ci_scene_is_covered() {
         "cube-constrained-ci",
         "cube-expansion-ci",
         "two-particles-tm-ci",
+        // Full mechanics: full_mechanics_same_on_1_2_ranks.
+        "bar-heat-cool-ci",
     ];
     for e in std::fs::read_dir(root().join("jobs/scenes")).unwrap() {
         let name = e.unwrap().path().file_stem().unwrap().to_string_lossy().into_owned();
