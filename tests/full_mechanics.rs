@@ -78,7 +78,7 @@ fn tangent(petsc: &Petsc) {
     println!("tangent: plastic state at step {}, min alpha {alpha:.3e}", r.state.step);
     assert!(alpha > 0.0, "every point plastic");
     let dt = 5e-6;
-    let mut report = |label: &str, r: &TmRun, x: &[f64], bound: f64| {
+    let report = |label: &str, r: &TmRun, x: &[f64], bound: f64| {
         // Plastic residuals carry the local solves' round-off (about 1e-12 relative), so the
         // difference step is the largest that keeps the points on their branch (1e-9 m
         // already moves some across the yield surface in the first case: 7e-4).

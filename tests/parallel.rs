@@ -240,12 +240,11 @@ fn thermo_elastic_same_on_1_2_3_ranks() {
 #[test]
 fn full_mechanics_same_on_1_2_ranks() {
     // Newton to 1e-15: the bar's u is small (the ends are held), so the default 1e-13 leaves
-    // 2e-10 of max |u| between rank counts (where Newton stops); the liquid needs a direct solve
-    // (MUMPS on both rank counts: GMRES + ILU(0) stalls without shear stiffness).
-    let tight = "solver.newton.rtol=1e-15";
-    let lu =
-        "solver.petsc_options=\"-tm_ksp_type preonly -tm_pc_type lu -tm_pc_factor_mat_solver_type mumps\"";
-    for (tag, extra) in [("bar", vec!["--set", tight])] {
+    // 2e-10 of max |u| between rank counts (where Newton stops). Not compared here: the free
+    // bar melted quasi-statically (the CLI restart test's), whose liquid has no shear stiffness
+    // but 2η/Δt, so its displacement is ill-determined and differs between rank counts at O(1).
+    {
+        let (tag, extra) = ("bar", ["--set", "solver.newton.rtol=1e-15"]);
         let scene = "jobs/scenes/bar-heat-cool-ci.toml";
         let dirs: Vec<PathBuf> =
             [1, 2].into_iter().map(|n| run_on(n, scene, &format!("full-{tag}"), &extra)).collect();

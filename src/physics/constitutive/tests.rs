@@ -98,15 +98,15 @@ fn thermal_jacobian_is_continuous_with_the_slopes_of_8_5() {
     assert_eq!(m.ln_thermal_jacobian(300.0f64), 0.0);
     // The value the literal reading would reset to 0 at T_m.
     let at_tm = 3.0 * 1.4604e-5 * 1400.0;
-    for (t, jump_expected_literal) in [(1700.0, at_tm), (2000.0, 3.0 * 4.4235e-5 * 300.0)] {
-        let below = m.ln_thermal_jacobian(t as f64 - 1e-9);
+    for (t, jump_expected_literal) in [(1700.0f64, at_tm), (2000.0, 3.0 * 4.4235e-5 * 300.0)] {
+        let below = m.ln_thermal_jacobian(t - 1e-9);
         let above = m.ln_thermal_jacobian(t);
         assert!((above - below).abs() < 1e-12, "jump at {t} K: {}", above - below);
         assert!(jump_expected_literal > 0.039);
     }
     assert!((m.ln_thermal_jacobian(1700.0f64) - at_tm).abs() < 1e-15);
-    for (t, alpha) in [(1000.0, 1.4604e-5), (1850.0, 4.4235e-5), (2500.0, 1.9218e-5)] {
-        let slope = (m.ln_thermal_jacobian(t as f64 + 1.0) - m.ln_thermal_jacobian(t as f64 - 1.0)) / 2.0;
+    for (t, alpha) in [(1000.0f64, 1.4604e-5), (1850.0, 4.4235e-5), (2500.0, 1.9218e-5)] {
+        let slope = (m.ln_thermal_jacobian(t + 1.0) - m.ln_thermal_jacobian(t - 1.0)) / 2.0;
         assert!((slope - 3.0 * alpha).abs() < 1e-15, "{t}: {slope}");
     }
     // A later piece whose θ0 is not its lower end is refused, naming the rule.
@@ -119,8 +119,8 @@ fn thermal_jacobian_is_continuous_with_the_slopes_of_8_5() {
 #[test]
 fn moduli_follow_8_3_and_8_4_continuously() {
     let m = ss316l();
-    for t in [1600.0, 1800.0] {
-        let (a, b) = (m.young_modulus(t as f64 - 1e-9), m.young_modulus(t));
+    for t in [1600.0f64, 1800.0] {
+        let (a, b) = (m.young_modulus(t - 1e-9), m.young_modulus(t));
         assert!((a - b).abs() < 1e-6 * b, "E jumps at {t} K: {a} vs {b}");
     }
     assert!((m.young_modulus(300.0f64) - 198.316e9).abs() < 1.0);

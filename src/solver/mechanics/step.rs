@@ -45,7 +45,7 @@ fn law_response(
     dt: f64,
 ) -> Result<(Matrix3<f64>, Vector3<f64>), String> {
     match law {
-        Law::Elastic(s) => point_response(*s, f_n, df, th, k, g)
+        Law::Elastic(s) => point_response(s, f_n, df, th, k, g)
             .ok_or_else(|| "is inverted (det ΔF or det F <= 0)".to_owned()),
         Law::Full { model, history } => {
             let u = constitutive::point_update(model, &history[p], f_n, df, th, dt)
