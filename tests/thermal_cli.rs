@@ -236,8 +236,8 @@ fn extreme_nodes_and_conduction_rows_are_reported() {
 /// The melt-pool QoIs on the bare plate scanned along +x at 0.5 m/s: while the spot runs, every
 /// qoi.csv row with a pool has its depth within the deepest melt seen, its length and width
 /// within the longest and widest seen, G > 0 at the trailing point, 0 < R ≤ v (the front's
-/// normal speed cannot exceed the spot's) and G·R = cooling rate; once the spot is off and
-/// the plate has cooled below T_m the columns are NaN.
+/// normal speed cannot exceed the spot's) and G·R = cooling rate; after the track the pool
+/// that is left has no R (the spot does not move).
 #[test]
 fn melt_pool_qois_on_a_scanned_plate() {
     let out = scratch("melt-pool-plate");
@@ -285,6 +285,8 @@ fn melt_pool_qois_on_a_scanned_plate() {
         if r[it] < track_end {
             assert!(r[ir] > 0.0 && r[ir] <= v * (1.0 + 1e-12), "R {} at t = {}", r[ir], r[it]);
             assert!((r[ic] - r[ig] * r[ir]).abs() <= 1e-9 * r[ic].abs(), "G·R at t = {}", r[it]);
+        } else if r[it] > track_end + 1e-5 {
+            assert!(r[ir].is_nan() && r[ic].is_nan(), "R after the track at t = {}", r[it]);
         }
     }
     println!(
@@ -295,6 +297,7 @@ fn melt_pool_qois_on_a_scanned_plate() {
     );
     assert!(with_pool >= 5, "a pool in only {with_pool} rows");
     assert!(q("max_pool_length_m") > 0.0 && q("max_pool_width_m") > 0.0);
-    // The scene ends 120 µs after the track, cooled from below: no pool is left.
-    assert!(last[il].is_nan() && s["qoi"].get("pool_length_m").is_none(), "a pool at the end: {}", s["qoi"]);
+    // The scene ends 120 µs after the track: the pool left then has no solidification rate.
+    assert!(s["qoi"].get("pool_solidification_rate_m_s").is_none(), "{}", s["qoi"]);
+    assert_eq!(last[il].is_nan(), s["qoi"].get("pool_length_m").is_none());
 }

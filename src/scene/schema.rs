@@ -483,11 +483,13 @@ impl Physics {
     /// where Galerkin gave −996 K on the README's main job) for implicit thermal runs, and
     /// `"galerkin"` for explicit ones (there the limiter assembles K every step and halves the
     /// stable step: 5–13× the cost of a Galerkin run on the shipped scenes, docs/accuracy.md)
-    /// and for thermo-elastic runs (their conduction is not flux-corrected yet).
+    /// and for thermo-mechanical runs (their conduction is not flux-corrected yet).
     pub fn conduction_form(&self, scheme: Scheme) -> ConductionForm {
         self.conduction.unwrap_or(match (self.mechanics, scheme) {
             (Mechanics::Off, Scheme::Implicit) => ConductionForm::Limited,
-            (Mechanics::Off, Scheme::Explicit) | (Mechanics::ThermoElastic, _) => ConductionForm::Galerkin,
+            (Mechanics::Off, Scheme::Explicit) | (Mechanics::ThermoElastic | Mechanics::Full, _) => {
+                ConductionForm::Galerkin
+            }
         })
     }
 }
