@@ -395,7 +395,10 @@ fn readme() -> Readme {
         if h0 == "attribute" {
             for r in &t.rows {
                 for n in backticked(&r[0]) {
-                    if r.get(2).is_some_and(|m| m.starts_with("thermo-elastic runs only")) {
+                    if r.get(2).is_some_and(|m| {
+                        m.starts_with("thermo-elastic runs only")
+                            || m.starts_with("thermo-mechanical runs only")
+                    }) {
                         mechanics_attrs.insert(n.clone());
                     }
                     root_attrs.insert(n, type_words(r.get(1).map_or("", |s| s.as_str())));
@@ -478,8 +481,21 @@ fn checkpoints() -> &'static [Checkpoint] {
         // A thermo-elastic run checkpointed after motion: the mechanical columns.
         let tm = dir.join("tm");
         run(&["tests/scenes/cube-free-laser.toml", "--out", tm.to_str().unwrap()], 1);
+        // `physics.mechanics = "full"`: the constitutive history columns.
+        let full = dir.join("full");
+        run(
+            &[
+                "jobs/scenes/bar-heat-cool-ci.toml",
+                "--out",
+                full.to_str().unwrap(),
+                "--set",
+                "time.end_s=1.5e-5",
+            ],
+            1,
+        );
         [
             ("thermo-elastic cube-free-laser (moved cloud)", tm.join("checkpoints/latest.h5")),
+            ("full mechanics bar-heat-cool-ci", full.join("checkpoints/latest.h5")),
             ("plate-track-ci, 1 rank", one.join("checkpoints/latest.h5")),
             ("plate-track-ci, mpirun -n 2", two.join("checkpoints/latest.h5")),
             ("cube-rays-ci at step 1000 (rays in flight)", rays.join("checkpoints/chk_001000.h5")),
@@ -641,7 +657,8 @@ fn root_attributes_table_matches_the_checkpoints() {
         let root: BTreeMap<&String, &Object> =
             c.layout.attrs.iter().filter(|((o, _), _)| o.is_empty()).map(|((_, n), a)| (n, a)).collect();
         for (name, types) in &doc.root_attrs {
-            let optional = doc.mechanics_attrs.contains(name) && !c.what.starts_with("thermo-elastic");
+            let mechanical = c.what.starts_with("thermo-elastic") || c.what.starts_with("full mechanics");
+            let optional = doc.mechanics_attrs.contains(name) && !mechanical;
             match root.get(name) {
                 None if optional => {}
                 None => problems.push(format!("{}: documented root attribute `{name}` is missing", c.what)),

@@ -241,9 +241,21 @@ impl Cluster {
     }
 
     /// Job ids in the queue (pending or running), or `Err` if squeue fails.
+    /// The queued job ids. squeue is an RPC client of slurmctld: on a loaded machine one call
+    /// can fail transiently (seen once: killed by SIGPIPE when its connection dropped), so a
+    /// failure is retried 4 times, 1 s apart, before it counts.
     fn queue(&self) -> Result<Vec<String>, String> {
-        checked(self.cmd("squeue").args(["-h", "-o", "%i"]), Duration::from_secs(30))
-            .map(|s| s.split_whitespace().map(str::to_owned).collect())
+        let mut last = String::new();
+        for attempt in 0..5 {
+            if attempt > 0 {
+                std::thread::sleep(Duration::from_secs(1));
+            }
+            match checked(self.cmd("squeue").args(["-h", "-o", "%i"]), Duration::from_secs(30)) {
+                Ok(s) => return Ok(s.split_whitespace().map(str::to_owned).collect()),
+                Err(e) => last = e,
+            }
+        }
+        Err(last)
     }
 
     /// The job completion records: job id → JobState.
