@@ -137,16 +137,7 @@ pub fn flux_tangent(
     k: f64,
     dk: f64,
 ) -> Option<(Vector3<f64>, SMatrix<f64, 3, N_IN>)> {
-    let mut x = SVector::<f64, N_IN>::zeros();
-    for i in 0..3 {
-        for j in 0..3 {
-            x[3 * i + j] = df[(i, j)];
-        }
-    }
-    x[9] = theta;
-    for l in 0..3 {
-        x[10 + l] = g[l];
-    }
+    let x = tangent_inputs(df, theta, g);
     pulled_back_flux(df, k, g)?;
     let (v, jac) = num_dual::jacobian(
         |x: SVector<DualSVec64<N_IN>, N_IN>| {
@@ -162,6 +153,19 @@ pub fn flux_tangent(
 
 /// Inputs of [`point_tangent`]: ΔF row-major (9), θ_p, ∇θ_p (3).
 pub const N_IN: usize = 13;
+
+/// The input vector of [`point_tangent`] and [`flux_tangent`]: (ΔF_11, …, ΔF_33, θ, g_1, g_2, g_3).
+fn tangent_inputs(df: &Matrix3<f64>, theta: f64, g: &Vector3<f64>) -> SVector<f64, N_IN> {
+    let mut x = SVector::<f64, N_IN>::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            x[3 * i + j] = df[(i, j)];
+        }
+    }
+    x[9] = theta;
+    x.fixed_rows_mut::<3>(10).copy_from(g);
+    x
+}
 /// Outputs: P̃ row-major (9), Q̃ (3).
 pub const N_OUT: usize = 12;
 
@@ -180,16 +184,7 @@ pub fn point_tangent(
     if !(df.determinant() > 0.0 && (df * f_n).determinant() > 0.0) {
         return None;
     }
-    let mut x = SVector::<f64, N_IN>::zeros();
-    for i in 0..3 {
-        for j in 0..3 {
-            x[3 * i + j] = df[(i, j)];
-        }
-    }
-    x[9] = theta;
-    for l in 0..3 {
-        x[10 + l] = g[l];
-    }
+    let x = tangent_inputs(df, theta, g);
     let (v, jac) = num_dual::jacobian(
         |x: SVector<DualSVec64<N_IN>, N_IN>| {
             let df = Matrix3::from_fn(|i, j| x[3 * i + j]);
