@@ -102,3 +102,49 @@ fn limited_conduction_explicit() {
         assert!((a - b).abs() <= 1e-10 * a.abs(), "{k}: 1 rank {a}, 2 ranks {b}");
     }
 }
+
+/// At the README's own step (Δt = 1e-5 s, 5× the step above) α frozen after
+/// `solver.newton.limiter_iterations` residuals is not the limiter of the converged
+/// temperatures, and with the tightening passes off (`solver.newton.limiter_passes = 0`)
+/// a node ends below θ0 − 1 K. With the default passes α is tightened to the limiter at the
+/// solution until no node overshoots its neighbours by more than
+/// `solver.newton.limiter_tolerance_K`: no node below θ0 − 1 K, the audit exact, the passes
+/// counted in summary.json; 1 and 2 ranks agree.
+#[test]
+fn tightening_passes_keep_the_maximum_principle_at_large_dt() {
+    let set = ["--set", "time.end_s=2e-4", "--set", "time.dt_s=1e-5"];
+    let off =
+        ["--set", "time.end_s=2e-4", "--set", "time.dt_s=1e-5", "--set", "solver.newton.limiter_passes=0"];
+    let frozen = run_with("limiter-large-dt-frozen", 1, "limited", &off);
+    let l = run_with("limiter-large-dt", 1, "limited", &set);
+    let l2 = run_with("limiter-large-dt-2", 2, "limited", &set);
+    let t0 = f(&l["scene"]["material"]["initial_temperature_K"]);
+    let q = |s: &serde_json::Value, k: &str| f(&s["qoi"][k]);
+    println!(
+        "two-particles Δt 1e-5 s, 0.2 ms: frozen limiter θmin {:.3} K, {} Newton; tightened θmin {:.6} K θmax {:.1} K, {} Newton, {} passes, {} unmet, audit {:.2e}",
+        q(&frozen, "min_temperature_K"),
+        frozen["counts"]["newton_iterations"],
+        q(&l, "min_temperature_K"),
+        q(&l, "max_temperature_K"),
+        l["counts"]["newton_iterations"],
+        l["counts"]["limiter_passes"],
+        l["counts"]["limiter_unmet_steps"],
+        f(&l["energy"]["relative_error"])
+    );
+    assert!(
+        q(&frozen, "min_temperature_K") < t0 - 1.0,
+        "the frozen limiter no longer undershoots at this Δt (the test would not show the passes): {}",
+        frozen["qoi"]
+    );
+    assert_eq!(frozen["counts"]["limiter_passes"], 0);
+    assert!(q(&l, "min_temperature_K") >= t0 - 1.0, "tightened limiter undershoots: {}", l["qoi"]);
+    assert_eq!(q(&l, "max_nodes_below_initial"), 0.0);
+    assert!(l["counts"]["limiter_passes"].as_u64().unwrap() > 0, "{}", l["counts"]);
+    assert_eq!(l["counts"]["limiter_unmet_steps"], 0, "{}", l["counts"]);
+    assert!(f(&l["energy"]["relative_error"]) <= 1e-11, "{}", l["energy"]);
+    for k in ["max_temperature_K", "min_temperature_K", "melt_depth_m"] {
+        let (a, b) = (q(&l, k), q(&l2, k));
+        assert!((a - b).abs() <= 1e-10 * a.abs().max(1e-30), "{k}: 1 rank {a}, 2 ranks {b}");
+    }
+    assert_eq!(l["counts"]["limiter_passes"], l2["counts"]["limiter_passes"]);
+}

@@ -19,6 +19,50 @@
 //! Rows are the owned nodes, in row-compressed form: entries `offsets[i]..offsets[i + 1]`,
 //! column `col[e]` (a local node index), value `k[e]` = K_IJ.
 
+/// Row `i`'s Zalesak sums at θ: P_I^+ ≥ 0, P_I^− ≤ 0 of its unlimited antidiffusive fluxes,
+/// and the bounds Q_I^+ = q_I (θ_I^max − θ_I) ≥ 0, Q_I^− = q_I (θ_I^min − θ_I) ≤ 0, with q_I.
+struct RowBounds {
+    p_plus: f64,
+    p_minus: f64,
+    q_plus: f64,
+    q_minus: f64,
+    q: f64,
+}
+
+fn row_bounds(
+    i: usize,
+    offsets: &[usize],
+    col: &[u32],
+    k: &[f64],
+    theta: &[f64],
+    free: &dyn Fn(usize) -> bool,
+) -> RowBounds {
+    let ti = theta[i];
+    let (mut hi, mut lo) = (ti, ti);
+    let (mut p_plus, mut p_minus, mut q) = (0.0, 0.0, 0.0);
+    for e in offsets[i]..offsets[i + 1] {
+        let j = col[e] as usize;
+        if j == i {
+            continue;
+        }
+        let tj = theta[j];
+        hi = hi.max(tj);
+        lo = lo.min(tj);
+        let kij = k[e];
+        if kij < 0.0 {
+            q -= kij;
+        } else if kij > 0.0 && free(i) && free(j) {
+            let f = kij * (ti - tj);
+            if f > 0.0 {
+                p_plus += f;
+            } else {
+                p_minus += f;
+            }
+        }
+    }
+    RowBounds { p_plus, p_minus, q_plus: q * (hi - ti), q_minus: q * (lo - ti), q }
+}
+
 /// Zalesak's R_I^± of every owned row from K and θ (all local nodes, ghosts current);
 /// `free(j)` is false for nodes whose value is prescribed (their fluxes are not limited).
 pub fn zalesak_ratios(
@@ -31,32 +75,71 @@ pub fn zalesak_ratios(
     r_minus: &mut [f64],
 ) {
     for i in 0..offsets.len() - 1 {
-        let ti = theta[i];
-        let (mut hi, mut lo) = (ti, ti);
-        let (mut p_plus, mut p_minus, mut q) = (0.0, 0.0, 0.0);
+        let b = row_bounds(i, offsets, col, k, theta, free);
+        r_plus[i] = if b.p_plus > 0.0 { (b.q_plus / b.p_plus).min(1.0) } else { 1.0 };
+        r_minus[i] = if b.p_minus < 0.0 { (b.q_minus / b.p_minus).min(1.0) } else { 1.0 };
+    }
+}
+
+/// Zalesak's α of the pair (I, J) with antidiffusive flux `f` = f_IJ.
+fn zalesak_alpha(f: f64, i: usize, j: usize, r_plus: &[f64], r_minus: &[f64]) -> f64 {
+    if f > 0.0 {
+        r_plus[i].min(r_minus[j])
+    } else {
+        r_minus[i].min(r_plus[j])
+    }
+}
+
+/// How far the limited flux of every owned row with the α given leaves its bounds at θ:
+/// `excess[i]` = max(0, Σ_J α_IJ f_IJ − Q_I^+, Q_I^− − Σ_J α_IJ f_IJ) / (`capacity(i)` + q_I),
+/// in kelvin when `capacity(i)` is m_I (c + c_L)(θ_I)/Δt (the temperature by which node I
+/// can overshoot its neighbours through it). Zero for every row when α ≤ Zalesak's α at θ
+/// (then Σ_J α_IJ f_IJ ∈ [Q_I^−, Q_I^+]): α frozen at an earlier iterate keeps the discrete
+/// maximum principle at the solution only where this is small.
+#[allow(clippy::too_many_arguments)]
+pub fn bound_excess(
+    offsets: &[usize],
+    col: &[u32],
+    k: &[f64],
+    theta: &[f64],
+    free: &dyn Fn(usize) -> bool,
+    alpha: &[f64],
+    capacity: &dyn Fn(usize) -> f64,
+    excess: &mut [f64],
+) {
+    for i in 0..offsets.len() - 1 {
+        let b = row_bounds(i, offsets, col, k, theta, free);
+        let mut flux = 0.0;
         for e in offsets[i]..offsets[i + 1] {
             let j = col[e] as usize;
-            if j == i {
-                continue;
-            }
-            let tj = theta[j];
-            hi = hi.max(tj);
-            lo = lo.min(tj);
-            let kij = k[e];
-            if kij < 0.0 {
-                q -= kij;
-            } else if kij > 0.0 && free(i) && free(j) {
-                let f = kij * (ti - tj);
-                if f > 0.0 {
-                    p_plus += f;
-                } else {
-                    p_minus += f;
-                }
+            if j != i && k[e] > 0.0 && free(i) && free(j) {
+                flux += alpha[e] * k[e] * (theta[i] - theta[j]);
             }
         }
-        let (q_plus, q_minus) = (q * (hi - ti), q * (lo - ti));
-        r_plus[i] = if p_plus > 0.0 { (q_plus / p_plus).min(1.0) } else { 1.0 };
-        r_minus[i] = if p_minus < 0.0 { (q_minus / p_minus).min(1.0) } else { 1.0 };
+        let over = (flux - b.q_plus).max(b.q_minus - flux).max(0.0);
+        excess[i] = if over > 0.0 { over / (capacity(i) + b.q) } else { 0.0 };
+    }
+}
+
+/// α_IJ ← min(α_IJ, Zalesak's α at θ) on every owned row (`r_plus`/`r_minus` at θ, ghosts
+/// forwarded). Symmetric when α was, so the correction stays conservative.
+pub fn tighten(
+    offsets: &[usize],
+    col: &[u32],
+    k: &[f64],
+    theta: &[f64],
+    free: &dyn Fn(usize) -> bool,
+    (r_plus, r_minus): (&[f64], &[f64]),
+    alpha: &mut [f64],
+) {
+    for i in 0..offsets.len() - 1 {
+        for e in offsets[i]..offsets[i + 1] {
+            let j = col[e] as usize;
+            if j != i && k[e] > 0.0 && free(i) && free(j) {
+                let z = zalesak_alpha(k[e] * (theta[i] - theta[j]), i, j, r_plus, r_minus);
+                alpha[e] = alpha[e].min(z);
+            }
+        }
     }
 }
 
@@ -86,7 +169,7 @@ pub fn limited_correction(
             }
             let f = kij * (theta[i] - theta[j]);
             if let Some((r_plus, r_minus)) = ratios {
-                alpha[e] = if f > 0.0 { r_plus[i].min(r_minus[j]) } else { r_minus[i].min(r_plus[j]) };
+                alpha[e] = zalesak_alpha(f, i, j, r_plus, r_minus);
             }
             c -= (1.0 - alpha[e]) * f;
         }
@@ -147,5 +230,34 @@ mod tests {
         limited_correction(&offsets, &col, &k, &th, &|_| true, Some((&rp, &rm)), &mut a, &mut c);
         assert_eq!(c, vec![0.0; 3]);
         assert!(a.iter().all(|&x| x == 1.0));
+    }
+
+    /// α frozen at an iterate where nothing needed limiting (α = 1, the Galerkin fluxes) does
+    /// not keep the bounds at a θ where the hottest node is pushed hotter: `bound_excess`
+    /// measures by how much (the flux beyond Q^+ over capacity + q), and after `tighten` the
+    /// excess is zero, α stays symmetric and in [0, 1], and the correction sums to zero.
+    #[test]
+    fn tightening_a_frozen_alpha_restores_the_bounds() {
+        let offsets = [0, 3, 6, 9];
+        let col = [0u32, 1, 2, 0, 1, 2, 0, 1, 2];
+        let k = [2.0, -3.0, 1.0, -3.0, 6.0, -3.0, 1.0, -3.0, 2.0];
+        let free = |_: usize| true;
+        let th = [10.0, 9.5, 0.0];
+        let mut alpha = vec![1.0; 9];
+        let cap = |_: usize| 4.0;
+        let mut excess = vec![0.0; 3];
+        bound_excess(&offsets, &col, &k, &th, &free, &alpha, &cap, &mut excess);
+        // Row 0: f_02 = K_02 (θ_0 − θ_2) = 10 enters the maximum, Q_0^+ = 0, q_0 = 3.
+        assert!((excess[0] - 10.0 / (4.0 + 3.0)).abs() < 1e-12, "{excess:?}");
+        let (mut rp, mut rm) = (vec![0.0; 3], vec![0.0; 3]);
+        zalesak_ratios(&offsets, &col, &k, &th, &free, &mut rp, &mut rm);
+        tighten(&offsets, &col, &k, &th, &free, (&rp, &rm), &mut alpha);
+        assert!(alpha.iter().all(|a| (0.0..=1.0).contains(a)));
+        assert_eq!(alpha[2], alpha[6], "symmetric");
+        bound_excess(&offsets, &col, &k, &th, &free, &alpha, &cap, &mut excess);
+        assert!(excess.iter().all(|&x| x == 0.0), "{excess:?}");
+        let mut c = vec![0.0; 3];
+        limited_correction(&offsets, &col, &k, &th, &free, None, &mut alpha, &mut c);
+        assert!(c.iter().sum::<f64>().abs() < 1e-12, "{c:?}");
     }
 }

@@ -810,6 +810,17 @@ pub struct Newton {
     /// smooth residual.
     #[serde(default = "default_limiter_iterations")]
     pub limiter_iterations: u32,
+    /// With `physics.conduction = "limited"`, implicit: a converged step whose frozen α lets
+    /// a node overshoot its neighbours by more than this (the bound excess of
+    /// [`crate::physics::limiter::bound_excess`], K) tightens α to the limiter at the
+    /// solution and solves again, so the discrete maximum principle holds at θ^{n+1}.
+    #[serde(default = "default_limiter_tolerance_K")]
+    pub limiter_tolerance_K: f64,
+    /// Such tightening passes per step at most (then the step is taken with what it has, and
+    /// counted in summary.json); 0 = never tighten (α stays frozen after
+    /// `limiter_iterations`).
+    #[serde(default = "default_limiter_passes")]
+    pub limiter_passes: u32,
     /// Keep the preconditioner of a step's first tangent for its later Newton iterations
     /// (`KSPSetReusePreconditioner`; rebuilt when a solve fails with it).
     #[serde(default)]
@@ -833,6 +844,8 @@ impl Default for Newton {
             line_search: LineSearch::default(),
             reuse_preconditioner: false,
             limiter_iterations: default_limiter_iterations(),
+            limiter_tolerance_K: default_limiter_tolerance_K(),
+            limiter_passes: default_limiter_passes(),
             line_search_max_halvings: default_line_search_max_halvings(),
             max_dt_cuts: default_max_dt_cuts(),
         }
@@ -953,6 +966,12 @@ fn default_line_search_max_halvings() -> u32 {
 }
 fn default_limiter_iterations() -> u32 {
     3
+}
+fn default_limiter_tolerance_K() -> f64 {
+    1e-2
+}
+fn default_limiter_passes() -> u32 {
+    20
 }
 fn default_max_dt_cuts() -> u32 {
     12

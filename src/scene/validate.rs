@@ -672,6 +672,7 @@ impl Newton {
                 format!("must be in [0, 1) (relative; 0 = off), got {}", self.energy_rtol),
             ));
         }
+        positive("solver.newton.limiter_tolerance_K", self.limiter_tolerance_K, "K")?;
         for (key, v) in [
             ("solver.newton.max_iterations", self.max_iterations),
             ("solver.newton.ksp_max_iterations", self.ksp_max_iterations),

@@ -24,6 +24,7 @@
 //! | `rays/{reflections,level,index}` | u64 `[r]` | |
 //! | `surface/audit` | f64 `[3]` | with a lit surface (surface flux, on-body layer): discrete and continuum energy on it [J], largest relative error of a step |
 //! | `surface/deposits` | u64 `[1]` | deposits it counted (optional group: files without it restart the audit from zero) |
+//! | `counters/limiter` | u64 `[2]` | limited conduction: tightening passes, steps that ran out of them (optional: files without it restart them from zero) |
 //! | `qoi/pool_extents_m` | f64 `[2]` | longest and widest melt pool seen (optional: files without it restart them from zero) |
 //!
 //! The root attribute `scene_dir` is the directory relative scene paths are resolved against,
@@ -111,6 +112,7 @@ fn unflat3(v: &[f64]) -> Vec<[f64; 3]> {
 
 /// Longest and widest melt pool seen [m] (optional: files without it restart them from zero).
 const POOL_EXTENTS: &str = "qoi/pool_extents_m";
+const LIMITER_COUNTERS: &str = "counters/limiter";
 
 /// The replicated f64 scalars of a state, by column name.
 fn f64_scalars(s: &ThermalState, dt: f64) -> [(&'static str, f64); 17] {
@@ -183,6 +185,8 @@ pub fn write_state(
     f.write_column("state/fingerprint", 1, &only_u(&fingerprint))?;
     f.write_text("state/scene", scene)?;
     f.write_column(POOL_EXTENTS, 1, &only(&[s.qoi.max_pool_length, s.qoi.max_pool_width]))?;
+    let c = &s.counters;
+    f.write_column(LIMITER_COUNTERS, 1, &only_u(&[c.limiter_passes, c.limiter_unmet_steps]))?;
     if let Some(a) = &s.surface {
         f.write_column("surface/audit", 1, &only(&[a.discrete_j, a.continuum_j, a.max_relative_error]))?;
         f.write_column("surface/deposits", 1, &only_u(&[a.deposits]))?;
@@ -331,6 +335,11 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
     } else {
         vec![0.0, 0.0]
     };
+    let limiter = if f.exists(LIMITER_COUNTERS)? {
+        exact(f.read_all::<u64>(LIMITER_COUNTERS)?, 2, LIMITER_COUNTERS)?
+    } else {
+        vec![0, 0]
+    };
     let rays = if u["state/rays_on"] != 0 {
         let s = exact(f.read_all::<f64>("rays/scalars")?, 10, "rays/scalars")?;
         let c = exact(f.read_all::<u64>("rays/counters")?, 6, "rays/counters")?;
@@ -399,6 +408,8 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
             ksp_iterations: u["counters/ksp_iterations"],
             dt_halvings: u["counters/dt_halvings"],
             line_search_backtracks: u["counters/line_search_backtracks"],
+            limiter_passes: limiter[0],
+            limiter_unmet_steps: limiter[1],
         },
         emitted: x["state/emitted_J"],
         rays,

@@ -110,6 +110,14 @@ pub struct Counters {
     pub dt_halvings: u64,
     /// Line-search halvings of Newton updates.
     pub line_search_backtracks: u64,
+    /// Limited conduction, implicit: Newton solves repeated with α tightened to the limiter
+    /// at the solution (`solver.newton.limiter_tolerance_K`).
+    #[serde(default)]
+    pub limiter_passes: u64,
+    /// Steps taken with a bound excess above that tolerance (`solver.newton.limiter_passes`
+    /// ran out; each logged).
+    #[serde(default)]
+    pub limiter_unmet_steps: u64,
 }
 
 /// What a run evolves and owns. Everything else — supports, N, ∇N, influence domains,
@@ -477,8 +485,19 @@ impl<'p> ThermalRun<'p> {
                     stages.add("halo_exchange", halo);
                     stages.add("assembly", clock.elapsed().saturating_sub(ksp_t + halo));
                     let (outcome, e) = r?;
+                    let limiter = std::mem::take(&mut self.system.limiter);
+                    self.state.counters.limiter_passes += limiter.passes;
                     match outcome {
                         StepOutcome::Converged { newton, ksp, backtracks, history, .. } => {
+                            if limiter.unmet > 0 {
+                                self.state.counters.limiter_unmet_steps += 1;
+                                eprintln!(
+                                    "warning: implicit step at t = {:e} s: the flux limiter's bounds are exceeded by {:.3e} K after {} tightening passes (solver.newton.limiter_passes)",
+                                    t0 + done,
+                                    limiter.max_excess_K,
+                                    limiter.passes
+                                );
+                            }
                             self.last_newton_history = history;
                             self.state.counters.newton_iterations += newton as u64;
                             self.state.counters.ksp_iterations += ksp as u64;

@@ -67,6 +67,20 @@ pub struct NewtonReport {
     pub ksp: Duration,
 }
 
+impl NewtonReport {
+    /// Adds a later solve of the same step (counts and times summed, history appended, the
+    /// final residual the later one's).
+    pub fn absorb(&mut self, later: &NewtonReport) {
+        self.iterations += later.iterations;
+        self.ksp_iterations += later.ksp_iterations;
+        self.residual = later.residual;
+        self.backtracks += later.backtracks;
+        self.history.extend_from_slice(&later.history);
+        self.assembly += later.assembly;
+        self.ksp += later.ksp;
+    }
+}
+
 /// The linear algebra of Newton solves, kept across iterations and steps: the matrix with
 /// its preallocated nonzero pattern, right-hand side and update vectors, and the KSP with its
 /// preconditioner. Built at the first solve; a new discretization needs a new workspace.
@@ -133,6 +147,16 @@ pub enum NewtonOutcome {
         /// The work done before giving up.
         report: NewtonReport,
     },
+}
+
+impl NewtonOutcome {
+    /// The same outcome with `report` in place of its own.
+    pub fn with_report(self, report: NewtonReport) -> Self {
+        match self {
+            Self::Converged(_) => Self::Converged(report),
+            Self::Diverged { reason, .. } => Self::Diverged { reason, report },
+        }
+    }
 }
 
 /// Solves F(x) = 0 from the initial iterate `x` (local unknowns, ghosts current). `scale` is

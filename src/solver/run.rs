@@ -828,6 +828,8 @@ where
     x.insert("lme_retry_points".into(), serde_json::json!(st.lme_retry_points));
     x.insert("explicit_substeps".into(), serde_json::json!(s.substeps));
     x.insert("newton_iterations".into(), serde_json::json!(run.state.counters.newton_iterations));
+    x.insert("limiter_passes".into(), serde_json::json!(run.state.counters.limiter_passes));
+    x.insert("limiter_unmet_steps".into(), serde_json::json!(run.state.counters.limiter_unmet_steps));
     x.insert("ksp_iterations".into(), serde_json::json!(run.state.counters.ksp_iterations));
     x.insert("dt_halvings".into(), serde_json::json!(run.state.counters.dt_halvings));
     x.insert("line_search_backtracks".into(), serde_json::json!(run.state.counters.line_search_backtracks));

@@ -27,7 +27,7 @@ use crate::physics::thermal::{for_each_chunk_entries, point_fields};
 use crate::scene::{CapacityForm, Newton};
 use crate::setup::Problem;
 pub use crate::solver::newton::SystemError;
-use crate::solver::newton::{LinearWorkspace, NewtonOutcome, NonlinearSystem};
+use crate::solver::newton::{LinearWorkspace, NewtonOutcome, NewtonReport, NonlinearSystem};
 
 /// Energy bookkeeping of one step [J].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -93,6 +93,22 @@ pub struct ThermalSystem {
     r_plus: Vec<f64>,
     r_minus: Vec<f64>,
     correction: Vec<f64>,
+    /// Implicit limited steps: tightening passes taken, steps that ran out of passes, and the
+    /// largest bound excess (K) a step was taken with, not yet reported.
+    pub limiter: LimiterStats,
+}
+
+/// What the limiter's tightening passes did ([`ThermalSystem::implicit_step`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[allow(non_snake_case)] // units are part of names
+pub struct LimiterStats {
+    /// Newton solves repeated with a tightened α.
+    pub passes: u64,
+    /// Steps taken with a bound excess above `solver.newton.limiter_tolerance_K` because
+    /// `solver.newton.limiter_passes` ran out.
+    pub unmet: u64,
+    /// The largest bound excess a step was taken with (K).
+    pub max_excess_K: f64,
 }
 
 /// The owned rows of the implicit tangent in row-compressed form: sorted global columns per
@@ -187,6 +203,7 @@ impl ThermalSystem {
             r_plus: vec![0.0; n_nodes],
             r_minus: vec![0.0; n_nodes],
             correction: vec![0.0; n_owned],
+            limiter: LimiterStats::default(),
         }
     }
 
@@ -464,6 +481,69 @@ impl ThermalSystem {
         Ok(())
     }
 
+    /// After a converged limited step at `theta` (the last residual evaluated there, so K is
+    /// at θ^{n+1}): the largest bound excess, all ranks, of the frozen α at θ
+    /// ([`crate::physics::limiter::bound_excess`], in K with capacity m_I (c + c_L)(θ_I)/Δt).
+    /// When it is above `tol`, α is tightened to min(α, Zalesak's α at θ) for another solve.
+    /// α only decreases, so the passes end; a step whose α is at most the limiter's at its
+    /// solution satisfies the discrete maximum principle there. Collective.
+    fn tighten_limiter(
+        &mut self,
+        theta: &[f64],
+        dist: &Decomposition,
+        dt: f64,
+        tol: f64,
+    ) -> Result<f64, SystemError> {
+        let Some(mut t) = self.tangent.take() else {
+            return Ok(0.0);
+        };
+        let is_fixed = &self.is_fixed;
+        let free = |j: usize| !is_fixed[j];
+        let no = self.n_owned;
+        let owned_offsets = &t.offsets[..=no];
+        let (mass, material) = (&self.mass, &self.disc.material);
+        let capacity = |i: usize| mass[i] * material.apparent_capacity(theta[i]) / dt;
+        let mut excess = vec![0.0; no];
+        crate::physics::limiter::bound_excess(
+            owned_offsets,
+            &t.col_local,
+            &t.kvals,
+            theta,
+            &free,
+            &t.alpha,
+            &capacity,
+            &mut excess,
+        );
+        let worst = dist.max(excess.iter().fold(0.0, |m: f64, &x| m.max(x)));
+        if worst > tol {
+            crate::physics::limiter::zalesak_ratios(
+                owned_offsets,
+                &t.col_local,
+                &t.kvals,
+                theta,
+                &free,
+                &mut self.r_plus,
+                &mut self.r_minus,
+            );
+            let forwarded = dist.forward(&mut self.r_plus).and_then(|_| dist.forward(&mut self.r_minus));
+            if let Err(e) = forwarded {
+                self.tangent = Some(t);
+                return Err(e.into());
+            }
+            crate::physics::limiter::tighten(
+                owned_offsets,
+                &t.col_local,
+                &t.kvals,
+                theta,
+                &free,
+                (&self.r_plus, &self.r_minus),
+                &mut t.alpha,
+            );
+        }
+        self.tangent = Some(t);
+        Ok(worst)
+    }
+
     /// One forward Euler step (6.9). In enthalpy form H_I += Δt R_I and θ_I = h⁻¹(H_I/m_I);
     /// in the seed's form θ_I += Δt R_I / (m_I (c + c_L)(θ_I)). Owned nodes are updated, then
     /// forwarded to their ghost copies. `input_w` is the total source power of all ranks.
@@ -528,6 +608,7 @@ impl ThermalSystem {
         let rows = dist.dofs.rows.clone();
         let mut mallocs = self.assembly_mallocs;
         let outcome = {
+            let limited = self.limited;
             let mut step = ImplicitStep {
                 sys: self,
                 dist,
@@ -539,16 +620,40 @@ impl ThermalSystem {
                 evaluations: 0,
                 limiter_evaluations: newton.limiter_iterations,
             };
-            crate::solver::newton::solve(
-                ws,
-                dist,
-                &mut step,
-                &mut th,
-                scale,
-                newton,
-                "thermal_",
-                &mut mallocs,
-            )?
+            let mut total = NewtonReport::default();
+            let mut pass = 0u32;
+            loop {
+                let outcome = crate::solver::newton::solve(
+                    ws,
+                    dist,
+                    &mut step,
+                    &mut th,
+                    scale,
+                    newton,
+                    "thermal_",
+                    &mut mallocs,
+                )?;
+                let (NewtonOutcome::Converged(r) | NewtonOutcome::Diverged { report: r, .. }) = &outcome;
+                total.absorb(r);
+                let NewtonOutcome::Converged(_) = &outcome else { break outcome.with_report(total) };
+                if !limited || newton.limiter_passes == 0 {
+                    break outcome.with_report(total);
+                }
+                // The limiter was frozen at an iterate: does its α keep the bounds at the
+                // solution? If not, tighten it there and solve again from the solution.
+                let tol = newton.limiter_tolerance_K;
+                let excess = step.sys.tighten_limiter(&th, dist, dt, tol)?;
+                if excess <= tol || pass >= newton.limiter_passes {
+                    let stats = &mut step.sys.limiter;
+                    stats.passes += pass as u64;
+                    stats.unmet += (excess > tol) as u64;
+                    stats.max_excess_K = stats.max_excess_K.max(if excess > tol { excess } else { 0.0 });
+                    break outcome.with_report(total);
+                }
+                pass += 1;
+                step.evaluations = 0;
+                step.limiter_evaluations = 0;
+            }
         };
         self.assembly_mallocs = mallocs;
         let (NewtonOutcome::Converged(report) | NewtonOutcome::Diverged { report, .. }) = &outcome;
