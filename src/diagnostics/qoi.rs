@@ -47,6 +47,14 @@ pub struct ThermalQoi {
     /// Widest pool seen (across the scan direction) [m].
     #[serde(default)]
     pub max_pool_width: f64,
+    /// `(ambient θ∞, tolerance)` of the cooling time (`diagnostics.cooled_within_K`): from
+    /// the scene, not checkpointed.
+    #[serde(default)]
+    pub cooled_within: Option<(f64, f64)>,
+    /// First time after irradiation with every node within the tolerance of the ambient
+    /// temperature (§8.5: "until every node is within 10 K of ambient").
+    #[serde(default)]
+    pub cooling_time: Option<f64>,
 }
 
 impl ThermalQoi {
@@ -61,6 +69,12 @@ impl ThermalQoi {
             point_min_temperature: f64::INFINITY,
             ..Default::default()
         }
+    }
+
+    /// Tracks the cooling time: every node within `tolerance` of `ambient` after irradiation.
+    pub fn with_cooling(mut self, ambient: f64, tolerance: Option<f64>) -> Self {
+        self.cooled_within = tolerance.map(|t| (ambient, t));
+        self
     }
 
     /// Update after a step ending at `t` (`heating_over`: sources are off from now on), from
@@ -97,6 +111,11 @@ impl ThermalQoi {
         if heating_over && self.equilibrium_time.is_none() && hi - lo < 1.0 {
             self.equilibrium_time = Some(t);
         }
+        if let Some((ambient, tol)) = self.cooled_within {
+            if heating_over && self.cooling_time.is_none() && hi - ambient <= tol && ambient - lo <= tol {
+                self.cooling_time = Some(t);
+            }
+        }
     }
 
     /// Take the pool of the step just ended (`None`: nothing molten).
@@ -123,6 +142,9 @@ impl ThermalQoi {
         }
         if let Some(t) = self.equilibrium_time {
             m.insert("equilibrium_time_s".into(), t);
+        }
+        if let Some(t) = self.cooling_time {
+            m.insert("cooling_time_s".into(), t);
         }
         if let Some(g) = self.gap_indicator {
             m.insert("gap_indicator".into(), g);

@@ -29,6 +29,11 @@
 //!   two laws and both are kept: the yield limit softens from θ_Y = 273 K (table 8.1,
 //!   `yield_reference_temperature_K`; H_θ = 1/1427 1/K as in table 8.1), thermal strain is zero
 //!   at the 300 K of (8.5). A bar at 300 K therefore yields at σ_Y0 (1 − 27/1427).
+//! - **Stress-free temperature.** (8.5)'s first θ0 is 300 K; a run starts stress-free at
+//!   `material.initial_temperature_K` instead ([`ConstitutiveModel::with_stress_free_temperature`]):
+//!   ln J_θ(θ) − ln J_θ(θ_init). The same at 300 K; at §8.5's 823.15 K the table's reference
+//!   would start the run at ln J_θ = 0.027 under held faces (the Newton of its first step did
+//!   not converge at any Δt down to 5e-9 s).
 //! - **Piecewise θ0 in (8.5): J_θ reset to 1 at T_m and at 2000 K.** Read literally,
 //!   J_θ = exp(3α_θ(θ − θ0)) with θ0 = 1700 K above T_m jumps from ln J_θ = 0.0613 to 0 at T_m
 //!   (a 1.6 GPa pressure jump for K(T_m) ≈ 26 GPa from one kelvin). Here ln J_θ = 3∫α_θ dθ is
@@ -198,6 +203,9 @@ pub struct ConstitutiveModel {
     pub poisson: f64,
     /// ln J_θ(θ) = 3∫α_θ dθ (4.2) from (8.5), continuous (module doc).
     pub ln_thermal_jacobian: Piecewise,
+    /// ln J_θ at the stress-free temperature of the run, subtracted from the table's
+    /// ([`Self::with_stress_free_temperature`]; 0 = the table's first θ0).
+    pub stress_free_ln_j: f64,
     /// σ_Y0 at θ_Y [Pa] (table 8.1).
     pub yield_stress: f64,
     /// θ_Y [K], the reference of the yield data (table 8.1: 273 K).
@@ -304,6 +312,7 @@ impl ConstitutiveModel {
             young,
             poisson,
             ln_thermal_jacobian: ln_jt,
+            stress_free_ln_j: 0.0,
             yield_stress,
             yield_reference_temperature: theta_y,
             hardening,
@@ -351,9 +360,18 @@ impl ConstitutiveModel {
         self.young_modulus(theta) * c(1.0 / (2.0 * (1.0 + self.poisson)))
     }
 
-    /// ln J_θ(θ) (4.2), (8.5), continuous.
+    /// ln J_θ(θ) (4.2), (8.5), continuous, relative to the stress-free temperature.
     pub fn ln_thermal_jacobian<D: RealField + Copy>(&self, theta: D) -> D {
-        piecewise_at(&self.ln_thermal_jacobian, theta)
+        piecewise_at(&self.ln_thermal_jacobian, theta) - c(self.stress_free_ln_j)
+    }
+
+    /// The same model with its thermal strain zero at `theta` instead of at the first θ0 of
+    /// (8.5): a run starts stress-free at its initial temperature (§8.5's build chamber
+    /// preheated to 823.15 K would otherwise start at ln J_θ = 0.027, a hydrostatic stress
+    /// of several GPa with the material held).
+    pub fn with_stress_free_temperature(mut self, theta: f64) -> Self {
+        self.stress_free_ln_j = self.ln_thermal_jacobian.eval(theta);
+        self
     }
 
     /// The thermal softening factor 1 − H_θ(θ − θ_Y) of (4.27), clamped at 0 above T_m.

@@ -682,6 +682,10 @@ pub struct Time {
     /// Explicit steps above the stability bound: substep or refuse.
     #[serde(default)]
     pub over_limit: OverLimit,
+    /// End the run at the cooling time (`diagnostics.cooled_within_K`) instead of at `end_s`
+    /// if it comes first.
+    #[serde(default)]
+    pub stop_when_cooled: bool,
     /// Most explicit substeps per step before a run is refused (a tiny stable step means
     /// nearly coincident nodes).
     #[serde(default = "default_max_substeps")]
@@ -872,6 +876,9 @@ pub enum LineSearch {
 pub struct Diagnostics {
     /// Box of the gap indicator (8.12): lower corner.
     pub gap_box_min_m: Option<[f64; 3]>,
+    /// Track the cooling time `cooling_time_s`: the first step end after irradiation with
+    /// every node within this many kelvin of `boundary.ambient_K` (§8.5: 10 K).
+    pub cooled_within_K: Option<f64>,
     /// Box of the gap indicator (8.12): upper corner.
     pub gap_box_max_m: Option<[f64; 3]>,
     /// Named probes `[[diagnostics.probe]]` (thermo-elastic runs): u and θ interpolated at a

@@ -113,6 +113,15 @@ impl Scene {
                 positive(key, v, "s")?;
             }
         }
+        if let Some(t) = self.diagnostics.cooled_within_K {
+            positive("diagnostics.cooled_within_K", t, "K")?;
+        }
+        if self.time.stop_when_cooled && self.diagnostics.cooled_within_K.is_none() {
+            return Err(SceneError::new(
+                "time.stop_when_cooled",
+                "needs diagnostics.cooled_within_K (the tolerance that defines cooled)",
+            ));
+        }
         if let (Some(lo), Some(hi)) = (self.diagnostics.gap_box_min_m, self.diagnostics.gap_box_max_m) {
             all_finite("diagnostics.gap_box_min_m", &lo, "m")?;
             all_finite("diagnostics.gap_box_max_m", &hi, "m")?;

@@ -24,6 +24,7 @@
 //! | `rays/{reflections,level,index}` | u64 `[r]` | |
 //! | `surface/audit` | f64 `[3]` | with a lit surface (surface flux, on-body layer): discrete and continuum energy on it [J], largest relative error of a step |
 //! | `surface/deposits` | u64 `[1]` | deposits it counted (optional group: files without it restart the audit from zero) |
+//! | `qoi/cooling_time_s` | f64 `[1]` | first time every node is within `diagnostics.cooled_within_K` of the ambient (NaN = not reached; optional: files without it restart it unreached) |
 //! | `counters/limiter` | u64 `[2]` | limited conduction: tightening passes, steps that ran out of them (optional: files without it restart them from zero) |
 //! | `qoi/pool_extents_m` | f64 `[2]` | longest and widest melt pool seen (optional: files without it restart them from zero) |
 //!
@@ -113,6 +114,7 @@ fn unflat3(v: &[f64]) -> Vec<[f64; 3]> {
 /// Longest and widest melt pool seen [m] (optional: files without it restart them from zero).
 const POOL_EXTENTS: &str = "qoi/pool_extents_m";
 const LIMITER_COUNTERS: &str = "counters/limiter";
+const COOLING_TIME: &str = "qoi/cooling_time_s";
 
 /// The replicated f64 scalars of a state, by column name.
 fn f64_scalars(s: &ThermalState, dt: f64) -> [(&'static str, f64); 17] {
@@ -187,6 +189,7 @@ pub fn write_state(
     f.write_column(POOL_EXTENTS, 1, &only(&[s.qoi.max_pool_length, s.qoi.max_pool_width]))?;
     let c = &s.counters;
     f.write_column(LIMITER_COUNTERS, 1, &only_u(&[c.limiter_passes, c.limiter_unmet_steps]))?;
+    f.write_column(COOLING_TIME, 1, &only(&[s.qoi.cooling_time.unwrap_or(f64::NAN)]))?;
     if let Some(a) = &s.surface {
         f.write_column("surface/audit", 1, &only(&[a.discrete_j, a.continuum_j, a.max_relative_error]))?;
         f.write_column("surface/deposits", 1, &only_u(&[a.deposits]))?;
@@ -335,6 +338,11 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
     } else {
         vec![0.0, 0.0]
     };
+    let cooling_time = if f.exists(COOLING_TIME)? {
+        unopt(exact(f.read_all::<f64>(COOLING_TIME)?, 1, COOLING_TIME)?[0])
+    } else {
+        None
+    };
     let limiter = if f.exists(LIMITER_COUNTERS)? {
         exact(f.read_all::<u64>(LIMITER_COUNTERS)?, 2, LIMITER_COUNTERS)?
     } else {
@@ -385,6 +393,8 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         pool: None,
         max_pool_length: pool_extents[0],
         max_pool_width: pool_extents[1],
+        cooled_within: None,
+        cooling_time,
     };
     let state = ThermalState {
         node_gid,

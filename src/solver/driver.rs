@@ -289,7 +289,8 @@ impl<'p> ThermalRun<'p> {
         }
         let stored = system.stored_energy(&theta, &dist);
         let top_z = global.cloud.node_position.iter().map(|x| x[2]).fold(f64::NEG_INFINITY, f64::max);
-        let qoi = ThermalQoi::new(top_z, m.melting_temperature());
+        let qoi = ThermalQoi::new(top_z, m.melting_temperature())
+            .with_cooling(scene.boundary.ambient_K, scene.diagnostics.cooled_within_K);
         let mut source =
             crate::solver::sources::Sources::new(scene, &global, top_z).map_err(RunError::Source)?;
         source.localize_rays(&dist, scene.time.dt_s);
@@ -343,11 +344,8 @@ impl<'p> ThermalRun<'p> {
     /// Whether every source is off from `t` on: uniform heating past `until_s`, the laser past
     /// `off_after_s` or the end of its last track, and no ray in flight.
     fn heating_over(&self, t: f64) -> bool {
-        let h =
-            self.scene.heating.as_ref().is_none_or(|h| h.until_s.is_some_and(|u| t >= u) || h.power_W == 0.0);
-        let l = self.scene.laser.as_ref().is_none_or(|l| t >= self.laser_off_s || l.power_W == 0.0);
         let rays = self.rays_in_flight().is_none_or(|r| r.is_empty());
-        h && l && rays
+        sources_off(&self.scene, self.laser_off_s, t) && rays
     }
 
     /// Point powers averaged over [t0, t1] (6.7) of the local points; returns the total power
@@ -758,9 +756,17 @@ impl<'p> ThermalRun<'p> {
     }
 }
 
+/// Whether uniform heating is past `until_s` (or has no power) and the laser past
+/// `laser_off_s` (or has no power) at `t` (rays in flight not counted).
+pub(crate) fn sources_off(scene: &Scene, laser_off_s: f64, t: f64) -> bool {
+    let h = scene.heating.as_ref().is_none_or(|h| h.until_s.is_some_and(|u| t >= u) || h.power_W == 0.0);
+    let l = scene.laser.as_ref().is_none_or(|l| t >= laser_off_s || l.power_W == 0.0);
+    h && l
+}
+
 /// When the scene's laser stops for good: `laser.off_after_s`, or the end of its last scan
 /// track, whichever is first (`+∞` for a fixed spot without `off_after_s`).
-fn laser_off_time(scene: &Scene) -> f64 {
+pub(crate) fn laser_off_time(scene: &Scene) -> f64 {
     let Some(p) = crate::solver::sources::laser_params(scene) else { return f64::INFINITY };
     let track_end = crate::laser::ScanPath::new(&p.path).map_or(f64::INFINITY, |s| s.end_time());
     p.power.off_after_s.unwrap_or(f64::INFINITY).min(track_end)
@@ -931,8 +937,10 @@ impl ThermalRun<'_> {
         self.state.step = s.step;
         self.state.energy = s.energy;
         // The trackers continue; where the part's top and T_m are comes from the scene.
-        let (top_z, tm) = (self.state.qoi.top_z, self.state.qoi.melting_temperature);
-        self.state.qoi = ThermalQoi { top_z, melting_temperature: tm, gap_indicator: None, ..s.qoi };
+        let q = &self.state.qoi;
+        let (top_z, tm, cooled_within) = (q.top_z, q.melting_temperature, q.cooled_within);
+        self.state.qoi =
+            ThermalQoi { top_z, melting_temperature: tm, cooled_within, gap_indicator: None, ..s.qoi };
         self.state.counters = s.counters;
         self.source.emitted = s.emitted;
         // The audit continues where it stopped (a checkpoint of a scene without a lit surface,

@@ -110,6 +110,9 @@ pub struct TmQoi {
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 #[allow(non_snake_case)]
 pub struct ConstitutiveQoi {
+    /// max von Mises stress over the liquid and vapor points [Pa]: the Newtonian liquid
+    /// (4.24) keeps no deviatoric memory, so only its viscous stress 2η dev d remains.
+    pub liquid_max_von_mises_Pa: f64,
     /// Σ_p α_p v_p⁰: the accumulated plastic strain (4.31) integrated over the reference
     /// volume [m³] (divide by Σ v_p⁰ for the mean).
     pub plastic_strain_m3: f64,
@@ -160,6 +163,8 @@ pub struct TmRun {
     pub assembly_mallocs: u64,
     /// The ranks that share the assembly and the solves (none: one rank).
     comm: Option<mpi::topology::SimpleCommunicator>,
+    /// When the laser stops for good (the heating-over test of the trackers).
+    laser_off_s: f64,
 }
 
 /// Why a thermo-elastic run could not be set up.
@@ -186,7 +191,8 @@ impl TmRun {
                 let d = problem.data.as_ref().ok_or_else(|| {
                     TmSetupError::Material("physics.mechanics = \"full\" needs a material data file".into())
                 })?;
-                Some(ConstitutiveModel::from_data(d).map_err(|e| TmSetupError::Material(e.to_string()))?)
+                let m = ConstitutiveModel::from_data(d).map_err(|e| TmSetupError::Material(e.to_string()))?;
+                Some(m.with_stress_free_temperature(theta_init))
             }
             _ => None,
         };
@@ -241,7 +247,8 @@ impl TmRun {
                 step: 0,
                 theta,
                 energy: Default::default(),
-                qoi: crate::diagnostics::qoi::ThermalQoi::new(top_z, mat_melt),
+                qoi: crate::diagnostics::qoi::ThermalQoi::new(top_z, mat_melt)
+                    .with_cooling(scene.boundary.ambient_K, scene.diagnostics.cooled_within_K),
                 counters: Default::default(),
             },
             mech,
@@ -257,6 +264,7 @@ impl TmRun {
             rebuild_enlargements: 0,
             assembly_mallocs: 0,
             comm: None,
+            laser_off_s: crate::solver::driver::laser_off_time(scene),
         };
         run.mass = run.lumped_mass();
         if run.model.is_some() {
@@ -349,7 +357,7 @@ impl TmRun {
             let ta = t0 + done;
             let input_w = stages.time("sources", || self.sources(ta, ta + h_now))?;
             match self.solve(petsc, ta + h_now, h_now, stages)? {
-                Solved::Converged { x, newton, ksp, history } => {
+                Solved::Converged { x, newton, ksp, history, fixed_heat } => {
                     report.newton.push(newton);
                     report.ksp += ksp;
                     report.history = history;
@@ -358,7 +366,8 @@ impl TmRun {
                     *self.newton_histogram.entry(newton).or_insert(0) += 1;
                     self.source.commit();
                     self.state.energy.input += h_now * input_w;
-                    self.state.energy.boundary_loss += h_now * self.robin_power(&x);
+                    // Robin faces, and the heat drawn off through fixed temperatures.
+                    self.state.energy.boundary_loss += h_now * self.robin_power(&x) - fixed_heat;
                     let before = self.momentum();
                     stages.time("point_update", || self.update(&x, h_now)).map_err(|e| {
                         RunError::Source(format!("point update at t = {:e} s: {e}", ta + h_now))
@@ -390,7 +399,7 @@ impl TmRun {
                         return Err(RunError::Diverged { t: ta, halvings: report.halvings, reason });
                     }
                     eprintln!(
-                        "warning: thermo-elastic step at t = {ta:e} s: {reason}; retrying with dt = {:e} s",
+                        "warning: thermo-mechanical step at t = {ta:e} s: {reason}; retrying with dt = {:e} s",
                         h_now / 2.0
                     );
                     h = h_now / 2.0;
@@ -401,6 +410,18 @@ impl TmRun {
         self.state.step += 1;
         self.state.energy.stored = self.stored_enthalpy();
         self.last = report;
+        // The thermal trackers (peak θ, melt depth on the moved cloud, consolidation and
+        // cooling times), from the replicated state.
+        let theta_p = self.point_temperatures();
+        let c = &self.problem.cloud;
+        let z: Vec<f64> = c.point_position.iter().map(|x| x[2]).collect();
+        let over = crate::solver::driver::sources_off(&self.scene, self.laser_off_s, self.state.time);
+        let q = &mut self.state.qoi;
+        q.update(self.state.time, &self.state.theta, &theta_p, &z, &c.point_volume, over);
+        for &t in &theta_p {
+            q.point_min_temperature = q.point_min_temperature.min(t);
+            q.point_max_temperature = q.point_max_temperature.max(t);
+        }
         Ok(())
     }
 
@@ -553,6 +574,7 @@ impl TmRun {
             x: Vec::new(),
             bad: None,
             entries: Vec::new(),
+            fixed_heat: 0.0,
         };
         debug_assert_eq!(x.len(), 4 * nl);
         let mut ws = LinearWorkspace::new(petsc);
@@ -576,12 +598,20 @@ impl TmRun {
         stages.add("assembly", clock.elapsed().saturating_sub(r.ksp + halo));
         Ok(match outcome {
             NewtonOutcome::Converged(r) => {
+                // The converged residual was the last one evaluated.
+                let fixed_heat = dist.sum(step.fixed_heat);
                 let x = if dist.is_distributed() {
                     stages.time("halo_exchange", || gather_owned(&dist, &x, nn))?
                 } else {
                     x
                 };
-                Solved::Converged { x, newton: r.iterations, ksp: r.ksp_iterations, history: r.history }
+                Solved::Converged {
+                    x,
+                    newton: r.iterations,
+                    ksp: r.ksp_iterations,
+                    history: r.history,
+                    fixed_heat,
+                }
             }
             NewtonOutcome::Diverged { reason, .. } => Solved::Diverged(reason),
         })
@@ -730,6 +760,9 @@ impl TmRun {
                 cq.plastic_strain_m3 += h.alpha * self.volume0[p];
                 cq.max_plastic_strain = cq.max_plastic_strain.max(h.alpha);
                 cq.phase_fraction[h.phase.code() as usize] += c.point_volume[p];
+                if matches!(h.phase, cm::Phase::Liquid | cm::Phase::Vapor) {
+                    cq.liquid_max_von_mises_Pa = cq.liquid_max_von_mises_Pa.max(vm);
+                }
                 if h.resolidified {
                     cq.resolidified_fraction += c.point_volume[p];
                 }
@@ -867,6 +900,7 @@ impl TmRun {
             x: Vec::new(),
             bad: None,
             entries: Vec::new(),
+            fixed_heat: 0.0,
         }
         .with_f_n(&self.mech.f)
     }
@@ -1065,6 +1099,16 @@ impl TmRun {
         self.state.step = t.step;
         self.state.energy = t.energy;
         self.state.counters = t.counters;
+        // The trackers continue; the part's top, T_m and the cooling tolerance are the scene's.
+        let q = &self.state.qoi;
+        let (top_z, tm, cooled_within) = (q.top_z, q.melting_temperature, q.cooled_within);
+        self.state.qoi = crate::diagnostics::qoi::ThermalQoi {
+            top_z,
+            melting_temperature: tm,
+            cooled_within,
+            gap_indicator: None,
+            ..t.qoi
+        };
         self.source.emitted = t.emitted;
         if let (Some(a), Some(b)) = (&mut self.source.surface_audit, t.surface) {
             *a = b;

@@ -703,7 +703,10 @@ where
     let mut last_ckpt_wall = Instant::now();
     while run.state.step < total {
         run.step(Some(petsc), stages).map_err(|e| Failure::Failed(e.to_string()))?;
-        if run.state.step % sc.output.qoi_every_steps.max(1) == 0 || run.state.step == total {
+        // `time.stop_when_cooled`: the cooling time ends the run like its last step.
+        let cooled = sc.time.stop_when_cooled && run.state.qoi.cooling_time.is_some();
+        let final_step = run.state.step == total || cooled;
+        if run.state.step % sc.output.qoi_every_steps.max(1) == 0 || final_step {
             let e = run.state.energy;
             let q = &run.state.qoi;
             let mut row = vec![
@@ -726,7 +729,7 @@ where
             table.row(&row).map_err(|e| Failure::Output(e.to_string()))?;
         }
         let fields_due = fields_sim.due(run.state.time);
-        if every(sc.output.fields_every_steps, run.state.step) || fields_due || run.state.step == total {
+        if every(sc.output.fields_every_steps, run.state.step) || fields_due || final_step {
             write_fields(&mut series, ray_series.as_mut(), world, &run, stages, &mut log)?;
         }
         let wall_due =
@@ -734,9 +737,7 @@ where
         let (stop, wall_due) = agree_on_step(world, wall_due);
         let sim_due = ckpt_sim.due(run.state.time);
         // The last step's checkpoint is the final one, written once after the loop.
-        if (every(sc.output.checkpoint_every_steps, run.state.step) || sim_due || wall_due)
-            && run.state.step < total
-        {
+        if (every(sc.output.checkpoint_every_steps, run.state.step) || sim_due || wall_due) && !final_step {
             write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
             if wall_due && root {
                 println!("checkpoint at step {} (wall-time cadence)", run.state.step);
@@ -748,7 +749,7 @@ where
             run.state.time,
             &format!("θmax {:.1} K", run.state.qoi.max_temperature),
         );
-        if run.state.step < total && stop {
+        if !final_step && stop {
             let p = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
             if root {
                 println!(
@@ -765,6 +766,18 @@ where
                 p.display(),
                 out.display()
             )));
+        }
+        if cooled {
+            if root {
+                println!(
+                    "cooled: every node within {} K of {} K at t = {:e} s (step {}); the run ends here (time.stop_when_cooled)",
+                    sc.diagnostics.cooled_within_K.unwrap_or_default(),
+                    sc.boundary.ambient_K,
+                    run.state.time,
+                    run.state.step
+                );
+            }
+            break;
         }
     }
     if log.field_steps == 0 {

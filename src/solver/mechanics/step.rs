@@ -17,12 +17,17 @@ use crate::setup::Problem;
 use crate::solver::newton::{NonlinearSystem, SystemError};
 
 pub(super) enum Solved {
-    Converged { x: Vec<f64>, newton: usize, ksp: usize, history: Vec<f64> },
+    /// `fixed_heat`: heat [J] the fixed temperatures put in over the step (all ranks).
+    Converged {
+        x: Vec<f64>,
+        newton: usize,
+        ksp: usize,
+        history: Vec<f64>,
+        fixed_heat: f64,
+    },
     Diverged(String),
 }
 
-/// One thermo-elastic step as the nonlinear system Newton solves: unknowns per node
-/// (Δu_x, Δu_y, Δu_z, θ); rows scaled by `s_u` (momentum) and `s_th` (energy).
 /// The solid law of a step.
 pub(super) enum Law<'a> {
     /// The Neo-Hooke thermo-elastic solid (4.21)–(4.23).
@@ -93,6 +98,8 @@ fn law_tangent(
     }
 }
 
+/// One thermo-mechanical step as the nonlinear system Newton solves: unknowns per node
+/// (Δu_x, Δu_y, Δu_z, θ); rows scaled by `s_u` (momentum) and `s_th` (energy).
 pub(super) struct TmStep<'a> {
     pub(super) p: &'a Problem,
     pub(super) law: Law<'a>,
@@ -125,6 +132,11 @@ pub(super) struct TmStep<'a> {
     pub(super) x: Vec<f64>,
     pub(super) bad: Option<String>,
     pub(super) entries: Vec<[f64; 4]>,
+    /// Σ over this rank's owned fixed-temperature nodes (with mass) of their unconstrained
+    /// energy residual m_I (h(θ_I) − h_I^n) + Δt (Robin) − Δt R_I at the last residual: the
+    /// heat [J] the held temperature put into the body in the step (its negative leaves
+    /// through the fixed face), for the energy audit.
+    pub(super) fixed_heat: f64,
 }
 
 /// Kinematics of a point from the nodal increments: ΔF (6.25), θ_p, ∇θ_p in x_pn.
@@ -365,6 +377,7 @@ impl NonlinearSystem for TmStep<'_> {
                 wall[i][c] += eps * g * n[c];
             }
         }
+        self.fixed_heat = 0.0;
         for i in 0..self.n_owned {
             let mut s = [wall[i][0], wall[i][1], wall[i][2], 0.0];
             for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
@@ -380,6 +393,9 @@ impl NonlinearSystem for TmStep<'_> {
             }
             s[3] += self.mass[i] * (mat.enthalpy(x[4 * i + 3]) - self.h_n[i])
                 + self.dt * robin[i] * (x[4 * i + 3] - b.ambient);
+            if self.constrained[4 * i + 3] && self.mass[i] > 0.0 {
+                self.fixed_heat += s[3];
+            }
             for c in 0..4 {
                 let k = 4 * i + c;
                 f[k] = if self.constrained[k] {

@@ -52,7 +52,8 @@ pub const TM_COLUMNS: [&str; 20] = [
 ];
 
 /// Columns `qoi.csv` adds under `physics.mechanics = "full"` (after [`TM_COLUMNS`]).
-pub const FULL_COLUMNS: [&str; 8] = [
+pub const FULL_COLUMNS: [&str; 9] = [
+    "liquid_max_von_mises_Pa",
     "plastic_strain_m3",
     "max_plastic_strain",
     "phase_fraction_solid",
@@ -64,9 +65,19 @@ pub const FULL_COLUMNS: [&str; 8] = [
 ];
 
 /// The values of [`FULL_COLUMNS`].
-fn full_values(c: &crate::solver::mechanics::ConstitutiveQoi) -> [f64; 8] {
+fn full_values(c: &crate::solver::mechanics::ConstitutiveQoi) -> [f64; 9] {
     let f = c.phase_fraction;
-    [c.plastic_strain_m3, c.max_plastic_strain, f[0], f[1], f[2], f[3], f[4], c.resolidified_fraction]
+    [
+        c.liquid_max_von_mises_Pa,
+        c.plastic_strain_m3,
+        c.max_plastic_strain,
+        f[0],
+        f[1],
+        f[2],
+        f[3],
+        f[4],
+        c.resolidified_fraction,
+    ]
 }
 
 /// Runs a thermo-elastic scene on one rank; returns (steps, simulated time).
@@ -203,11 +214,14 @@ where
     let mut max_momentum_drift = 0.0f64;
     while run.state.step < total {
         run.step(petsc, stages).map_err(|e| Failure::Failed(e.to_string()))?;
+        // `time.stop_when_cooled`: the cooling time ends the run like its last step.
+        let cooled = sc.time.stop_when_cooled && run.state.qoi.cooling_time.is_some();
+        let final_step = run.state.step == total || cooled;
         let q = run.qoi();
         for a in 0..3 {
             max_momentum_drift = max_momentum_drift.max((q.momentum[a] - q0.momentum[a]).abs());
         }
-        if run.state.step % sc.output.qoi_every_steps.max(1) == 0 || run.state.step == total {
+        if run.state.step % sc.output.qoi_every_steps.max(1) == 0 || final_step {
             let e = run.state.energy;
             let last = &run.last;
             let mut row = vec![
@@ -243,11 +257,7 @@ where
         }
         let fields_due = fields_sim.due(run.state.time);
         let stop = STOP_REQUESTED.load(Ordering::SeqCst);
-        if every(sc.output.fields_every_steps, run.state.step)
-            || fields_due
-            || run.state.step == total
-            || stop
-        {
+        if every(sc.output.fields_every_steps, run.state.step) || fields_due || final_step || stop {
             write_fields(&mut series, world, &run, stages)?;
             field_steps += 1;
         }
@@ -263,7 +273,7 @@ where
             sc.output.checkpoint_wall_s.is_some_and(|w| last_ckpt_wall.elapsed().as_secs_f64() >= w);
         let sim_due = ckpt_sim.due(run.state.time);
         if (every(sc.output.checkpoint_every_steps, run.state.step) || sim_due || wall_due || stop)
-            && run.state.step < total
+            && !final_step
         {
             let p = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages)?;
             checkpoints.push(serde_json::json!({"step": run.state.step, "path": p.display().to_string()}));
@@ -284,6 +294,18 @@ where
                     out.display()
                 )));
             }
+        }
+        if cooled {
+            if root {
+                println!(
+                    "cooled: every node within {} K of {} K at t = {:e} s (step {}); the run ends here (time.stop_when_cooled)",
+                    sc.diagnostics.cooled_within_K.unwrap_or_default(),
+                    sc.boundary.ambient_K,
+                    run.state.time,
+                    run.state.step
+                );
+            }
+            break;
         }
     }
     if field_steps == 0 {
@@ -312,9 +334,11 @@ where
         .into_iter()
         .collect(),
     };
+    // Peak and lowest θ over the run, melt depth, consolidation and cooling times.
+    qoi.extend(run.state.qoi.to_map());
     for (k, v) in [
-        ("max_temperature_K", q.theta_max_K),
-        ("min_temperature_K", q.theta_min_K),
+        ("end_max_temperature_K", q.theta_max_K),
+        ("end_min_temperature_K", q.theta_min_K),
         ("max_displacement_m", q.max_displacement_m),
         ("max_von_mises_Pa", q.max_von_mises_Pa),
         ("mean_pressure_Pa", q.mean_pressure_Pa),
