@@ -23,6 +23,7 @@ PACKAGES=(
   paraview python3-paraview xvfb xauth
   fonts-dejavu-core libfontconfig1-dev libfreetype6-dev
   slurm-wlm munge
+  liggghts
 )
 # Optional: the FEM peer (FEniCSx/dolfinx 0.5 on bookworm), the plot and the quadrature of
 # jobs/bench-peer.sh. They are Debian's Python 3 modules, for /usr/bin/python3.

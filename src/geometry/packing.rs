@@ -23,7 +23,15 @@ pub enum DiameterDistribution {
     Uniform { d_min: f64, d_max: f64 },
     /// Normal `(mean, std_dev)` truncated to `[d_min, d_max]` (rejection sampling).
     TruncatedNormal { mean: f64, std_dev: f64, d_min: f64, d_max: f64 },
+    /// Log-normal: `ln d` normal with mean `ln median` and standard deviation
+    /// `ln geometric_std`, truncated to `[d_min, d_max]` (rejection sampling). The usual fit of
+    /// a metal powder's laser-diffraction sieve curve; build it from D10/D50/D90 with
+    /// [`DiameterDistribution::log_normal_from_quantiles`].
+    LogNormal { median: f64, geometric_std: f64, d_min: f64, d_max: f64 },
 }
+
+/// The standard normal quantile at 0.9, z₀.₉ = Φ⁻¹(0.9) (so D10 and D90 lie at ∓z₀.₉ σ).
+pub const Z90: f64 = 1.281_551_565_544_600_4;
 
 /// One spherical particle.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -110,9 +118,61 @@ fn invalid(name: &'static str, reason: String) -> GeometryError {
 }
 
 impl DiameterDistribution {
-    fn validate(&self) -> Result<(f64, f64), GeometryError> {
+    /// The log-normal through the number quantiles D10 < D50 < D90, truncated to
+    /// `[d_min, d_max]`: the least-squares fit of `ln d = μ + σ z` to the three points
+    /// `(−z₀.₉, ln D10)`, `(0, ln D50)`, `(z₀.₉, ln D90)`, i.e. `μ = (ln D10 + ln D50 + ln D90)/3`
+    /// and `σ = ln(D90/D10) / (2 z₀.₉)`; exact when D50² = D10·D90. The quantiles are of the
+    /// number distribution (each particle counts once), before truncation.
+    pub fn log_normal_from_quantiles(
+        d10: f64,
+        d50: f64,
+        d90: f64,
+        d_min: f64,
+        d_max: f64,
+    ) -> Result<Self, GeometryError> {
+        if !(d10.is_finite() && d10 > 0.0 && d50 > d10 && d90 > d50 && d90.is_finite()) {
+            return Err(invalid("diameters", format!("need 0 < D10 < D50 < D90, got {d10}, {d50}, {d90}")));
+        }
+        let mu = (d10.ln() + d50.ln() + d90.ln()) / 3.0;
+        let sigma = (d90 / d10).ln() / (2.0 * Z90);
+        let dist = DiameterDistribution::LogNormal { median: mu.exp(), geometric_std: sigma.exp(), d_min, d_max };
+        dist.validate()?;
+        Ok(dist)
+    }
+
+    /// The nominal median diameter (the D50 a packing window is measured in): the middle of
+    /// a uniform range, the mean of a truncated normal, the median of a log-normal (all
+    /// before truncation, clamped to `[d_min, d_max]`).
+    pub fn nominal_d50(&self) -> f64 {
+        match *self {
+            DiameterDistribution::Uniform { d_min, d_max } => 0.5 * (d_min + d_max),
+            DiameterDistribution::TruncatedNormal { mean, d_min, d_max, .. } => mean.clamp(d_min, d_max),
+            DiameterDistribution::LogNormal { median, d_min, d_max, .. } => median.clamp(d_min, d_max),
+        }
+    }
+
+    /// Smallest and largest admissible diameter `(d_min, d_max)`.
+    pub fn bounds(&self) -> (f64, f64) {
+        match *self {
+            DiameterDistribution::Uniform { d_min, d_max }
+            | DiameterDistribution::TruncatedNormal { d_min, d_max, .. }
+            | DiameterDistribution::LogNormal { d_min, d_max, .. } => (d_min, d_max),
+        }
+    }
+
+    /// Checks the parameters; returns `(d_min, d_max)`.
+    pub fn validate(&self) -> Result<(f64, f64), GeometryError> {
         let (lo, hi) = match *self {
             DiameterDistribution::Uniform { d_min, d_max } => (d_min, d_max),
+            DiameterDistribution::LogNormal { median, geometric_std, d_min, d_max } => {
+                if !(median.is_finite() && median > 0.0 && geometric_std.is_finite() && geometric_std >= 1.0) {
+                    return Err(invalid(
+                        "diameters",
+                        format!("log-normal needs median > 0 and geometric_std ≥ 1, got {median}, {geometric_std}"),
+                    ));
+                }
+                (d_min, d_max)
+            }
             DiameterDistribution::TruncatedNormal { mean, std_dev, d_min, d_max } => {
                 if !(std_dev.is_finite() && std_dev >= 0.0 && mean.is_finite()) {
                     return Err(invalid("diameters.std_dev", format!("must be ≥ 0, got {std_dev}")));
@@ -126,8 +186,8 @@ impl DiameterDistribution {
         Ok((lo, hi))
     }
 
-    /// Diameter of particle `i` for `seed`.
-    fn sample(&self, seed: u64, i: u64) -> f64 {
+    /// Diameter of particle `i` for `seed` (stream [`streams::PACKING_DIAMETER`]).
+    pub fn sample(&self, seed: u64, i: u64) -> f64 {
         match *self {
             DiameterDistribution::Uniform { d_min, d_max } => {
                 d_min + (d_max - d_min) * uniform(seed, streams::PACKING_DIAMETER, i)
@@ -140,6 +200,16 @@ impl DiameterDistribution {
                     }
                 }
                 mean.clamp(d_min, d_max)
+            }
+            DiameterDistribution::LogNormal { median, geometric_std, d_min, d_max } => {
+                let (mu, sigma) = (median.ln(), geometric_std.ln());
+                for k in 0..256u64 {
+                    let d = (mu + sigma * normal(seed, streams::PACKING_DIAMETER, (i << 8) | k)).exp();
+                    if (d_min..=d_max).contains(&d) {
+                        return d;
+                    }
+                }
+                median.clamp(d_min, d_max)
             }
         }
     }

@@ -45,6 +45,10 @@ pub mod streams {
     pub const PACKING_DROP: u64 = 0x5041_434B_0002;
     /// Roll directions when a particle lands exactly on top of another one.
     pub const PACKING_ROLL: u64 = 0x5041_434B_0003;
+    /// Shaking displacements of the built-in settling of a packed bed.
+    pub const SETTLE_SHAKE: u64 = 0x5041_434B_0004;
+    /// Initial (loose lattice) jitter of a bed handed to the DEM engine.
+    pub const DEM_START: u64 = 0x5041_434B_0005;
     /// Node jitter of a distorted mesh.
     pub const NODE_JITTER: u64 = 0x4A49_5454_0001;
 }
