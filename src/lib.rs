@@ -9,6 +9,7 @@ pub mod geometry;
 pub mod laser;
 pub mod material;
 pub mod model;
+pub mod pack;
 pub mod parallel;
 pub mod petsc;
 pub mod physics;

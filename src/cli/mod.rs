@@ -1,4 +1,5 @@
-//! The command line: `meltpoint check`, `meltpoint run`, `meltpoint --version`.
+//! The command line: `meltpoint check`, `meltpoint run`, `meltpoint study`, `meltpoint pack`,
+//! `meltpoint --version`.
 //!
 //! PETSc's single-dash options (`-ksp_type cg`, `-log_view`) are split off before clap parses
 //! the rest and go to PETSc's options database after the scene's `solver.petsc_options`.
@@ -51,6 +52,9 @@ enum Command {
     },
     /// Sweep speed/accuracy knobs: run every case, write study.csv, study.json and plots.
     Study(crate::study::StudyArgs),
+    /// Pack a powder layer (built-in or LIGGGHTS DEM): spheres.csv for a scene's
+    /// geometry.spheres_file, with density and coordination in packing.json.
+    Pack(crate::pack::PackArgs),
 }
 
 /// `meltpoint --version`: version, git hash, and the native libraries built against.
@@ -106,6 +110,10 @@ pub fn main() -> i32 {
     if let Command::Study(args) = &cli.command {
         return crate::study::main(args, &petsc_args);
     }
+    // Packing runs LIGGGHTS as a subprocess (its own MPI singleton): no MPI here either.
+    if let Command::Pack(args) = &cli.command {
+        return crate::pack::main(args);
+    }
     // Before MPI_Init: ROMIO, not OMPIO (whose shared-file-pointer semaphores hang a later open after a crash).
     meltpoint_io::select_mpi_io_component();
     let Some(universe) = mpi::initialize_with_threading(mpi::Threading::Funneled).map(|(u, _)| u) else {
@@ -125,7 +133,7 @@ pub fn main() -> i32 {
             };
             run::run(&world, input, &out, &set, &petsc_args)
         }
-        Command::Study(_) => unreachable!("dispatched before MPI initialization"),
+        Command::Study(_) | Command::Pack(_) => unreachable!("dispatched before MPI initialization"),
     };
     let code = match result {
         Ok(()) => 0,
