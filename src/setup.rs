@@ -5,7 +5,8 @@ use std::path::Path;
 
 use crate::discretization::{Body, Cloud, DiscretizationError, SearchParams, ShapeFunctions, ShapeParams};
 use crate::geometry::{
-    mesh_box, mesh_box_structured, mesh_sphere, rain_deposition, read_msh4, DiameterDistribution, RainParams,
+    mesh_box, mesh_box_structured, mesh_sphere, rain_deposition, read_msh4, read_spheres_csv, settle_bed,
+    DiameterDistribution, RainParams, SettleParams,
     TetMesh,
 };
 use crate::material::{MaterialData, MaterialError, Thermal};
@@ -94,7 +95,8 @@ pub fn material_data(scene: &Scene, scene_dir: &Path) -> Result<Option<MaterialD
     Ok(Some(data))
 }
 
-/// Mesh every body of the scene, in declaration order: boxes, spheres, meshes, powder.
+/// Mesh every body of the scene, in declaration order: boxes, spheres, meshes, powder (a
+/// generated bed or a sphere file).
 pub fn mesh_bodies(scene: &Scene, scene_dir: &Path) -> Result<Vec<(String, TetMesh)>, SetupError> {
     let g = &scene.geometry;
     let edge = |own: Option<f64>| own.or(g.edge_length_m).unwrap_or(1.0);
@@ -128,20 +130,57 @@ pub fn mesh_bodies(scene: &Scene, scene_dir: &Path) -> Result<Vec<(String, TetMe
         }
         out.push((m.name.clone(), mesh));
     }
+    let mut particles = Vec::new();
+    let mut particle_edge = None;
     if let Some(pb) = &g.powder {
+        use crate::pack::spec::{BuiltinPacking, DistributionKind};
         let top = g.boxes.iter().map(|b| b.max_m[2]).fold(f64::NEG_INFINITY, f64::max);
+        let (lo, hi) = (pb.diameter_min_m, pb.diameter_max_m);
+        let diameters = match pb.distribution {
+            DistributionKind::Uniform => DiameterDistribution::Uniform { d_min: lo, d_max: hi },
+            DistributionKind::LogNormal => DiameterDistribution::log_normal_from_quantiles(
+                pb.d10_m.unwrap_or(f64::NAN),
+                pb.d50_m.unwrap_or(f64::NAN),
+                pb.d90_m.unwrap_or(f64::NAN),
+                lo,
+                hi,
+            )
+            .map_err(DiscretizationError::from)?,
+        };
+        let seed = pb.seed.unwrap_or(scene.solver.seed);
         let bed = rain_deposition(&RainParams {
             count: pb.count,
-            diameters: DiameterDistribution::Uniform { d_min: pb.diameter_min_m, d_max: pb.diameter_max_m },
+            diameters,
             region_min: pb.region_min_m,
             region_max: pb.region_max_m,
             substrate_top: top,
-            seed: pb.seed.unwrap_or(scene.solver.seed),
+            seed,
         })
         .map_err(DiscretizationError::from)?;
-        for (i, p) in bed.particles.iter().enumerate() {
-            let mesh =
-                mesh_sphere(p.center, p.radius, edge(pb.edge_length_m)).map_err(DiscretizationError::from)?;
+        let bed = match pb.packing {
+            BuiltinPacking::Rain => bed,
+            BuiltinPacking::Settled => settle_bed(&bed, &SettleParams::default(), seed),
+        };
+        particles = bed.particles;
+        particle_edge = Some(edge(pb.edge_length_m));
+    }
+    if let Some(f) = &g.spheres_file {
+        let p = scene_dir.join(&f.file);
+        particles = read_spheres_csv(&p).map_err(DiscretizationError::from)?;
+        let h = edge(f.edge_length_m);
+        let d_min = 2.0 * particles.iter().map(|q| q.radius).fold(f64::INFINITY, f64::min);
+        if h > d_min {
+            let key = if f.edge_length_m.is_some() { "geometry.spheres_file.edge_length_m" } else { "geometry.edge_length_m" };
+            return Err(SetupError::File {
+                path: p.display().to_string(),
+                reason: format!("{key} = {h} m exceeds the smallest diameter in the file ({d_min} m)"),
+            });
+        }
+        particle_edge = Some(h);
+    }
+    if let Some(h) = particle_edge {
+        for (i, p) in particles.iter().enumerate() {
+            let mesh = mesh_sphere(p.center, p.radius, h).map_err(DiscretizationError::from)?;
             out.push((format!("powder.{i}"), mesh));
         }
     }

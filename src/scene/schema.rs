@@ -64,8 +64,21 @@ pub struct Geometry {
     /// Imported gmsh `.msh` v4 tetrahedral meshes.
     #[serde(default, rename = "mesh")]
     pub meshes: Vec<MeshBody>,
-    /// A seeded rain-deposition powder bed on the substrate.
+    /// A seeded powder bed packed on the substrate by the built-in engine.
     pub powder: Option<PowderBed>,
+    /// Powder particles read from a sphere CSV file (`meltpoint pack`'s `spheres.csv`).
+    pub spheres_file: Option<SpheresFile>,
+}
+
+/// Spheres from a file, named `powder.0`, `powder.1`, … like a generated bed's.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpheresFile {
+    /// Path of a CSV with the header `x_m,y_m,z_m,radius_m`, relative to the scene.
+    pub file: String,
+    /// Target edge length of particle meshes (else `geometry.edge_length_m`); at most the
+    /// smallest diameter in the file (checked when the file is read).
+    pub edge_length_m: Option<f64>,
 }
 
 /// An axis-aligned box.
@@ -115,16 +128,29 @@ pub struct MeshBody {
     pub scale_to_m: f64,
 }
 
-/// A generated powder bed (rain deposition with a diameter distribution).
+/// A generated powder bed: rain deposition with a diameter distribution, then (by default)
+/// settling under gravity with overlap removal. Larger beds and DEM packings: `meltpoint
+/// pack`, then `geometry.spheres_file`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PowderBed {
     /// Number of particles.
     pub count: usize,
-    /// Smallest particle diameter.
+    /// Smallest particle diameter (the truncation of a log-normal).
     pub diameter_min_m: f64,
-    /// Largest particle diameter.
+    /// Largest particle diameter (the truncation of a log-normal).
     pub diameter_max_m: f64,
+    /// `"uniform"` in `[diameter_min_m, diameter_max_m]`, or `"log-normal"` through
+    /// `d10_m`, `d50_m`, `d90_m`.
+    #[serde(default = "default_powder_distribution")]
+    pub distribution: crate::pack::spec::DistributionKind,
+    /// Number quantiles of a log-normal.
+    pub d10_m: Option<f64>,
+    pub d50_m: Option<f64>,
+    pub d90_m: Option<f64>,
+    /// `"settled"` (rain deposition, then settling) or `"rain"` (rain deposition alone).
+    #[serde(default)]
+    pub packing: crate::pack::spec::BuiltinPacking,
     /// Lower (x, y) corner of the deposition region.
     pub region_min_m: [f64; 2],
     /// Upper (x, y) corner of the deposition region.
@@ -133,6 +159,10 @@ pub struct PowderBed {
     pub seed: Option<u64>,
     /// Target edge length of particle meshes (else `geometry.edge_length_m`).
     pub edge_length_m: Option<f64>,
+}
+
+fn default_powder_distribution() -> crate::pack::spec::DistributionKind {
+    crate::pack::spec::DistributionKind::Uniform
 }
 
 /// Support search (6.36) and LME (6.38) parameters.

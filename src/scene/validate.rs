@@ -147,7 +147,7 @@ impl Scene {
         let mut v: Vec<String> = g.boxes.iter().map(|b| b.name.clone()).collect();
         v.extend(g.spheres.iter().map(|s| s.name.clone()));
         v.extend(g.meshes.iter().map(|m| m.name.clone()));
-        if g.powder.is_some() {
+        if g.powder.is_some() || g.spheres_file.is_some() {
             v.push("powder".into());
         }
         v
@@ -156,9 +156,26 @@ impl Scene {
 
 impl Geometry {
     fn validate(&self) -> R {
-        if self.boxes.is_empty() && self.spheres.is_empty() && self.meshes.is_empty() && self.powder.is_none()
+        if self.boxes.is_empty()
+            && self.spheres.is_empty()
+            && self.meshes.is_empty()
+            && self.powder.is_none()
+            && self.spheres_file.is_none()
         {
             return Err(SceneError::new("geometry", "declares no body (box, sphere, mesh or powder)"));
+        }
+        if let Some(f) = &self.spheres_file {
+            if self.powder.is_some() {
+                return Err(SceneError::new(
+                    "geometry.spheres_file",
+                    "cannot be combined with geometry.powder (both name their particles powder.N)",
+                ));
+            }
+            if f.file.trim().is_empty() {
+                return Err(SceneError::new("geometry.spheres_file.file", "must not be empty"));
+            }
+            // the smallest diameter is known once the file is read (set-up checks it)
+            self.edge("geometry.spheres_file", f.edge_length_m, f64::INFINITY, "the file's spheres")?;
         }
         if let Some(h) = self.edge_length_m {
             positive("geometry.edge_length_m", h, "m")?;
@@ -229,6 +246,37 @@ impl Geometry {
                             pb.diameter_max_m
                         ),
                     ));
+                }
+            }
+            use crate::pack::spec::DistributionKind;
+            let q = [("d10_m", pb.d10_m), ("d50_m", pb.d50_m), ("d90_m", pb.d90_m)];
+            match pb.distribution {
+                DistributionKind::Uniform => {
+                    if let Some((k, _)) = q.iter().find(|(_, v)| v.is_some()) {
+                        return Err(SceneError::new(
+                            format!("geometry.powder.{k}"),
+                            "only for distribution = \"log-normal\"",
+                        ));
+                    }
+                }
+                DistributionKind::LogNormal => {
+                    let mut d = [0.0; 3];
+                    for (i, (k, v)) in q.iter().enumerate() {
+                        let path = format!("geometry.powder.{k}");
+                        d[i] = v.ok_or_else(|| {
+                            SceneError::new(&path, "missing: a log-normal needs d10_m, d50_m and d90_m (m)")
+                        })?;
+                        positive(&path, d[i], "m")?;
+                    }
+                    if !(d[0] < d[1] && d[1] < d[2]) {
+                        return Err(SceneError::new("geometry.powder.d50_m", "need d10_m < d50_m < d90_m"));
+                    }
+                    if !(pb.diameter_min_m < d[1] && d[1] < pb.diameter_max_m) {
+                        return Err(SceneError::new(
+                            "geometry.powder.d50_m",
+                            "must lie inside [diameter_min_m, diameter_max_m]",
+                        ));
+                    }
                 }
             }
             if self.boxes.is_empty() {
