@@ -6,8 +6,7 @@ use std::path::Path;
 use crate::discretization::{Body, Cloud, DiscretizationError, SearchParams, ShapeFunctions, ShapeParams};
 use crate::geometry::{
     mesh_box, mesh_box_structured, mesh_sphere, rain_deposition, read_msh4, read_spheres_csv, settle_bed,
-    DiameterDistribution, RainParams, SettleParams,
-    TetMesh,
+    DiameterDistribution, RainParams, SettleParams, TetMesh,
 };
 use crate::material::{MaterialData, MaterialError, Thermal};
 use crate::physics::boundary::ThermalBoundary;
@@ -170,7 +169,11 @@ pub fn mesh_bodies(scene: &Scene, scene_dir: &Path) -> Result<Vec<(String, TetMe
         let h = edge(f.edge_length_m);
         let d_min = 2.0 * particles.iter().map(|q| q.radius).fold(f64::INFINITY, f64::min);
         if h > d_min {
-            let key = if f.edge_length_m.is_some() { "geometry.spheres_file.edge_length_m" } else { "geometry.edge_length_m" };
+            let key = if f.edge_length_m.is_some() {
+                "geometry.spheres_file.edge_length_m"
+            } else {
+                "geometry.edge_length_m"
+            };
             return Err(SetupError::File {
                 path: p.display().to_string(),
                 reason: format!("{key} = {h} m exceeds the smallest diameter in the file ({d_min} m)"),

@@ -62,7 +62,12 @@ fn log_normal_sampler_matches_d10_d50_d90() {
     let mut d: Vec<f64> = (0..n).map(|i| dist.sample(7, i)).collect();
     d.sort_by(f64::total_cmp);
     let q = |p: f64| d[(p * n as f64) as usize];
-    println!("log-normal: D10 {:.2} µm, D50 {:.2} µm, D90 {:.2} µm", q(0.1) * 1e6, q(0.5) * 1e6, q(0.9) * 1e6);
+    println!(
+        "log-normal: D10 {:.2} µm, D50 {:.2} µm, D90 {:.2} µm",
+        q(0.1) * 1e6,
+        q(0.5) * 1e6,
+        q(0.9) * 1e6
+    );
     for (p, want) in [(0.1, d10), (0.5, d50), (0.9, d90)] {
         assert!((q(p) / want - 1.0).abs() < 0.015, "quantile {p}: {} vs {want}", q(p));
     }
@@ -81,7 +86,8 @@ fn log_normal_sampler_matches_d10_d50_d90() {
 pub fn bed_30um(count: usize, seed: u64) -> RainParams {
     RainParams {
         count,
-        diameters: DiameterDistribution::log_normal_from_quantiles(20e-6, 30e-6, 45e-6, 15e-6, 60e-6).unwrap(),
+        diameters: DiameterDistribution::log_normal_from_quantiles(20e-6, 30e-6, 45e-6, 15e-6, 60e-6)
+            .unwrap(),
         region_min: [0.0, 0.0],
         region_max: [210e-6, 210e-6],
         substrate_top: 0.0,
@@ -122,12 +128,16 @@ fn builtin_settled_packing_is_dense_and_admissible() {
     assert!(after.density >= 0.58, "settled density {}", after.density);
     // deterministic for a seed
     let again = settle_bed(&rain, &SettleParams::default(), p.seed);
-    assert!(bed.particles.iter().zip(&again.particles).all(|(a, b)| (0..3)
-        .all(|k| a.center[k].to_bits() == b.center[k].to_bits())));
+    assert!(bed
+        .particles
+        .iter()
+        .zip(&again.particles)
+        .all(|(a, b)| (0..3).all(|k| a.center[k].to_bits() == b.center[k].to_bits())));
 }
 
 fn layer(extra: &[&str]) -> meltpoint::pack::Pack {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/jobs/packs/layer-30um.toml")).unwrap();
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/jobs/packs/layer-30um.toml")).unwrap();
     let set: Vec<String> = extra.iter().map(|s| s.to_string()).collect();
     meltpoint::pack::spec::parse(&text, &set).unwrap()
 }
@@ -163,8 +173,11 @@ fn liggghts_layer_is_dense_and_deterministic() {
     }
     // determinism: the same seed again, bitwise
     let again = pack(&p, Engine::Liggghts, &tmp("dem-again")).unwrap();
-    assert!(dem.particles.iter().zip(&again.particles).all(|(a, b)| (0..3)
-        .all(|k| a.center[k].to_bits() == b.center[k].to_bits())));
+    assert!(dem
+        .particles
+        .iter()
+        .zip(&again.particles)
+        .all(|(a, b)| (0..3).all(|k| a.center[k].to_bits() == b.center[k].to_bits())));
     // and the outputs a scene reads
     meltpoint::pack::write_outputs(&p, &dem, &dir).unwrap();
     let back = meltpoint::geometry::read_spheres_csv(&dir.join("spheres.csv")).unwrap();
@@ -186,7 +199,8 @@ fn missing_liggghts_is_a_typed_error() {
 
 #[test]
 fn pack_file_errors_name_the_key() {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/jobs/packs/layer-30um.toml")).unwrap();
+    let text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/jobs/packs/layer-30um.toml")).unwrap();
     let cases = [
         ("diameters.d50_m=50e-6", "diameters.d50_m"),
         ("diameters.max_m=1e-6", "diameters.max_m"),
@@ -236,7 +250,8 @@ dt_s = 1e-7
     let names: Vec<&str> = bodies.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(names, ["plate", "powder.0", "powder.1", "powder.2"]);
     // an edge longer than the smallest diameter is refused, naming the key
-    let coarse = meltpoint::scene::parse(scene, &["geometry.spheres_file.edge_length_m=1e-4".into()]).unwrap();
+    let coarse =
+        meltpoint::scene::parse(scene, &["geometry.spheres_file.edge_length_m=1e-4".into()]).unwrap();
     let e = meltpoint::setup::mesh_bodies(&coarse.scene, &dir).unwrap_err();
     assert!(e.to_string().contains("geometry.spheres_file.edge_length_m"), "{e}");
     // and it cannot be combined with a generated bed
@@ -252,4 +267,29 @@ dt_s = 1e-7
     )
     .unwrap_err();
     assert_eq!(both.path, "geometry.spheres_file");
+}
+
+/// `meltpoint pack` prints the figures, writes its files, and exits 2 naming the key on bad
+/// input.
+#[test]
+fn pack_command_runs_and_rejects_bad_input() {
+    let bin = env!("CARGO_BIN_EXE_meltpoint");
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/jobs/packs/layer-30um.toml");
+    let out = tmp("cli");
+    let o = std::process::Command::new(bin)
+        .args(["pack", spec, "--engine", "builtin", "--set", "count=60", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("density") && stdout.contains("coordination"), "{stdout}");
+    assert!(out.join("spheres.csv").exists() && out.join("packing.json").exists());
+    let o = std::process::Command::new(bin).args(["pack", spec, "--set", "count=0"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("count: must be >= 1"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }

@@ -135,7 +135,8 @@ impl DiameterDistribution {
         }
         let mu = (d10.ln() + d50.ln() + d90.ln()) / 3.0;
         let sigma = (d90 / d10).ln() / (2.0 * Z90);
-        let dist = DiameterDistribution::LogNormal { median: mu.exp(), geometric_std: sigma.exp(), d_min, d_max };
+        let dist =
+            DiameterDistribution::LogNormal { median: mu.exp(), geometric_std: sigma.exp(), d_min, d_max };
         dist.validate()?;
         Ok(dist)
     }
@@ -165,7 +166,8 @@ impl DiameterDistribution {
         let (lo, hi) = match *self {
             DiameterDistribution::Uniform { d_min, d_max } => (d_min, d_max),
             DiameterDistribution::LogNormal { median, geometric_std, d_min, d_max } => {
-                if !(median.is_finite() && median > 0.0 && geometric_std.is_finite() && geometric_std >= 1.0) {
+                if !(median.is_finite() && median > 0.0 && geometric_std.is_finite() && geometric_std >= 1.0)
+                {
                     return Err(invalid(
                         "diameters",
                         format!("log-normal needs median > 0 and geometric_std ≥ 1, got {median}, {geometric_std}"),

@@ -118,7 +118,8 @@ pub fn sphere_box_volume(c: &[f64; 3], r: f64, lo: &[f64; 3], hi: &[f64; 3]) -> 
             }
             let sub = 4;
             for s in 0..sub {
-                let (sa, sb) = (a + (b - a) * s as f64 / sub as f64, a + (b - a) * (s + 1) as f64 / sub as f64);
+                let (sa, sb) =
+                    (a + (b - a) * s as f64 / sub as f64, a + (b - a) * (s + 1) as f64 / sub as f64);
                 let (m, h) = (0.5 * (sa + sb), 0.5 * (sb - sa));
                 for &(x, wt) in gl {
                     let th = m + h * x;
@@ -279,7 +280,8 @@ pub fn packing_report(
     contact_tolerance: f64,
 ) -> PackingReport {
     let z = contact_counts(particles, contact_tolerance);
-    let inside: Vec<usize> = (0..particles.len()).filter(|&i| window.contains(&particles[i].center)).collect();
+    let inside: Vec<usize> =
+        (0..particles.len()).filter(|&i| window.contains(&particles[i].center)).collect();
     let mean = |ids: &mut dyn Iterator<Item = usize>| {
         let (s, n) = ids.fold((0usize, 0usize), |(s, n), i| (s + z[i], n + 1));
         if n == 0 {

@@ -8,8 +8,8 @@
 //! over the neighbour pairs in index order, each pair pushed apart along its centre line in
 //! inverse proportion to the particles' masses, and every particle is kept on the plate and
 //! inside the side walls. A final stage without shaking or gravity projects until the largest
-//! overlap is below `tolerance · d_min`. A rain deposition (density 0.31–0.45) settles to
-//! about 0.58 in the standard window. Pure and deterministic: every draw is keyed by
+//! overlap is below `tolerance · d_min`. On the D50 = 30 µm layer of docs/packing.md a rain
+//! deposition at 0.57–0.58 in the standard window settles to 0.61–0.63, its bed 12–15 % lower. Pure and deterministic: every draw is keyed by
 //! `(seed, stream, cycle · n + particle)`.
 
 use super::packing_stats::pairs_within;
@@ -38,9 +38,17 @@ pub struct SettleParams {
 
 impl Default for SettleParams {
     /// The defaults of `geometry.powder.packing = "settled"` and `meltpoint pack`'s built-in
-    /// engine (tuned on 60–300 particle beds: more cycles change the density by < 0.01).
+    /// engine. More cycles compact further, slowly (D50 = 30 µm layer, seed 1: 100 cycles
+    /// 0.585, 400 cycles 0.612, 1600 cycles 0.629 in the window; the cost is linear).
     fn default() -> Self {
-        Self { cycles: 400, gravity_step: 0.02, shake: 0.08, sweeps: 6, tolerance: 1e-6, max_final_sweeps: 20_000 }
+        Self {
+            cycles: 400,
+            gravity_step: 0.02,
+            shake: 0.08,
+            sweeps: 6,
+            tolerance: 1e-6,
+            max_final_sweeps: 20_000,
+        }
     }
 }
 

@@ -91,7 +91,8 @@ pub struct DemPlan {
 /// The plan for `diameters` at `positions` (see [`LiggghtsSpec`]).
 pub fn plan(diameters: &[f64], positions: &[[f64; 3]], d50: f64, c: &Container, l: &LiggghtsSpec) -> DemPlan {
     let d_min = diameters.iter().copied().fold(f64::INFINITY, f64::min);
-    let dt = l.rayleigh_fraction * rayleigh_time(0.5 * d_min, l.youngs_modulus_Pa, l.poisson_ratio, l.density_kg_m3);
+    let dt = l.rayleigh_fraction
+        * rayleigh_time(0.5 * d_min, l.youngs_modulus_Pa, l.poisson_ratio, l.density_kg_m3);
     let top = positions.iter().zip(diameters).map(|(p, d)| p[2] + 0.5 * d).fold(c.plate_z, f64::max);
     let t_fall = (2.0 * (top - c.plate_z) / l.gravity_m_s2).sqrt();
     let free_fall_steps = (t_fall / dt).ceil() as u64;
@@ -226,7 +227,9 @@ pub fn read_dump(path: &Path) -> Result<Vec<Particle>, PackError> {
     for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let f: Vec<&str> = line.split_whitespace().collect();
         let num = |k: usize| -> Result<f64, PackError> {
-            f.get(k).and_then(|v| v.parse::<f64>().ok()).ok_or_else(|| bad(format!("atom line {}: `{line}`", n + 1)))
+            f.get(k)
+                .and_then(|v| v.parse::<f64>().ok())
+                .ok_or_else(|| bad(format!("atom line {}: `{line}`", n + 1)))
         };
         let id = num(0)? as u64;
         let p = Particle { center: [num(1)?, num(2)?, num(3)?], radius: num(4)? };
@@ -298,7 +301,11 @@ pub fn run(
             t.push_str("\nstderr: ");
             t.push_str(err_text.trim());
         }
-        return Err(PackError::LiggghtsFailed { dir: dir.to_path_buf(), reason: format!("exit status {status}"), tail: t });
+        return Err(PackError::LiggghtsFailed {
+            dir: dir.to_path_buf(),
+            reason: format!("exit status {status}"),
+            tail: t,
+        });
     }
     let marker = out_text
         .lines()

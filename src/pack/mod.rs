@@ -74,7 +74,9 @@ impl PackError {
     /// The process exit code for this error.
     pub fn exit_code(&self) -> i32 {
         match self {
-            PackError::Input(_) | PackError::Geometry(GeometryError::InvalidParameter { .. }) => EXIT_BAD_INPUT,
+            PackError::Input(_) | PackError::Geometry(GeometryError::InvalidParameter { .. }) => {
+                EXIT_BAD_INPUT
+            }
             _ => EXIT_FAILURE,
         }
     }
@@ -142,10 +144,15 @@ pub fn pack(pack: &Pack, engine: Engine, dir: &Path) -> Result<PackResult, PackE
             (bed.particles, None, None)
         }
         Engine::Liggghts => {
-            let c = liggghts::Container { region_min: s.region_min_m, region_max: s.region_max_m, plate_z: s.plate_z_m };
+            let c = liggghts::Container {
+                region_min: s.region_min_m,
+                region_max: s.region_max_m,
+                plate_z: s.plate_z_m,
+            };
             let d_min = d.iter().copied().fold(f64::INFINITY, f64::min);
             let start = liggghts::initial_positions(&d, &c, 0.1 * d_min, s.seed);
-            let (ps, out, plan) = liggghts::run(&d, &start, d50, &c, &s.liggghts, s.seed, &dir.join("liggghts"))?;
+            let (ps, out, plan) =
+                liggghts::run(&d, &start, d50, &c, &s.liggghts, s.seed, &dir.join("liggghts"))?;
             (ps, Some(out), Some(plan))
         }
     };

@@ -338,23 +338,33 @@ fn validate(s: &PackSpec) -> Result<DiameterDistribution, SceneError> {
         DistributionKind::Uniform => {
             for (k, v) in [("d10_m", d.d10_m), ("d50_m", d.d50_m), ("d90_m", d.d90_m)] {
                 if v.is_some() {
-                    return Err(SceneError::new(format!("diameters.{k}"), "only for distribution = \"log-normal\""));
+                    return Err(SceneError::new(
+                        format!("diameters.{k}"),
+                        "only for distribution = \"log-normal\"",
+                    ));
                 }
             }
             DiameterDistribution::Uniform { d_min: d.min_m, d_max: d.max_m }
         }
         DistributionKind::LogNormal => {
             let mut q = [0.0; 3];
-            for (i, (k, v)) in [("d10_m", d.d10_m), ("d50_m", d.d50_m), ("d90_m", d.d90_m)].into_iter().enumerate() {
+            for (i, (k, v)) in
+                [("d10_m", d.d10_m), ("d50_m", d.d50_m), ("d90_m", d.d90_m)].into_iter().enumerate()
+            {
                 let path = format!("diameters.{k}");
-                q[i] = v.ok_or_else(|| SceneError::new(&path, "missing: a log-normal needs d10_m, d50_m and d90_m"))?;
+                q[i] = v.ok_or_else(|| {
+                    SceneError::new(&path, "missing: a log-normal needs d10_m, d50_m and d90_m")
+                })?;
                 positive(&path, q[i], "m")?;
             }
             if !(q[0] < q[1] && q[1] < q[2]) {
                 return Err(SceneError::new("diameters.d50_m", "need d10_m < d50_m < d90_m"));
             }
             if !(d.min_m < q[1] && q[1] < d.max_m) {
-                return Err(SceneError::new("diameters.min_m", "the truncation [min_m, max_m] must contain d50_m"));
+                return Err(SceneError::new(
+                    "diameters.min_m",
+                    "the truncation [min_m, max_m] must contain d50_m",
+                ));
             }
             DiameterDistribution::log_normal_from_quantiles(q[0], q[1], q[2], d.min_m, d.max_m)
                 .map_err(|e| SceneError::new("diameters", e.to_string()))?
@@ -377,7 +387,10 @@ fn validate(s: &PackSpec) -> Result<DiameterDistribution, SceneError> {
         if !(side.is_finite() && side > d.max_m) {
             return Err(SceneError::new(
                 format!("region_max_m.{a}"),
-                format!("must exceed region_min_m by more than diameters.max_m = {} m, got {side} m", d.max_m),
+                format!(
+                    "must exceed region_min_m by more than diameters.max_m = {} m, got {side} m",
+                    d.max_m
+                ),
             ));
         }
     }
