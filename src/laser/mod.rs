@@ -1,7 +1,8 @@
 //! Laser heat input (chapter 5, §6.1, §7.4–7.5): power in time, scan path, radial profiles,
 //! volumetric sources and the absorbed power per material point.
 //!
-//! This module depends on nothing else in meltpoint: it has its own parameter structs (serde),
+//! This module depends on nothing else in meltpoint but the counter-based generator of
+//! [`crate::geometry::random`] (island order of [`strategy`]): it has its own parameter structs (serde),
 //! which the scene fills. Units are SI. The beam points along −x3; `r` is the lateral distance
 //! to the focal midpoint and `z` the depth below the top of the irradiated part (6.8).
 //!
@@ -26,6 +27,7 @@ pub mod power;
 pub mod quadrature;
 pub mod radial;
 pub mod source;
+pub mod strategy;
 pub mod surface;
 
 use serde::{Deserialize, Serialize};
@@ -33,13 +35,14 @@ use serde::{Deserialize, Serialize};
 pub use deposit::{column_top_depths, depths_below_plane, ordered_sum, point_powers, PointPowerSummary};
 pub use error::{LaserError, Result};
 pub use gusarov::GusarovProfile;
-pub use path::{LitInterval, ScanPath, ScanPathParams, TrackParams};
+pub use path::{LitInterval, PathSummary, ScanPath, ScanPathParams, TrackParams};
 pub use power::{PowerParams, PowerSchedule, PulseParams};
 pub use radial::{Radial, RadialKind, RadialParams};
 pub use source::{
     BeerLambertParams, BeerLambertSource, GusarovParams, GusarovSource, Source, SourceParams,
     SurfaceFluxProfile, SurfaceLayerParams, SurfaceLayerSource, VolumetricSource,
 };
+pub use strategy::{ContourOrder, HatchParams, HatchPattern, IslandOrder, StrategyError};
 pub use surface::{SurfaceFlux, SurfaceFluxParams, SurfacePowerSummary, SurfaceTriangle, TriangleRule};
 
 /// Everything a scene says about the laser.

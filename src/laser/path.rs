@@ -61,6 +61,19 @@ pub struct ScanPath {
     segments: Vec<Segment>,
 }
 
+/// What a scan path amounts to: for `meltpoint check` and the energy a run must emit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathSummary {
+    /// Tracks (0 for a fixed spot).
+    pub tracks: usize,
+    /// Σ track length [m].
+    pub length_m: f64,
+    /// Σ track length / speed: the time the path is lit [s] (`+∞` for a fixed spot).
+    pub on_time_s: f64,
+    /// Time at which the last track ends [s] (`+∞` for a fixed spot).
+    pub end_s: f64,
+}
+
 /// One lit piece of a time interval: `[t0, t1)` lies within one track (or the fixed spot).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LitInterval {
@@ -107,6 +120,16 @@ impl ScanPath {
     /// Time at which the last track ends (`+∞` for a fixed spot).
     pub fn end_time(&self) -> f64 {
         self.segments.last().map_or(f64::INFINITY, |s| s.t_off)
+    }
+
+    /// Number of tracks, their total length, the lit time and the end time.
+    pub fn summary(&self) -> PathSummary {
+        if self.fixed.is_some() {
+            return PathSummary { tracks: 0, length_m: 0.0, on_time_s: f64::INFINITY, end_s: f64::INFINITY };
+        }
+        let length_m = self.segments.iter().map(|s| (s.to[0] - s.from[0]).hypot(s.to[1] - s.from[1])).sum();
+        let on_time_s = self.segments.iter().map(|s| s.t_off - s.t_on).sum();
+        PathSummary { tracks: self.segments.len(), length_m, on_time_s, end_s: self.end_time() }
     }
 
     /// Whether the laser is on at `t` (on a track's half-open interval `[t_on, t_off)`, or from
