@@ -215,6 +215,14 @@ pub struct Laser {
     pub spot_m: Option<[f64; 2]>,
     /// Laser switched off after this time (e.g. 0.1 ms irradiation in §7.4).
     pub off_after_s: Option<f64>,
+    /// A scan strategy expanded into tracks (hatch over a rectangle, contour, islands,
+    /// rotation per layer: [`crate::laser::strategy`]); excludes `track` and `spot_m`.
+    pub hatch: Option<crate::laser::HatchParams>,
+    /// Several beams `[[laser.beam]]`, each with its own path and, if it gives them, its own
+    /// power, pulsing and switch-off time; the sources of all beams add up. With beams the
+    /// laser table holds no path (`track`, `hatch`, `spot_m`) of its own.
+    #[serde(default, rename = "beam")]
+    pub beams: Vec<Beam>,
     /// Overlap correction of §7.4 as the discrete renormalization Σ_p P_p = ζP.
     #[serde(default)]
     pub overlap_correction: bool,
@@ -370,6 +378,80 @@ pub struct Track {
     pub to_m: [f64; 2],
     /// Scan speed.
     pub speed_m_s: f64,
+    /// Laser-off time before this track starts (the jump from the previous one; default 0).
+    #[serde(default)]
+    pub idle_before_s: f64,
+}
+
+/// One beam of a laser with several `[[laser.beam]]`: its path (exactly one of `track`,
+/// `hatch`, `spot_m`) and, where it gives them, its own power, pulsing and switch-off time
+/// (else those of the laser table). The source model and optics are the laser table's.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Beam {
+    /// Nominal power P (5.1) of this beam (else `laser.power_W`).
+    pub power_W: Option<f64>,
+    /// Pulsing (5.2) of this beam (else `laser.pulse`; `duty = 1` is continuous).
+    pub pulse: Option<Pulse>,
+    /// Straight tracks.
+    #[serde(default, rename = "track")]
+    pub tracks: Vec<Track>,
+    /// A scan strategy expanded into tracks.
+    pub hatch: Option<crate::laser::HatchParams>,
+    /// A fixed spot center (x, y).
+    pub spot_m: Option<[f64; 2]>,
+    /// This beam switched off after this time (else `laser.off_after_s`).
+    pub off_after_s: Option<f64>,
+}
+
+/// One beam as the sources build it: the beam's keys, else the laser table's.
+#[derive(Debug, Clone, Copy)]
+pub struct BeamView<'a> {
+    /// Power [W].
+    pub power_W: f64,
+    /// Pulsing.
+    pub pulse: Option<&'a Pulse>,
+    /// Tracks (empty with a hatch or a fixed spot).
+    pub tracks: &'a [Track],
+    /// Scan strategy.
+    pub hatch: Option<&'a crate::laser::HatchParams>,
+    /// Fixed spot, used when there are no tracks and no hatch.
+    pub spot_m: Option<[f64; 2]>,
+    /// Switch-off time [s].
+    pub off_after_s: Option<f64>,
+}
+
+impl Laser {
+    /// The beams: the laser table itself without `[[laser.beam]]`, else each beam with what it
+    /// inherits from the table.
+    pub fn beam_views(&self) -> Vec<BeamView<'_>> {
+        if self.beams.is_empty() {
+            return vec![BeamView {
+                power_W: self.power_W,
+                pulse: self.pulse.as_ref(),
+                tracks: &self.tracks,
+                hatch: self.hatch.as_ref(),
+                spot_m: self.spot_m,
+                off_after_s: self.off_after_s,
+            }];
+        }
+        self.beams
+            .iter()
+            .map(|b| BeamView {
+                power_W: b.power_W.unwrap_or(self.power_W),
+                pulse: b.pulse.as_ref().or(self.pulse.as_ref()),
+                tracks: &b.tracks,
+                hatch: b.hatch.as_ref(),
+                spot_m: b.spot_m,
+                off_after_s: b.off_after_s.or(self.off_after_s),
+            })
+            .collect()
+    }
+
+    /// Whether every beam has zero power.
+    pub fn is_dark(&self) -> bool {
+        self.beam_views().iter().all(|b| b.power_W == 0.0)
+    }
 }
 
 /// Thermal boundary conditions (6.49)–(6.53).

@@ -534,3 +534,153 @@ fn conduction_defaults_to_limited_in_implicit_thermal_runs() {
     assert!(!toml::to_string(&s).unwrap().contains("conduction"));
     assert!(toml::to_string(&g).unwrap().contains("conduction = \"galerkin\""));
 }
+
+/// GOOD without its fixed spot and with a hatch over the plate given by `--set`.
+fn hatched(extra: &[&str]) -> Result<LoadedScene, SceneError> {
+    let text = GOOD.replace("spot_m = [5e-5, 5e-5]\n", "");
+    let mut set: Vec<String> = [
+        "laser.hatch.region_min_m=[1e-5, 1e-5]",
+        "laser.hatch.region_max_m=[9e-5, 9e-5]",
+        "laser.hatch.hatch_distance_m=2e-5",
+        "laser.hatch.speed_m_s=1.0",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    set.extend(extra.iter().map(|s| s.to_string()));
+    parse(&text, &set)
+}
+
+#[test]
+fn a_hatch_parses_with_its_defaults() {
+    let s = hatched(&[]).expect("valid").scene;
+    let h = s.laser.as_ref().and_then(|l| l.hatch.as_ref()).expect("hatch");
+    assert_eq!((h.angle_deg, h.rotation_deg, h.layer), (0.0, 0.0, 0));
+    assert_eq!(h.pattern, crate::laser::HatchPattern::Serpentine);
+    assert_eq!(h.contour, crate::laser::ContourOrder::None);
+    assert_eq!(h.island_order, crate::laser::IslandOrder::Checkerboard);
+    assert_eq!((h.jump_speed_m_s, h.jump_idle_s, h.island_m, h.seed), (None, 0.0, None, None));
+    let s = hatched(&[
+        "laser.hatch.pattern=unidirectional",
+        "laser.hatch.contour=last",
+        "laser.hatch.island_order=shuffled",
+    ])
+    .expect("valid")
+    .scene;
+    let h = s.laser.as_ref().and_then(|l| l.hatch.as_ref()).unwrap();
+    assert_eq!(h.pattern, crate::laser::HatchPattern::Unidirectional);
+}
+
+#[test]
+fn hatch_keys_are_range_checked_at_their_path() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["laser.hatch.hatch_distance_m=0"], "laser.hatch.hatch_distance_m"),
+        (&["laser.hatch.hatch_distance_m=nan"], "laser.hatch.hatch_distance_m"),
+        (&["laser.hatch.hatch_distance_m=1e-12"], "laser.hatch.hatch_distance_m"),
+        (&["laser.hatch.speed_m_s=-1"], "laser.hatch.speed_m_s"),
+        (&["laser.hatch.angle_deg=inf"], "laser.hatch.angle_deg"),
+        (&["laser.hatch.rotation_deg=nan"], "laser.hatch.rotation_deg"),
+        (&["laser.hatch.region_max_m=[9e-5, 1e-5]"], "laser.hatch.region_max_m.1"),
+        (&["laser.hatch.region_min_m=[-inf, 0]"], "laser.hatch.region_min_m.0"),
+        (&["laser.hatch.jump_speed_m_s=0"], "laser.hatch.jump_speed_m_s"),
+        (&["laser.hatch.jump_idle_s=-1e-6"], "laser.hatch.jump_idle_s"),
+        (&["laser.hatch.contour_offset_m=4e-5"], "laser.hatch.contour_offset_m"),
+        (&["laser.hatch.contour_speed_m_s=0"], "laser.hatch.contour_speed_m_s"),
+        (&["laser.hatch.island_m=-1e-5"], "laser.hatch.island_m"),
+        (&["laser.hatch.layer=-1"], "laser.hatch.layer"),
+        (&["laser.hatch.pattern=zigzag"], "laser.hatch.pattern"),
+        (&["laser.hatch.hatch_angle=3"], "laser.hatch.hatch_angle"),
+        (&["laser.track=[{from_m = [0, 0], to_m = [1e-4, 0], speed_m_s = 1}]"], "laser.hatch"),
+        (&["laser.spot_m=[0, 0]"], "laser.spot_m"),
+        (
+            &["laser.track=[{from_m = [0, 0], to_m = [1e-4, 0], speed_m_s = 1, idle_before_s = -1}]"],
+            "laser.track.0.idle_before_s",
+        ),
+    ];
+    for (set, path) in cases {
+        let e = hatched(set).expect_err(&format!("{set:?} should be rejected"));
+        assert_eq!(e.path, *path, "{set:?}: {e}");
+    }
+    let e = hatched(&["laser.hatch.speed_m_s=-1"]).unwrap_err();
+    assert_eq!(e.reason, "must be > 0 m/s, got -1 m/s");
+    let e = hatched(&["laser.hatch.angle_deg=inf"]).unwrap_err();
+    assert_eq!(e.reason, "must be a finite number of deg, got inf");
+}
+
+/// GOOD with two beams instead of the laser table's own spot.
+fn two_beams(extra: &[&str]) -> Result<LoadedScene, SceneError> {
+    let text = GOOD.replace("spot_m = [5e-5, 5e-5]\n", "")
+        + r#"
+[[laser.beam]]
+spot_m = [2e-5, 2e-5]
+[[laser.beam]]
+power_W = 40.0
+[laser.beam.pulse]
+period_s = 1e-5
+duty = 0.5
+[[laser.beam.track]]
+from_m = [1e-5, 8e-5]
+to_m = [9e-5, 8e-5]
+speed_m_s = 1.0
+"#;
+    parse(&text, &extra.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+}
+
+#[test]
+fn beams_inherit_power_pulse_and_switch_off_from_the_laser_table() {
+    let s = two_beams(&["laser.off_after_s=1e-5"]).expect("valid").scene;
+    let l = s.laser.as_ref().unwrap();
+    let v = l.beam_views();
+    assert_eq!(v.len(), 2);
+    assert_eq!((v[0].power_W, v[1].power_W), (22.0, 40.0));
+    assert!(v[0].pulse.is_none() && v[1].pulse.is_some_and(|p| p.duty == 0.5));
+    assert_eq!((v[0].spot_m, v[1].tracks.len()), (Some([2e-5, 2e-5]), 1));
+    assert_eq!((v[0].off_after_s, v[1].off_after_s), (Some(1e-5), Some(1e-5)));
+    assert!(!l.is_dark());
+    // Without beams, the one view is the table.
+    let s = parse(GOOD, &[]).unwrap().scene;
+    let v = s.laser.as_ref().unwrap().beam_views();
+    assert_eq!((v.len(), v[0].power_W, v[0].spot_m), (1, 22.0, Some([5e-5, 5e-5])));
+}
+
+#[test]
+fn beam_keys_are_checked_at_their_path() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["laser.beam.1.power_W=-1"], "laser.beam.1.power_W"),
+        (&["laser.beam.1.pulse.duty=0"], "laser.beam.1.pulse.duty"),
+        (&["laser.beam.1.pulse.period_s=nan"], "laser.beam.1.pulse.period_s"),
+        (&["laser.beam.1.track.0.speed_m_s=0"], "laser.beam.1.track.0.speed_m_s"),
+        (&["laser.beam.0.spot_m=[nan, 0]"], "laser.beam.0.spot_m.0"),
+        (&["laser.beam.0.off_after_s=-1"], "laser.beam.0.off_after_s"),
+        (&["laser.beam.1.spot_m=[0, 0]"], "laser.beam.1.spot_m"),
+        (&["laser.beam.0.spotm=[0, 0]"], "laser.beam.0.spotm"),
+        (
+            &[
+                "laser.beam.0.hatch.region_min_m=[0, 0]",
+                "laser.beam.0.hatch.region_max_m=[1e-4, 1e-4]",
+                "laser.beam.0.hatch.hatch_distance_m=0",
+                "laser.beam.0.hatch.speed_m_s=1",
+            ],
+            "laser.beam.0.hatch.hatch_distance_m",
+        ),
+        (
+            &[
+                "laser.beam.0.hatch.region_min_m=[0, 0]",
+                "laser.beam.0.hatch.region_max_m=[1e-4, 1e-4]",
+                "laser.beam.0.hatch.hatch_distance_m=1e-5",
+                "laser.beam.0.hatch.speed_m_s=1",
+            ],
+            "laser.beam.0.spot_m",
+        ),
+        (&["laser.spot_m=[0, 0]"], "laser.spot_m"),
+        (&["laser.track=[{from_m = [0, 0], to_m = [1e-4, 0], speed_m_s = 1}]"], "laser.track"),
+        (&["laser.source=rays", "laser.rays.r_abs_m=8e-6"], "laser.beam"),
+    ];
+    for (set, path) in cases {
+        let e = two_beams(set).expect_err(&format!("{set:?} should be rejected"));
+        assert_eq!(e.path, *path, "{set:?}: {e}");
+    }
+    let e = parse(&(GOOD.replace("spot_m = [5e-5, 5e-5]\n", "") + "[[laser.beam]]\npower_W = 1.0\n"), &[])
+        .unwrap_err();
+    assert_eq!(e.path, "laser.beam.0.spot_m");
+}

@@ -335,27 +335,47 @@ impl Laser {
             _ => {}
         }
         if let Some(p) = &self.pulse {
-            positive("laser.pulse.period_s", p.period_s, "s")?;
-            if !(p.duty > 0.0 && p.duty <= 1.0) {
-                return Err(SceneError::new(
-                    "laser.pulse.duty",
-                    format!("must be in (0, 1], got {}", p.duty),
-                ));
-            }
+            validate_pulse("laser.pulse", p)?;
         }
-        for (i, t) in self.tracks.iter().enumerate() {
-            positive(&format!("laser.track.{i}.speed_m_s"), t.speed_m_s, "m/s")?;
-            all_finite(&format!("laser.track.{i}.from_m"), &t.from_m, "m")?;
-            all_finite(&format!("laser.track.{i}.to_m"), &t.to_m, "m")?;
-        }
+        validate_tracks("laser.track", &self.tracks)?;
         if let Some(xy) = &self.spot_m {
             all_finite("laser.spot_m", xy, "m")?;
         }
-        if self.tracks.is_empty() && self.spot_m.is_none() {
-            return Err(SceneError::new(
-                "laser.spot_m",
-                "missing: give a fixed spot [x, y] or scan tracks (m)",
-            ));
+        if let Some(h) = &self.hatch {
+            validate_hatch("laser.hatch", h)?;
+        }
+        if self.beams.is_empty() {
+            if self.tracks.is_empty() && self.spot_m.is_none() && self.hatch.is_none() {
+                return Err(SceneError::new(
+                    "laser.spot_m",
+                    "missing: give a fixed spot [x, y], scan tracks or a [laser.hatch] (m)",
+                ));
+            }
+            if self.hatch.is_some() {
+                hatch_alone("laser", !self.tracks.is_empty(), self.spot_m.is_some())?;
+            }
+        } else {
+            for (key, set) in [
+                ("laser.track", !self.tracks.is_empty()),
+                ("laser.hatch", self.hatch.is_some()),
+                ("laser.spot_m", self.spot_m.is_some()),
+            ] {
+                if set {
+                    return Err(SceneError::new(
+                        key,
+                        "with [[laser.beam]] every beam has its own path: move it into a beam",
+                    ));
+                }
+            }
+            if self.source == SourceModel::Rays && self.beams.len() > 1 {
+                return Err(SceneError::new(
+                    "laser.beam",
+                    format!("ray tracing takes one beam so far, got {}", self.beams.len()),
+                ));
+            }
+            for (i, b) in self.beams.iter().enumerate() {
+                b.validate(&format!("laser.beam.{i}"))?;
+            }
         }
         if let Some(t) = self.off_after_s {
             non_negative("laser.off_after_s", t, "s")?;
@@ -406,6 +426,80 @@ impl Laser {
                 ));
             }
             positive("laser.gusarov.bed_depth_m", g.bed_depth_m, "m")?;
+        }
+        Ok(())
+    }
+}
+
+fn validate_pulse(p: &str, pulse: &Pulse) -> R {
+    positive(&format!("{p}.period_s"), pulse.period_s, "s")?;
+    if !(pulse.duty > 0.0 && pulse.duty <= 1.0) {
+        return Err(SceneError::new(format!("{p}.duty"), format!("must be in (0, 1], got {}", pulse.duty)));
+    }
+    Ok(())
+}
+
+fn validate_tracks(p: &str, tracks: &[Track]) -> R {
+    for (i, t) in tracks.iter().enumerate() {
+        positive(&format!("{p}.{i}.speed_m_s"), t.speed_m_s, "m/s")?;
+        all_finite(&format!("{p}.{i}.from_m"), &t.from_m, "m")?;
+        all_finite(&format!("{p}.{i}.to_m"), &t.to_m, "m")?;
+        non_negative(&format!("{p}.{i}.idle_before_s"), t.idle_before_s, "s")?;
+    }
+    Ok(())
+}
+
+/// A strategy's values, the error at its key below `p` (e.g. `laser.hatch.hatch_distance_m`).
+fn validate_hatch(p: &str, h: &crate::laser::HatchParams) -> R {
+    h.validate().map_err(|e| SceneError::new(format!("{p}.{}", e.key()), e.to_string()))
+}
+
+/// A hatch is the whole path of its laser or beam `p`: no tracks or fixed spot beside it.
+fn hatch_alone(p: &str, tracks: bool, spot: bool) -> R {
+    if tracks {
+        return Err(SceneError::new(
+            format!("{p}.hatch"),
+            format!("give either [[{p}.track]] or [{p}.hatch], not both"),
+        ));
+    }
+    if spot {
+        return Err(SceneError::new(
+            format!("{p}.spot_m"),
+            "a fixed spot is the path without tracks: not used with a hatch, remove it",
+        ));
+    }
+    Ok(())
+}
+
+impl Beam {
+    /// Checks one `[[laser.beam]]` at key path `p`: its own values and exactly one path.
+    fn validate(&self, p: &str) -> R {
+        if let Some(w) = self.power_W {
+            non_negative(&format!("{p}.power_W"), w, "W")?;
+        }
+        if let Some(pulse) = &self.pulse {
+            validate_pulse(&format!("{p}.pulse"), pulse)?;
+        }
+        validate_tracks(&format!("{p}.track"), &self.tracks)?;
+        if let Some(xy) = &self.spot_m {
+            all_finite(&format!("{p}.spot_m"), xy, "m")?;
+        }
+        if let Some(h) = &self.hatch {
+            validate_hatch(&format!("{p}.hatch"), h)?;
+            hatch_alone(p, !self.tracks.is_empty(), self.spot_m.is_some())?;
+        } else if self.tracks.is_empty() && self.spot_m.is_none() {
+            return Err(SceneError::new(
+                format!("{p}.spot_m"),
+                "missing: give the beam a fixed spot [x, y], scan tracks or a hatch (m)",
+            ));
+        } else if !self.tracks.is_empty() && self.spot_m.is_some() {
+            return Err(SceneError::new(
+                format!("{p}.spot_m"),
+                "a fixed spot is the path without tracks: not used with tracks, remove it",
+            ));
+        }
+        if let Some(t) = self.off_after_s {
+            non_negative(&format!("{p}.off_after_s"), t, "s")?;
         }
         Ok(())
     }

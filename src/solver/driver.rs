@@ -337,7 +337,7 @@ impl<'p> ThermalRun<'p> {
     fn heating_over(&self, t: f64) -> bool {
         let h =
             self.scene.heating.as_ref().is_none_or(|h| h.until_s.is_some_and(|u| t >= u) || h.power_W == 0.0);
-        let l = self.scene.laser.as_ref().is_none_or(|l| t >= self.laser_off_s || l.power_W == 0.0);
+        let l = self.scene.laser.as_ref().is_none_or(|l| t >= self.laser_off_s || l.is_dark());
         let rays = self.rays_in_flight().is_none_or(|r| r.is_empty());
         h && l && rays
     }
@@ -740,11 +740,15 @@ impl<'p> ThermalRun<'p> {
 }
 
 /// When the scene's laser stops for good: `laser.off_after_s`, or the end of its last scan
-/// track, whichever is first (`+∞` for a fixed spot without `off_after_s`).
+/// track, whichever is first (`+∞` for a fixed spot without `off_after_s`); with several
+/// beams, when the last of them stops.
 fn laser_off_time(scene: &Scene) -> f64 {
-    let Some(p) = crate::solver::sources::laser_params(scene) else { return f64::INFINITY };
-    let track_end = crate::laser::ScanPath::new(&p.path).map_or(f64::INFINITY, |s| s.end_time());
-    p.power.off_after_s.unwrap_or(f64::INFINITY).min(track_end)
+    let Ok(beams) = crate::solver::sources::laser_beams(scene) else { return f64::INFINITY };
+    let off = |p: &crate::laser::LaserParams| {
+        let track_end = crate::laser::ScanPath::new(&p.path).map_or(f64::INFINITY, |s| s.end_time());
+        p.power.off_after_s.unwrap_or(f64::INFINITY).min(track_end)
+    };
+    beams.iter().map(off).reduce(f64::max).unwrap_or(f64::INFINITY)
 }
 
 /// What a checkpoint holds: the run state of this rank's owned nodes and points (by global

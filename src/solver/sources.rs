@@ -4,12 +4,13 @@
 //! ([`Sources::surface_powers`]), Σ_I Q_I Δt the step's absorbed energy.
 
 use crate::laser::Source as _;
+use crate::laser::StrategyError;
 use crate::laser::{
-    column_top_depths, depths_below_plane, point_powers, BeerLambertParams, GusarovParams, Laser, LaserError,
-    LaserParams, PowerParams, PulseParams, RadialKind, ScanPathParams, SourceParams, SurfaceFlux,
-    SurfaceFluxParams, SurfaceLayerParams, TrackParams, VolumetricSource,
+    column_top_depths, depths_below_plane, point_powers, BeerLambertParams, GusarovParams, Laser,
+    LaserParams, PathSummary, PowerParams, PulseParams, RadialKind, ScanPathParams, SourceParams,
+    SurfaceFlux, SurfaceFluxParams, SurfaceLayerParams, TrackParams, VolumetricSource,
 };
-use crate::scene::{DepthFrom, LayerPower, RadialProfile, Scene, SourceModel};
+use crate::scene::{BeamView, DepthFrom, LayerPower, RadialProfile, Scene, SourceModel};
 
 /// The laser module's radial profile of a scene's `laser.profile`.
 pub fn radial_kind(p: RadialProfile) -> RadialKind {
@@ -103,7 +104,9 @@ impl Rays {
 
 /// The sources of a scene over a fixed cloud.
 pub struct Sources {
-    laser: Option<Laser>,
+    /// One laser per beam (sharing the source model), empty without a volumetric or surface
+    /// laser (ray tracing keeps its beam in `rays`).
+    lasers: Vec<Laser>,
     /// The laser-facing surface: the surface flux itself (`source = "surface-flux"`), or the
     /// geometry that renormalizes the layer form (`layer_power = "on-body"`).
     lit: Option<SurfaceFlux>,
@@ -135,11 +138,10 @@ fn uniform_average(uniform: Option<(f64, f64)>, t0: f64, t1: f64, total_volume: 
     }
 }
 
-/// The laser of the scene in the laser module's terms.
-pub fn laser_params(scene: &Scene) -> Option<LaserParams> {
-    let l = scene.laser.as_ref()?;
+/// The laser module's source of the scene's laser table (shared by all its beams).
+fn source_params(scene: &Scene, l: &crate::scene::Laser) -> SourceParams {
     let radial = radial_kind(l.profile);
-    let source = match l.source {
+    match l.source {
         SourceModel::SurfaceFlux => SourceParams::SurfaceFlux(SurfaceFluxParams {
             radial,
             radius_m: l.radius_m,
@@ -177,38 +179,92 @@ pub fn laser_params(scene: &Scene) -> Option<LaserParams> {
             }
             SourceParams::Gusarov(g)
         }
+    }
+}
+
+/// The scan path of one beam: its tracks, its hatch expanded into tracks (shuffled islands
+/// seeded by the hatch's `seed`, else `seed`), or its fixed spot; the path starts at t = 0.
+pub fn beam_path(b: &BeamView<'_>, seed: u64) -> Result<ScanPathParams, StrategyError> {
+    let tracks = match b.hatch {
+        Some(h) => h.expand(seed)?,
+        None => b
+            .tracks
+            .iter()
+            .map(|t| TrackParams {
+                from_xy: t.from_m,
+                to_xy: t.to_m,
+                speed_m_s: t.speed_m_s,
+                idle_before_s: t.idle_before_s,
+            })
+            .collect(),
     };
-    Some(LaserParams {
-        power: PowerParams {
-            power_w: l.power_W,
-            pulse: l.pulse.as_ref().map(|p| PulseParams { period_s: p.period_s, duty: p.duty }),
-            off_after_s: l.off_after_s,
-        },
-        path: ScanPathParams {
-            fixed_spot_xy: if l.tracks.is_empty() { l.spot_m } else { None },
-            tracks: l
-                .tracks
-                .iter()
-                .map(|t| TrackParams {
-                    from_xy: t.from_m,
-                    to_xy: t.to_m,
-                    speed_m_s: t.speed_m_s,
-                    idle_before_s: 0.0,
-                })
-                .collect(),
-            start_s: 0.0,
-        },
-        source,
-        renormalize: l.overlap_correction,
+    Ok(ScanPathParams {
+        fixed_spot_xy: if tracks.is_empty() { b.spot_m } else { None },
+        tracks,
+        start_s: 0.0,
     })
+}
+
+/// The scene's laser in the laser module's terms, one per beam (one for a laser table
+/// without `[[laser.beam]]`); empty without a laser.
+pub fn laser_beams(scene: &Scene) -> Result<Vec<LaserParams>, StrategyError> {
+    let Some(l) = scene.laser.as_ref() else { return Ok(Vec::new()) };
+    l.beam_views()
+        .iter()
+        .map(|b| {
+            Ok(LaserParams {
+                power: PowerParams {
+                    power_w: b.power_W,
+                    pulse: b.pulse.map(|p| PulseParams { period_s: p.period_s, duty: p.duty }),
+                    off_after_s: b.off_after_s,
+                },
+                path: beam_path(b, scene.solver.seed)?,
+                source: source_params(scene, l),
+                renormalize: l.overlap_correction,
+            })
+        })
+        .collect()
+}
+
+/// What one beam's path amounts to, and the energy the beam emits during a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BeamSummary {
+    /// Tracks, scanned length, lit time, end time of the path.
+    pub path: PathSummary,
+    /// Nominal power [W].
+    pub power_w: f64,
+    /// ∫P dt over the lit pieces of `[0, time.end_s)` [J] (5.2): what the run's
+    /// `emitted_energy_J` must come to.
+    pub emitted_j: f64,
+}
+
+/// The path summary and emitted energy of each beam of the scene's laser (empty without one).
+pub fn beam_summaries(scene: &Scene) -> Result<Vec<BeamSummary>, String> {
+    let beams = laser_beams(scene).map_err(|e| format!("{}: {e}", e.key()))?;
+    beams
+        .iter()
+        .map(|p| {
+            let path = crate::laser::ScanPath::new(&p.path).map_err(|e| e.to_string())?;
+            let power = crate::laser::PowerSchedule::new(&p.power).map_err(|e| e.to_string())?;
+            let emitted_j =
+                path.lit_intervals(0.0, scene.time.end_s).iter().map(|l| power.energy(l.t0, l.t1)).sum();
+            Ok(BeamSummary { path: path.summary(), power_w: p.power.power_w, emitted_j })
+        })
+        .collect()
+}
+
+/// The laser of the scene in the laser module's terms: its first beam (ray tracing takes one).
+pub fn laser_params(scene: &Scene) -> Option<LaserParams> {
+    laser_beams(scene).ok()?.into_iter().next()
 }
 
 impl Sources {
     /// The laser spot's velocity at `t` while it runs along a track (`None` otherwise, or
-    /// without a laser): the direction and speed the melt-pool QoIs are measured along.
+    /// without a laser): the direction and speed the melt-pool QoIs are measured along. With
+    /// several beams, that of the first beam running at `t`.
     pub fn scan_velocity(&self, t: f64) -> Option<[f64; 2]> {
-        if let Some(l) = &self.laser {
-            return l.path.velocity(t);
+        if !self.lasers.is_empty() {
+            return self.lasers.iter().find_map(|l| l.path.velocity(t));
         }
         self.rays.as_ref().and_then(|r| r.tracer.beam().path.velocity(t))
     }
@@ -238,9 +294,9 @@ impl Sources {
                 rays = Some(Rays { tracer, targets, local: None });
             }
         }
-        let mut s = Self::volumetric(scene, positions, volumes, top_z).map_err(|e| e.to_string())?;
+        let mut s = Self::volumetric(scene, positions, volumes, top_z)?;
         s.rays = rays;
-        let lit_params = match (scene.laser.as_ref(), s.laser.as_ref().map(|l| &l.source)) {
+        let lit_params = match (scene.laser.as_ref(), s.lasers.first().map(|l| &l.source)) {
             (_, Some(VolumetricSource::SurfaceFlux(p))) => Some(p.params),
             (Some(l), Some(_)) if l.layer_power == LayerPower::OnBody => Some(SurfaceFluxParams {
                 radial: radial_kind(l.profile),
@@ -265,26 +321,27 @@ impl Sources {
         positions: &[[f64; 3]],
         volumes: &[f64],
         top_z: f64,
-    ) -> Result<Self, LaserError> {
-        let laser = match laser_params(scene) {
-            Some(p) if scene.laser.as_ref().is_some_and(|l| l.source != SourceModel::Rays) => {
-                Some(Laser::new(&p)?)
-            }
-            _ => None,
+    ) -> Result<Self, String> {
+        let lasers = if scene.laser.as_ref().is_some_and(|l| l.source != SourceModel::Rays) {
+            let beams = laser_beams(scene).map_err(|e| format!("laser path: {}: {e}", e.key()))?;
+            beams.iter().map(Laser::new).collect::<Result<Vec<_>, _>>().map_err(|e| e.to_string())?
+        } else {
+            Vec::new()
         };
         let mut depths = vec![0.0; positions.len()];
-        if laser.is_some() {
-            match scene.laser.as_ref().map(|l| l.depth_from).unwrap_or_default() {
-                DepthFrom::Plane => depths_below_plane(positions, top_z, &mut depths)?,
+        if !lasers.is_empty() {
+            let depth = match scene.laser.as_ref().map(|l| l.depth_from).unwrap_or_default() {
+                DepthFrom::Plane => depths_below_plane(positions, top_z, &mut depths),
                 DepthFrom::Column => {
                     let h = volumes.iter().map(|v| v.cbrt()).sum::<f64>() / volumes.len().max(1) as f64;
-                    column_top_depths(positions, volumes, h, &mut depths)?
+                    column_top_depths(positions, volumes, h, &mut depths)
                 }
-            }
+            };
+            depth.map_err(|e| e.to_string())?;
         }
         let uniform = scene.heating.as_ref().map(|h| (h.power_W, h.until_s.unwrap_or(f64::INFINITY)));
         Ok(Self {
-            laser,
+            lasers,
             lit: None,
             surface_audit: None,
             pending_emitted: 0.0,
@@ -399,12 +456,12 @@ impl Sources {
 
     /// The laser when it deposits into the volume (not a surface flux).
     fn volumetric_laser(&self) -> Option<&Laser> {
-        self.laser.as_ref().filter(|l| !matches!(l.source, VolumetricSource::SurfaceFlux(_)))
+        self.lasers.first().filter(|l| !matches!(l.source, VolumetricSource::SurfaceFlux(_)))
     }
 
     /// Whether the laser is a surface flux (5.3) ([`Self::surface_powers`]).
     pub fn is_surface_flux(&self) -> bool {
-        self.laser.as_ref().is_some_and(|l| matches!(l.source, VolumetricSource::SurfaceFlux(_)))
+        self.lasers.first().is_some_and(|l| matches!(l.source, VolumetricSource::SurfaceFlux(_)))
     }
 
     /// One line for `check` and the run header, when a lit surface is built: triangles, rule,
@@ -429,11 +486,11 @@ impl Sources {
         if !self.is_surface_flux() {
             return None;
         }
-        let (laser, lit) = (self.laser.as_ref()?, self.lit.as_ref()?);
+        let lit = self.lit.as_ref()?;
         out.iter_mut().for_each(|q| *q = 0.0);
         let dt = t1 - t0;
         (self.pending_emitted, self.pending_audit) = (0.0, SurfaceAudit::default());
-        for d in laser.deposits(t0, t1) {
+        for d in self.lasers.iter().flat_map(|l| l.deposits(t0, t1)) {
             self.pending_emitted += d.energy_j;
             match lit.nodal_powers(d.step_power_w, d.spot_xy, out) {
                 Ok(s) => self.pending_audit.add(dt, s.delivered_w, s.continuum_w),
@@ -475,12 +532,12 @@ impl Sources {
                 *p += p_avg * v / vtot;
             }
         }
-        if let Some(laser) =
-            self.laser.as_ref().filter(|l| !matches!(l.source, VolumetricSource::SurfaceFlux(_)))
-        {
+        if self.volumetric_laser().is_some() {
             scratch.resize(out.len(), 0.0);
             (self.pending_emitted, self.pending_audit) = (0.0, SurfaceAudit::default());
-            for d in laser.deposits(t0, t1) {
+            for (laser, d) in
+                self.lasers.iter().flat_map(|l| l.deposits(t0, t1).into_iter().map(move |d| (l, d)))
+            {
                 self.pending_emitted += d.energy_j;
                 let sum = point_powers(
                     &laser.source,
