@@ -17,6 +17,24 @@ pub fn run<C: Communicator>(world: &C, scene: &Path, set: &[String]) -> Result<(
     }
     println!("meltpoint check: {} — {}", loaded.source, loaded.scene.title);
     print!("{}", model.describe(&loaded.scene, world.size()));
+    let beams = crate::solver::sources::beam_summaries(&loaded.scene)
+        .map_err(|e| CliError::Scene(crate::scene::SceneError::new("laser", e)))?;
+    for (i, b) in beams.iter().enumerate() {
+        let who = if beams.len() > 1 { format!("beam {i}: ") } else { String::new() };
+        let p = &b.path;
+        let path = if p.tracks == 0 {
+            "fixed spot".to_owned()
+        } else {
+            format!(
+                "{} tracks, {:e} m scanned, laser on {:e} s, path ends at {:e} s",
+                p.tracks, p.length_m, p.on_time_s, p.end_s
+            )
+        };
+        println!(
+            "  laser path    : {who}{path}; P = {} W emits {:e} J by time.end_s",
+            b.power_w, b.emitted_j
+        );
+    }
     if loaded.scene.stack_test.is_some() {
         println!("  stack test    : distributed KSP solve + collective HDF5 round-trip");
     } else {
