@@ -1,5 +1,6 @@
-//! Laser heat input (chapter 5, §6.1, §7.4–7.5): power in time, scan path, radial profiles,
-//! volumetric sources and the absorbed power per material point.
+//! Laser heat input (chapter 5, §6.1, §7.4–7.5): power in time, scan path (straight tracks,
+//! or a scan strategy of [`strategy`] expanded into them), radial profiles, volumetric sources
+//! and the absorbed power per material point.
 //!
 //! This module depends on nothing else in meltpoint but the counter-based generator of
 //! [`crate::geometry::random`] (island order of [`strategy`]): it has its own parameter structs (serde),
