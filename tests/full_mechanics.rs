@@ -129,8 +129,13 @@ fn bar_closed_form(m: &ConstitutiveModel, theta_max: f64, theta_end: f64) -> Bar
     let s = |t: f64| m.softening_factor(t);
     let eth = |t: f64| m.ln_thermal_jacobian(t) / 3.0;
     let (sy, hh) = (m.yield_stress, m.hardening);
+    // The J2 range ends at 0.5 T_m (visco-plastic above); a root beyond it is "never" (+∞).
+    let top = 0.5 * m.melting_temperature - 1.0;
     let bisect = |f: &dyn Fn(f64) -> f64, mut lo: f64, mut hi: f64| {
-        assert!(f(lo) < 0.0 && f(hi) > 0.0, "bracket");
+        assert!(f(lo) < 0.0, "bracket");
+        if f(hi) <= 0.0 {
+            return f64::INFINITY;
+        }
         for _ in 0..200 {
             let mid = 0.5 * (lo + hi);
             if f(mid) > 0.0 {
@@ -142,11 +147,11 @@ fn bar_closed_form(m: &ConstitutiveModel, theta_max: f64, theta_end: f64) -> Bar
         0.5 * (lo + hi)
     };
     // First yield: E(θ) ε_θ(θ) = s(θ) σ_Y0.
-    let first = bisect(&|t| e(t) * eth(t) - s(t) * sy, 300.0, 840.0);
+    let first = bisect(&|t| e(t) * eth(t) - s(t) * sy, 300.0, top);
     // Plastic heating: E (ε_θ − α) = s (σ_Y0 + H α), α increasing along the path.
     let alpha_heat = |t: f64| ((e(t) * eth(t) - s(t) * sy) / (e(t) + s(t) * hh)).max(0.0);
     let mut last = 0.0;
-    for k in 0..=1000 {
+    for k in 0..=1000 * usize::from(first.is_finite()) {
         let t = first + (theta_max.max(first) - first) * k as f64 / 1000.0;
         let a = alpha_heat(t);
         assert!(a >= last - 1e-18, "alpha must grow along the heating path");
@@ -171,14 +176,18 @@ fn bar_closed_form(m: &ConstitutiveModel, theta_max: f64, theta_end: f64) -> Bar
         s(t) * (sy + hh * a)
     };
     // Reverse yield at θ0 after heating to θ: E(θ0) α_max(θ) = s(θ0) (σ_Y0 + H α_max(θ)).
-    let rev = bisect(
-        &|t| {
-            let a = alpha_heat(t);
-            e(theta_end) * (a - eth(theta_end)) - s(theta_end) * (sy + hh * a)
-        },
-        first + 1e-9,
-        840.0,
-    );
+    let rev = if first.is_finite() {
+        bisect(
+            &|t| {
+                let a = alpha_heat(t);
+                e(theta_end) * (a - eth(theta_end)) - s(theta_end) * (sy + hh * a)
+            },
+            first + 1e-9,
+            top,
+        )
+    } else {
+        f64::INFINITY
+    };
     BarClosedForm {
         first_yield_k: first,
         peak_stress: peak,
@@ -210,14 +219,22 @@ fn bar_means(r: &TmRun) -> (f64, f64, f64, f64) {
 /// three regimes — below the first-yield ΔT (no residual stress), between it and the reverse
 /// -yield ΔT (residual E α_max), beyond (residual on the reverse yield surface).
 fn bar_heat_cool(petsc: &Petsc) {
-    let d = meltpoint::material::MaterialData::library("ss316l").unwrap();
-    let m = ConstitutiveModel::from_data(&d).unwrap();
-    let mut iterations = Vec::new();
     let (mut pairs, mut quadratic) = (0, 0);
-    for (power, regime) in [(0.12, 0), (0.27, 1), (0.5, 2)] {
+    let mut iterations = Vec::new();
+    // SS316L in all three regimes; Ti-6Al-4V (the second data file) heated by about 525 K:
+    // its yield stress (880 MPa) against E α ≈ 1.1 MPa/K puts the first yield of the held bar
+    // beyond 0.5 T_m, so it stays elastic and comes back stress-free.
+    for (library, power, regime) in [("ss316l", 0.12, 0), ("ss316l", 0.27, 1), ("ss316l", 0.5, 2), ("ti6al4v", 0.9, 0)]
+    {
+        let d = meltpoint::material::MaterialData::library(library).unwrap();
+        let m = ConstitutiveModel::from_data(&d).unwrap();
         let mut r = setup(
             "jobs/scenes/bar-heat-cool-ci.toml",
-            &[&format!("heating.power_W={power}"), &format!("heating.cooling_W={power}")],
+            &[
+                &format!("heating.power_W={power}"),
+                &format!("heating.cooling_W={power}"),
+                &format!("material.library={library}"),
+            ],
         );
         let mut st = Stages::new();
         let half = r.total_steps() / 2;
@@ -248,7 +265,7 @@ fn bar_heat_cool(petsc: &Petsc) {
         let sy = m.yield_stress;
         let q = r.qoi();
         println!(
-            "bar-heat-cool P = {power} W: θ {t_peak:.2} K -> {t_end:.4} K (θ spread {:.2e} K); first yield at {:.2} K \
+            "bar-heat-cool {library} P = {power} W: θ {t_peak:.2} K -> {t_end:.4} K (θ spread {:.2e} K); first yield at {:.2} K \
              (ΔT {:.2} K), reverse yield beyond {:.2} K; peak σ_xx {s_peak:.5e} Pa vs {:.5e} Pa ({:.2e} of σ_Y0), \
              α {a_peak:.4e} vs {:.4e}; residual σ_xx {s_end:.5e} Pa vs {:.5e} Pa ({:.2e} of σ_Y0), von Mises max {vm_end:.3e} Pa, \
              mean α {a_end:.4e}",

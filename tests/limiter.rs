@@ -105,8 +105,8 @@ fn limited_conduction_explicit() {
 
 /// At the README's own step (Δt = 1e-5 s, 5× the step above) α frozen after
 /// `solver.newton.limiter_iterations` residuals is not the limiter of the converged
-/// temperatures, and with the tightening passes off (`solver.newton.limiter_passes = 0`)
-/// a node ends below θ0 − 1 K. With the default passes α is tightened to the limiter at the
+/// temperatures, and with the tightening passes off (`solver.newton.limiter_passes = 0`, the
+/// default) a node ends below θ0 − 1 K. With 20 passes α is tightened to the limiter at the
 /// solution until no node overshoots its neighbours by more than
 /// `solver.newton.limiter_tolerance_K`: no node below θ0 − 1 K, the audit exact, the passes
 /// counted in summary.json; 1 and 2 ranks agree.

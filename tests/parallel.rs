@@ -145,6 +145,29 @@ fn plate_track_same_on_1_2_3_ranks() {
     one_two_three("jobs/scenes/plate-track-ci.toml", "plate-track");
 }
 
+/// Scan strategies: a contour and islands of hatches (`[laser.hatch]`), and two beams with
+/// their own paths and powers (`[[laser.beam]]`).
+#[test]
+fn plate_hatch_and_two_beams_same_on_1_2_3_ranks() {
+    one_two_three("jobs/scenes/plate-hatch-ci.toml", "plate-hatch");
+    one_two_three("jobs/scenes/plate-two-beams-ci.toml", "plate-two-beams");
+}
+
+/// `plate-track-tm-ci` (the chapter-4 model on a scanned plate, melting and re-solidifying)
+/// for its first 20 steps on 1 and 2 ranks: the QoIs (peak θ, von Mises, plastic strain,
+/// phase fractions) and the energy agree. The displacement of the quasi-static liquid is not
+/// compared (no shear stiffness but 2η/Δt: see `full_mechanics_same_on_1_2_ranks`).
+#[test]
+fn plate_track_tm_same_qois_on_1_2_ranks() {
+    let scene = "jobs/scenes/plate-track-tm-ci.toml";
+    let extra = ["--set", "time.end_s=2e-4"];
+    let dirs: Vec<PathBuf> = [1, 2].into_iter().map(|n| run_on(n, scene, "plate-track-tm", &extra)).collect();
+    let (q, which) = summary_difference(&dirs[0], &dirs[1]);
+    eprintln!("plate-track-tm-ci, 20 steps, 1 vs 2 ranks: QoIs/energy {q:.2e} ({which})");
+    assert!(q <= CROSS_RANK, "{which} (relative {q:e})");
+    assert!(summary_of(&dirs[0])["qoi"]["resolidified_fraction"].as_f64().unwrap() > 0.0);
+}
+
 #[test]
 fn two_particles_implicit_same_on_1_2_3_ranks() {
     one_two_three("jobs/scenes/two-particles-ci.toml", "two-particles");
@@ -323,8 +346,14 @@ fn every_ci_scene_is_covered() {
         "cube-constrained-ci",
         "cube-expansion-ci",
         "two-particles-tm-ci",
-        // Full mechanics: full_mechanics_same_on_1_2_ranks.
+        // Full mechanics: full_mechanics_same_on_1_2_ranks, plate_track_tm_same_qois_on_1_2_ranks.
         "bar-heat-cool-ci",
+        "plate-track-tm-ci",
+        // Scan strategies: plate_hatch_and_two_beams_same_on_1_2_3_ranks.
+        "plate-hatch-ci",
+        "plate-two-beams-ci",
+        // Surface geometry only (no run): single-rank so far (tests/surface.rs; #17).
+        "sphere-curvature-ci",
     ];
     for e in std::fs::read_dir(root().join("jobs/scenes")).unwrap() {
         let name = e.unwrap().path().file_stem().unwrap().to_string_lossy().into_owned();

@@ -14,7 +14,10 @@ pub use piecewise::{Piecewise, Segment};
 use serde::Deserialize;
 
 /// Built-in material data files: (name, TOML text).
-pub const LIBRARY: &[(&str, &str)] = &[("ss316l", include_str!("../../data/materials/ss316l.toml"))];
+pub const LIBRARY: &[(&str, &str)] = &[
+    ("ss316l", include_str!("../../data/materials/ss316l.toml")),
+    ("ti6al4v", include_str!("../../data/materials/ti6al4v.toml")),
+];
 
 /// A material data file that cannot be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -109,3 +109,32 @@ fn properties_hold_their_value_below_the_first_breakpoint() {
     // Continuous and increasing across 0 K.
     assert!(m.enthalpy(-1e-9) < m.enthalpy(0.0) && m.enthalpy(0.0) < m.enthalpy(1e-9));
 }
+
+/// The second data file (Ti-6Al-4V): loads, melts over [1878, 1928] K, and its piecewise
+/// properties are continuous where the file says they are (E through the mushy interval,
+/// ln J_θ everywhere); the chapter-4 model builds from it.
+#[test]
+fn ti6al4v_data_file_loads_and_is_consistent() {
+    let d = MaterialData::library("ti6al4v").unwrap();
+    let m = Thermal::from_data(&d).unwrap();
+    assert_eq!(m.melting_temperature(), Some(1903.0));
+    assert_eq!(m.phase(1870.0), Phase::Solid);
+    assert_eq!(m.phase(1900.0), Phase::Mushy);
+    assert_eq!(m.phase(1930.0), Phase::Liquid);
+    let c = crate::physics::constitutive::ConstitutiveModel::from_data(&d).unwrap();
+    for t in [1878.0, 1928.0] {
+        let (a, b) = (c.young_modulus(t - 1e-9), c.young_modulus(t + 1e-9));
+        assert!((a - b).abs() < 1e-6 * a.max(b), "E jumps at {t} K: {a} vs {b}");
+    }
+    for t in [1903.0, 2200.0] {
+        let (a, b) = (c.ln_thermal_jacobian(t - 1e-9), c.ln_thermal_jacobian(t + 1e-9));
+        assert!((a - b).abs() < 1e-12, "ln J_θ jumps at {t} K");
+    }
+    // E(300 K) = 113.8 GPa (MMPDS); the solid's density change to the liquidus.
+    assert!((c.young_modulus(300.0) - 113.8e9).abs() < 1e6);
+    let growth = c.ln_thermal_jacobian(2200.0).exp();
+    assert!((growth - 4420.0 / 3920.0).abs() < 2e-3, "volume growth to the melt: {growth}");
+    // Enthalpy increasing with the latent heat of melting across the interval.
+    let dh = m.enthalpy(1940.0) - m.enthalpy(1860.0);
+    assert!(dh > 286.0e3 && dh < 286.0e3 + 80.0 * 1000.0, "{dh}");
+}

@@ -121,21 +121,27 @@ pub fn bound_excess(
     }
 }
 
-/// α_IJ ← min(α_IJ, Zalesak's α at θ) on every owned row (`r_plus`/`r_minus` at θ, ghosts
-/// forwarded). Symmetric when α was, so the correction stays conservative.
+/// α_IJ ← min(α_IJ, Zalesak's α at θ) on the owned rows, for the pairs with an end that
+/// `needs(i)` (`r_plus`/`r_minus` at θ, ghosts forwarded; `needs` the same for a node on
+/// every rank). Symmetric when α was, so the correction stays conservative. Only the pairs
+/// at rows that leave their bounds are tightened: elsewhere α stays as it was, which keeps
+/// round-off in nearly flat regions (where Zalesak's ratios Q/P are ill-conditioned) from
+/// being amplified into α.
+#[allow(clippy::too_many_arguments)]
 pub fn tighten(
     offsets: &[usize],
     col: &[u32],
     k: &[f64],
     theta: &[f64],
     free: &dyn Fn(usize) -> bool,
+    needs: &dyn Fn(usize) -> bool,
     (r_plus, r_minus): (&[f64], &[f64]),
     alpha: &mut [f64],
 ) {
     for i in 0..offsets.len() - 1 {
         for e in offsets[i]..offsets[i + 1] {
             let j = col[e] as usize;
-            if j != i && k[e] > 0.0 && free(i) && free(j) {
+            if j != i && k[e] > 0.0 && free(i) && free(j) && (needs(i) || needs(j)) {
                 let z = zalesak_alpha(k[e] * (theta[i] - theta[j]), i, j, r_plus, r_minus);
                 alpha[e] = alpha[e].min(z);
             }
@@ -251,7 +257,7 @@ mod tests {
         assert!((excess[0] - 10.0 / (4.0 + 3.0)).abs() < 1e-12, "{excess:?}");
         let (mut rp, mut rm) = (vec![0.0; 3], vec![0.0; 3]);
         zalesak_ratios(&offsets, &col, &k, &th, &free, &mut rp, &mut rm);
-        tighten(&offsets, &col, &k, &th, &free, (&rp, &rm), &mut alpha);
+        tighten(&offsets, &col, &k, &th, &free, &|i| excess[i] > 0.0, (&rp, &rm), &mut alpha);
         assert!(alpha.iter().all(|a| (0.0..=1.0).contains(a)));
         assert_eq!(alpha[2], alpha[6], "symmetric");
         bound_excess(&offsets, &col, &k, &th, &free, &alpha, &cap, &mut excess);

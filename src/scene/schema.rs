@@ -933,8 +933,9 @@ pub struct Newton {
     #[serde(default = "default_limiter_tolerance_K")]
     pub limiter_tolerance_K: f64,
     /// Such tightening passes per step at most (then the step is taken with what it has, and
-    /// counted in summary.json); 0 = never tighten (α stays frozen after
-    /// `limiter_iterations`).
+    /// counted in summary.json); 0 (the default) = never tighten (α stays frozen after
+    /// `limiter_iterations`). 20 holds the maximum principle at large Δt; see
+    /// docs/accuracy.md for what it costs.
     #[serde(default = "default_limiter_passes")]
     pub limiter_passes: u32,
     /// Keep the preconditioner of a step's first tangent for its later Newton iterations
@@ -1090,7 +1091,10 @@ fn default_limiter_tolerance_K() -> f64 {
     1e-2
 }
 fn default_limiter_passes() -> u32 {
-    20
+    // Off by default: the passes hold the discrete maximum principle at large Δt but make the
+    // step sensitive to round-off (docs/accuracy.md: 1 vs 2 ranks drift to 3e-5 in nodal θ
+    // over the main job's 80 steps, against 5e-13 without them).
+    0
 }
 fn default_max_dt_cuts() -> u32 {
     12

@@ -503,7 +503,7 @@ impl ThermalSystem {
         let owned_offsets = &t.offsets[..=no];
         let (mass, material) = (&self.mass, &self.disc.material);
         let capacity = |i: usize| mass[i] * material.apparent_capacity(theta[i]) / dt;
-        let mut excess = vec![0.0; no];
+        let mut excess = vec![0.0; theta.len()];
         crate::physics::limiter::bound_excess(
             owned_offsets,
             &t.col_local,
@@ -512,9 +512,9 @@ impl ThermalSystem {
             &free,
             &t.alpha,
             &capacity,
-            &mut excess,
+            &mut excess[..no],
         );
-        let worst = dist.max(excess.iter().fold(0.0, |m: f64, &x| m.max(x)));
+        let worst = dist.max(excess[..no].iter().fold(0.0, |m: f64, &x| m.max(x)));
         if worst > tol {
             crate::physics::limiter::zalesak_ratios(
                 owned_offsets,
@@ -525,7 +525,10 @@ impl ThermalSystem {
                 &mut self.r_plus,
                 &mut self.r_minus,
             );
-            let forwarded = dist.forward(&mut self.r_plus).and_then(|_| dist.forward(&mut self.r_minus));
+            let forwarded = dist
+                .forward(&mut self.r_plus)
+                .and_then(|_| dist.forward(&mut self.r_minus))
+                .and_then(|_| dist.forward(&mut excess));
             if let Err(e) = forwarded {
                 self.tangent = Some(t);
                 return Err(e.into());
@@ -536,6 +539,7 @@ impl ThermalSystem {
                 &t.kvals,
                 theta,
                 &free,
+                &|i| excess[i] > tol,
                 (&self.r_plus, &self.r_minus),
                 &mut t.alpha,
             );
