@@ -3,5 +3,6 @@ pub mod boundary;
 pub mod constitutive;
 pub mod limiter;
 pub mod mechanics;
+pub mod surface;
 pub mod terms;
 pub mod thermal;

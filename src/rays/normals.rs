@@ -20,32 +20,18 @@
 //! This is the single-rank form: on several ranks `c_I` needs the reverse-add of the ghost
 //! contributions before (6.18) (the halo exchange of the decomposition crate).
 
-use rayon::prelude::*;
-
 use crate::discretization::ShapeFunctions;
+use crate::physics::surface;
 
 use super::error::{in_range, RayError, Result};
 
-/// Points per parallel work item (fixed, so the split never depends on the thread count).
-const CHUNK: usize = 512;
-
 /// Nodal color gradients `c_I` (6.17) of `n_nodes` nodes from the shape functions and the
-/// point colors (masses `m_p`, or volumes `v_p` as in ch. 9). Sequential scatter in point
+/// point colors (masses `m_p`, or volumes `v_p` as in ch. 9): the kernel of
+/// [`crate::physics::surface`], shared with the surface tension. Sequential scatter in point
 /// order, so the result is deterministic.
 pub fn nodal_color_gradient(shape: &ShapeFunctions, color: &[f64], n_nodes: usize) -> Result<Vec<[f64; 3]>> {
     check(shape, color, n_nodes)?;
-    let mut c = vec![[0.0; 3]; n_nodes];
-    for p in 0..shape.n_points() {
-        let m = color[p];
-        for e in shape.range(p) {
-            let i = shape.supports.nodes[e] as usize;
-            let g = shape.grad_n[e];
-            for k in 0..3 {
-                c[i][k] += g[k] * m;
-            }
-        }
-    }
-    Ok(c)
+    Ok(surface::scatter_color_gradient(shape, color, n_nodes))
 }
 
 /// Point color gradients `c_p = Σ_I N_I(x_p) c_I` (6.18).
@@ -53,25 +39,7 @@ pub fn point_color_gradient(shape: &ShapeFunctions, nodal: &[[f64; 3]]) -> Resul
     if let Some(&bad) = shape.supports.nodes.iter().find(|&&i| i as usize >= nodal.len()) {
         return Err(RayError::Normals(format!("support node {bad} beyond {} nodal gradients", nodal.len())));
     }
-    let np = shape.n_points();
-    let out: Vec<Vec<[f64; 3]>> = (0..np.div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|c| {
-            (c * CHUNK..((c + 1) * CHUNK).min(np))
-                .map(|p| {
-                    let mut g = [0.0; 3];
-                    for e in shape.range(p) {
-                        let ci = nodal[shape.supports.nodes[e] as usize];
-                        for k in 0..3 {
-                            g[k] += shape.n[e] * ci[k];
-                        }
-                    }
-                    g
-                })
-                .collect()
-        })
-        .collect();
-    Ok(out.concat())
+    surface::point_color_gradient(shape, nodal).map_err(|e| RayError::Normals(e.to_string()))
 }
 
 /// Unit point normals `n_p = c_p / |c_p|` (7.8) from the color gradient (6.17)–(6.18), zero

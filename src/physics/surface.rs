@@ -1,0 +1,852 @@
+//! Free-surface geometry of the CSF model (6.12), fig. 6.2: color, nodal color gradient,
+//! smoothing, nodal normals and the curvature of the free surface. No forces here.
+//!
+//! # The seed's method (fig. 6.2, ch. 9)
+//!
+//! 1. Nodal color gradient (6.17), (9.9): `c_I = Σ_{p ∈ inf(I)} ∇N_I(x_p) w_p` with the color
+//!    `w_p` the point mass (ch. 6) or volume (ch. 9), and the nodal color
+//!    `c̃_I = Σ_p N_I(x_p) w_p` (the color interpolated in the influence domain).
+//! 2. Cut-off (9.9)–(9.10): `c_I = 0` where `|c_I| < ε_I = C v_I^{1/3}`, `v_I = Σ_p N_I v_p`.
+//! 3. `n_s` smoothing passes (6.19) of `c_I` and `c̃_I` over the nodal neighbours (nodes that
+//!    share a material point).
+//! 4. Nodal normals `n_I = c_I / |c_I|` (6.17), zero where `c_I = 0`.
+//! 5. Curvature at the points, by the divergence (4.42), (9.3), `κ_p = Σ_I ∇N_I(x_p) · n_I`,
+//!    or by the principal curvatures (9.4)–(9.8) of `K = Σ_I n_I ⊗ ∇N_I(x_p)` in the tangent
+//!    plane of the point normal `n_p = c_p / |c_p|`, `c_p = Σ_I N_I(x_p) c_I` (6.18), (7.8).
+//! 6. `n_κ` smoothing passes (6.19) of `κ_p` over the point neighbours (points sharing a node)
+//!    that are surface points.
+//!
+//! # The convention
+//!
+//! On a sphere of radius `R` with outward normals, (4.42) gives `κ = div n = 2/R` while the
+//! mean curvature (9.4) is `H = (κ_1 + κ_2)/2 = 1/R`. The Laplace jump of (4.39) is `2γ/R`, so
+//! the `κ` that enters the traction (4.40), `t = −γ κ n`, and the CSF force (6.16) is the sum of
+//! the principal curvatures, `κ = div n = 2H`: [`SurfaceGeometry::kappa`] is `κ_div` for
+//! [`CurvatureMethod::Divergence`] and `2 H` for [`CurvatureMethod::Principal`]; the fields
+//! keep `κ_div` and `H` under their own names.
+//!
+//! # The improvement: the color field's level set
+//!
+//! The seed found (fig. 9.4, §9.3) that `c_I` does not vanish inside the body: one-point OTM
+//! quadrature of `∫ ∇N_I dv` breaks the integration constraint (9.13), so interior nodes carry
+//! a color gradient of 10 … 50 % of the surface's, and no cut-off `C` separates it reliably
+//! (table 9.1). The fix chosen here replaces the weak-form gradient by the gradient of a
+//! *smoothed color field*, the volume fraction
+//!
+//! `φ(x) = Σ_p v_p W(|x − x_p|, r_φ)`, `W(q) = 21/(2π r_φ³) (1 − q)⁴ (1 + 4q)` (Wendland C²,
+//! `∫ W dv = 1`), `r_φ = f_φ v̄^{1/3}`,
+//!
+//! evaluated at the nodes, with `c_I = −w̄ ∇φ(x_I)`, `w̄` the mean nodal color (same units and orientation as (9.9), so
+//! the cut-off (9.10) and the rest of fig. 6.2 apply unchanged) and surface nodes/points where
+//! `φ < φ_s`. Why this and not a corrected `∇N_I`: (9.13) can only be restored exactly with
+//! the boundary integral `∮ N_I n da`, i.e. with the surface one is trying to find (VCI and
+//! SCNI need it); `φ` needs none. Its interior value `Σ_p v_p W ≈ ∫ W dv = 1` is a quadrature
+//! of a smooth kernel over ~10² points instead of a one-point quadrature of a support-truncated
+//! `∇N_I`, so `∇φ` vanishes inside to a few per cent of its surface value (measured in
+//! tests/surface.rs), while at the surface `φ ≈ 1/2` and `−∇φ` is the outward normal of the
+//! level set, smooth and defined in a band of width `r_φ` — which the curvature operators
+//! (9.3), (9.5) need at the interior nodes of a surface point's support. It is the SPH color
+//! function of Morris (2000), which the seed cites for its cut-off.
+//!
+//! Single rank: on several ranks `c_I`, `c̃_I`, the smoothing and `φ` need the reverse-add and
+//! the ghost layer (the kernel radius `r_φ` must fit in it); not done yet.
+
+use rayon::prelude::*;
+
+use crate::discretization::{CellList, ShapeFunctions};
+
+/// Points (or nodes) per parallel work item (fixed, so the split never depends on the thread
+/// count and results are bitwise reproducible).
+const CHUNK: usize = 512;
+
+/// Hard errors of the surface geometry: inputs that do not fit together.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SurfaceError {
+    /// Input slices of one call have different lengths.
+    #[error("surface geometry: `{what}` has length {got}, expected {expected}")]
+    LengthMismatch { what: &'static str, expected: usize, got: usize },
+    /// The shape functions are inconsistent (offsets, node indices, array lengths).
+    #[error("surface geometry: shape functions: {0}")]
+    Shape(String),
+    /// A per-point or per-node input is not finite (or a volume is not positive).
+    #[error("surface geometry: `{what}` {index} is {reason}")]
+    BadValue { what: &'static str, index: usize, reason: &'static str },
+    /// A parameter outside its admissible range.
+    #[error("surface parameter `{name}` = {value} is outside {range}")]
+    OutOfRange { name: &'static str, value: f64, range: &'static str },
+}
+
+/// Result of the surface kernels.
+pub type Result<T> = std::result::Result<T, SurfaceError>;
+
+/// What the color function is (ch. 6 uses the mass, ch. 9 the volume; at constant density
+/// the normals and curvatures are the same).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ColorKind {
+    /// Point masses `m_p` (6.17).
+    Mass,
+    /// Point volumes `v_p` (9.9).
+    #[default]
+    Volume,
+}
+
+/// Which color gradient feeds the normals.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GradientKind {
+    /// The seed's weak-form nodal gradient (6.17), (9.9).
+    Seed,
+    /// The gradient of the smoothed color field φ (module documentation).
+    #[default]
+    LevelSet,
+}
+
+/// Which curvature enters the force (and `kappa`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CurvatureMethod {
+    /// `κ = div n` (4.42), (9.3).
+    Divergence,
+    /// `κ = κ_1 + κ_2 = 2H` from the principal curvatures (9.4)–(9.8).
+    #[default]
+    Principal,
+}
+
+fn default_smoothing_passes() -> u32 {
+    5
+}
+fn default_cutoff_c() -> f64 {
+    0.0
+}
+fn default_radius_factor() -> f64 {
+    4.0
+}
+fn default_surface_level() -> f64 {
+    0.75
+}
+
+/// Parameters of [`surface_geometry`]; every default is one of the functions above.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceParams {
+    /// Color function (default volume, as in ch. 9).
+    #[serde(default)]
+    pub color: ColorKind,
+    /// Color gradient (default the level set; `"seed"` is (9.9)).
+    #[serde(default)]
+    pub gradient: GradientKind,
+    /// Curvature entering `kappa` (default principal).
+    #[serde(default)]
+    pub curvature: CurvatureMethod,
+    /// Smoothing passes (6.19) of the color gradient and nodal color (default 5, §6.2).
+    #[serde(default = "default_smoothing_passes")]
+    pub smoothing_passes: u32,
+    /// Smoothing passes (6.19) of the curvature (default 5).
+    #[serde(default = "default_smoothing_passes")]
+    pub curvature_passes: u32,
+    /// Cut-off constant `C` [m] of (9.10), `ε_I = C v_I^{1/3}` (default 0: no cut-off).
+    #[serde(default = "default_cutoff_c")]
+    pub cutoff_c_m: f64,
+    /// Level set: kernel radius `r_φ = f_φ v̄^{1/3}` in units of the mean point volume's cube
+    /// root (default 4, about two edge lengths of a TetGen mesh).
+    #[serde(default = "default_radius_factor")]
+    pub radius_factor: f64,
+    /// Level set: nodes and points with `φ < φ_s` are surface (default 0.75; the surface itself
+    /// is φ ≈ 1/2, the interior φ ≈ 1).
+    #[serde(default = "default_surface_level")]
+    pub surface_level: f64,
+}
+
+impl Default for SurfaceParams {
+    fn default() -> Self {
+        Self {
+            color: ColorKind::default(),
+            gradient: GradientKind::default(),
+            curvature: CurvatureMethod::default(),
+            smoothing_passes: default_smoothing_passes(),
+            curvature_passes: default_smoothing_passes(),
+            cutoff_c_m: default_cutoff_c(),
+            radius_factor: default_radius_factor(),
+            surface_level: default_surface_level(),
+        }
+    }
+}
+
+impl SurfaceParams {
+    /// Rejects parameters outside their ranges.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name, value: f64, ok: bool, range| {
+            if ok && value.is_finite() {
+                Ok(())
+            } else {
+                Err(SurfaceError::OutOfRange { name, value, range })
+            }
+        };
+        bad("cutoff_c_m", self.cutoff_c_m, self.cutoff_c_m >= 0.0, "[0, ∞)")?;
+        bad("radius_factor", self.radius_factor, self.radius_factor > 0.0, "(0, ∞)")?;
+        bad(
+            "surface_level",
+            self.surface_level,
+            self.surface_level > 0.0 && self.surface_level < 1.0,
+            "(0, 1)",
+        )?;
+        Ok(())
+    }
+}
+
+// ------------------------------------------------------------------------------------------------
+// Checks
+
+/// Checks the shape functions against `n_nodes` nodes.
+pub fn check_shape(shape: &ShapeFunctions, n_nodes: usize) -> Result<()> {
+    let ne = shape.supports.nodes.len();
+    if shape.n.len() != ne || shape.grad_n.len() != ne {
+        return Err(SurfaceError::Shape(format!(
+            "{} support entries but {} N and {} ∇N",
+            ne,
+            shape.n.len(),
+            shape.grad_n.len()
+        )));
+    }
+    let off = &shape.supports.offsets;
+    if off.first().copied().unwrap_or(0) != 0 || off.windows(2).any(|w| w[0] > w[1]) {
+        return Err(SurfaceError::Shape("support offsets are not ascending from 0".into()));
+    }
+    if off.last().copied().unwrap_or(0) != ne {
+        return Err(SurfaceError::Shape("support offsets do not end at the entry count".into()));
+    }
+    if let Some(&bad) = shape.supports.nodes.iter().find(|&&i| i as usize >= n_nodes) {
+        return Err(SurfaceError::Shape(format!("support node {bad} beyond {n_nodes} nodes")));
+    }
+    Ok(())
+}
+
+fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(SurfaceError::LengthMismatch { what, expected, got })
+    }
+}
+
+fn check_finite(what: &'static str, v: &[f64]) -> Result<()> {
+    match v.iter().position(|c| !c.is_finite()) {
+        Some(index) => Err(SurfaceError::BadValue { what, index, reason: "not finite" }),
+        None => Ok(()),
+    }
+}
+
+// ------------------------------------------------------------------------------------------------
+// Small vector helpers
+
+#[inline]
+fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+#[inline]
+fn norm(a: &[f64; 3]) -> f64 {
+    dot(a, a).sqrt()
+}
+#[inline]
+fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+#[inline]
+fn unit(a: &[f64; 3]) -> [f64; 3] {
+    let l = norm(a);
+    if l > 0.0 && l.is_finite() {
+        [a[0] / l, a[1] / l, a[2] / l]
+    } else {
+        [0.0; 3]
+    }
+}
+
+/// Runs `f(p)` for `p in 0..n` in fixed chunks and concatenates in order.
+fn par_map<T: Send, F: Fn(usize) -> T + Sync>(n: usize, f: F) -> Vec<T> {
+    let out: Vec<Vec<T>> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| (c * CHUNK..((c + 1) * CHUNK).min(n)).map(&f).collect())
+        .collect();
+    out.into_iter().flatten().collect()
+}
+
+// ------------------------------------------------------------------------------------------------
+// Color and color gradient (6.17), (6.18), (9.9), (9.10)
+
+/// Nodal color gradients `c_I = Σ_{p ∈ inf(I)} ∇N_I(x_p) w_p` (6.17), (9.9) of `n_nodes`
+/// nodes from the point colors `w_p` (masses or volumes). Sequential scatter in point order,
+/// so the result is deterministic. The shape functions must have passed [`check_shape`].
+pub fn scatter_color_gradient(shape: &ShapeFunctions, color: &[f64], n_nodes: usize) -> Vec<[f64; 3]> {
+    let mut c = vec![[0.0; 3]; n_nodes];
+    for (p, &m) in color.iter().enumerate().take(shape.n_points()) {
+        for e in shape.range(p) {
+            let i = shape.supports.nodes[e] as usize;
+            let g = shape.grad_n[e];
+            for k in 0..3 {
+                c[i][k] += g[k] * m;
+            }
+        }
+    }
+    c
+}
+
+/// Checked [`scatter_color_gradient`].
+pub fn nodal_color_gradient(shape: &ShapeFunctions, color: &[f64], n_nodes: usize) -> Result<Vec<[f64; 3]>> {
+    check_shape(shape, n_nodes)?;
+    check_len("color", shape.n_points(), color.len())?;
+    check_finite("color", color)?;
+    Ok(scatter_color_gradient(shape, color, n_nodes))
+}
+
+/// Nodal color `c̃_I = Σ_{p ∈ inf(I)} N_I(x_p) w_p` (the color interpolated in the influence
+/// domain, ch. 9; with `w = v` the nodal volume `v_I` of (9.10)).
+pub fn nodal_color(shape: &ShapeFunctions, color: &[f64], n_nodes: usize) -> Result<Vec<f64>> {
+    check_shape(shape, n_nodes)?;
+    check_len("color", shape.n_points(), color.len())?;
+    check_finite("color", color)?;
+    let mut c = vec![0.0; n_nodes];
+    for (p, &m) in color.iter().enumerate() {
+        for e in shape.range(p) {
+            c[shape.supports.nodes[e] as usize] += shape.n[e] * m;
+        }
+    }
+    Ok(c)
+}
+
+/// Nodal vectors interpolated to the points, `c_p = Σ_{I ∈ sup(p)} N_I(x_p) c_I` (6.18).
+/// The shape functions must have passed [`check_shape`] against `nodal.len()`.
+pub fn interpolate_unchecked(shape: &ShapeFunctions, nodal: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    par_map(shape.n_points(), |p| {
+        let mut g = [0.0; 3];
+        for e in shape.range(p) {
+            let ci = nodal[shape.supports.nodes[e] as usize];
+            for k in 0..3 {
+                g[k] += shape.n[e] * ci[k];
+            }
+        }
+        g
+    })
+}
+
+/// Checked [`interpolate_unchecked`] (6.18).
+pub fn point_color_gradient(shape: &ShapeFunctions, nodal: &[[f64; 3]]) -> Result<Vec<[f64; 3]>> {
+    check_shape(shape, nodal.len())?;
+    Ok(interpolate_unchecked(shape, nodal))
+}
+
+/// Nodal scalars interpolated to the points, `s_p = Σ_I N_I(x_p) s_I`.
+pub fn interpolate_scalar(shape: &ShapeFunctions, nodal: &[f64]) -> Result<Vec<f64>> {
+    check_shape(shape, nodal.len())?;
+    Ok(par_map(shape.n_points(), |p| {
+        shape.range(p).map(|e| shape.n[e] * nodal[shape.supports.nodes[e] as usize]).sum()
+    }))
+}
+
+/// The cut-off (9.9)–(9.10): `c_I = 0` where `|c_I| < C v_I^{1/3}`. Returns how many were cut.
+pub fn apply_cutoff(c: &mut [[f64; 3]], nodal_volume: &[f64], cutoff_c: f64) -> Result<usize> {
+    check_len("nodal_volume", c.len(), nodal_volume.len())?;
+    let mut cut = 0;
+    for (ci, &v) in c.iter_mut().zip(nodal_volume) {
+        if norm(ci) < cutoff_c * v.max(0.0).cbrt() {
+            *ci = [0.0; 3];
+            cut += 1;
+        }
+    }
+    Ok(cut)
+}
+
+// ------------------------------------------------------------------------------------------------
+// Neighbours and smoothing (6.19)
+
+/// Neighbour lists in compressed rows: entity `i` owns `list[offsets[i]..offsets[i + 1]]`,
+/// ascending, including `i` itself.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Neighbours {
+    pub offsets: Vec<usize>,
+    pub list: Vec<u32>,
+}
+
+impl Neighbours {
+    /// Neighbours of `i`.
+    pub fn of(&self, i: usize) -> &[u32] {
+        &self.list[self.offsets[i]..self.offsets[i + 1]]
+    }
+    /// Number of entities.
+    pub fn len(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Points of each node's influence domain (the transpose of the supports), ascending.
+fn influence_points(shape: &ShapeFunctions, n_nodes: usize) -> Neighbours {
+    let mut offsets = vec![0usize; n_nodes + 1];
+    for &i in &shape.supports.nodes {
+        offsets[i as usize + 1] += 1;
+    }
+    for i in 0..n_nodes {
+        offsets[i + 1] += offsets[i];
+    }
+    let mut fill = offsets.clone();
+    let mut list = vec![0u32; shape.supports.nodes.len()];
+    for p in 0..shape.n_points() {
+        for e in shape.range(p) {
+            let i = shape.supports.nodes[e] as usize;
+            list[fill[i]] = p as u32;
+            fill[i] += 1;
+        }
+    }
+    Neighbours { offsets, list }
+}
+
+/// Node neighbours of (6.19): nodes `J` that share at least one material point with `I`.
+pub fn node_neighbours(shape: &ShapeFunctions, n_nodes: usize) -> Result<Neighbours> {
+    check_shape(shape, n_nodes)?;
+    let infl = influence_points(shape, n_nodes);
+    Ok(union_lists(n_nodes, n_nodes, |i| infl.of(i), |p| shape.supports.of(p as usize)))
+}
+
+/// Point neighbours of (6.19): points whose supports share at least one node with `p`'s.
+pub fn point_neighbours(shape: &ShapeFunctions, n_nodes: usize) -> Result<Neighbours> {
+    check_shape(shape, n_nodes)?;
+    let infl = influence_points(shape, n_nodes);
+    let np = shape.n_points();
+    Ok(union_lists(np, np, |p| shape.supports.of(p), |i| infl.of(i as usize)))
+}
+
+/// `out[i] = ⋃_{a ∈ first(i)} second(a)` over `n` entities with targets in `0..n_targets`,
+/// deduplicated and ascending; fixed chunks, so deterministic.
+fn union_lists<'a, F, G>(n: usize, n_targets: usize, first: F, second: G) -> Neighbours
+where
+    F: Fn(usize) -> &'a [u32] + Sync,
+    G: Fn(u32) -> &'a [u32] + Sync,
+{
+    let rows: Vec<Vec<Vec<u32>>> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| {
+            let mut mark = vec![u32::MAX; n_targets];
+            (c * CHUNK..((c + 1) * CHUNK).min(n))
+                .map(|i| {
+                    let mut row = Vec::new();
+                    for &a in first(i) {
+                        for &b in second(a) {
+                            if mark[b as usize] != i as u32 {
+                                mark[b as usize] = i as u32;
+                                row.push(b);
+                            }
+                        }
+                    }
+                    row.sort_unstable();
+                    row
+                })
+                .collect()
+        })
+        .collect();
+    let mut offsets = Vec::with_capacity(n + 1);
+    offsets.push(0);
+    let mut list = Vec::new();
+    for row in rows.into_iter().flatten() {
+        list.extend_from_slice(&row);
+        offsets.push(list.len());
+    }
+    Neighbours { offsets, list }
+}
+
+/// `passes` smoothing passes (6.19) of nodal or point scalars: each value becomes the mean
+/// over its neighbours (itself included) of the previous pass. Entities with `active[i] =
+/// false` keep their value and are left out of their neighbours' means (`None`: all active).
+pub fn smooth_scalars(
+    nbr: &Neighbours,
+    v: &mut Vec<f64>,
+    passes: u32,
+    active: Option<&[bool]>,
+) -> Result<()> {
+    check_len("smoothed values", nbr.len(), v.len())?;
+    if let Some(a) = active {
+        check_len("active", nbr.len(), a.len())?;
+    }
+    let on = |i: usize| active.is_none_or(|a| a[i]);
+    for _ in 0..passes {
+        let prev = std::mem::take(v);
+        *v = par_map(prev.len(), |i| {
+            if !on(i) {
+                return prev[i];
+            }
+            let (mut s, mut k) = (0.0, 0usize);
+            for &j in nbr.of(i) {
+                if on(j as usize) {
+                    s += prev[j as usize];
+                    k += 1;
+                }
+            }
+            if k > 0 {
+                s / k as f64
+            } else {
+                prev[i]
+            }
+        });
+    }
+    Ok(())
+}
+
+/// [`smooth_scalars`] for vectors (all entities active).
+pub fn smooth_vectors(nbr: &Neighbours, v: &mut Vec<[f64; 3]>, passes: u32) -> Result<()> {
+    check_len("smoothed vectors", nbr.len(), v.len())?;
+    for _ in 0..passes {
+        let prev = std::mem::take(v);
+        *v = par_map(prev.len(), |i| {
+            let row = nbr.of(i);
+            let mut s = [0.0; 3];
+            for &j in row {
+                for k in 0..3 {
+                    s[k] += prev[j as usize][k];
+                }
+            }
+            let k = row.len().max(1) as f64;
+            [s[0] / k, s[1] / k, s[2] / k]
+        });
+    }
+    Ok(())
+}
+
+/// Unit vectors `n = c / |c|` (6.17), (7.8); zero where `c` is zero or not finite.
+pub fn normalize(c: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    c.iter().map(unit).collect()
+}
+
+// ------------------------------------------------------------------------------------------------
+// Curvature (4.42), (9.3)–(9.8)
+
+/// Curvature by the divergence of the nodal normals (4.42), (9.3), (6.17):
+/// `κ_p = Σ_{I ∈ sup(p)} ∇N_I(x_p) · n_I` (`2/R` on a sphere).
+pub fn divergence_curvature(shape: &ShapeFunctions, nodal_normals: &[[f64; 3]]) -> Result<Vec<f64>> {
+    check_shape(shape, nodal_normals.len())?;
+    Ok(par_map(shape.n_points(), |p| {
+        shape.range(p).map(|e| dot(&shape.grad_n[e], &nodal_normals[shape.supports.nodes[e] as usize])).sum()
+    }))
+}
+
+/// First tangent (9.6): `n × e_2`, or `n × e_1` when `|n × e_2| < 0.01`; normalized (the
+/// seed's (9.6) leaves it at length `|n × e|`, which would scale the curvature matrix (9.8)).
+pub fn tangents(n: &[f64; 3]) -> ([f64; 3], [f64; 3]) {
+    let t = cross(n, &[0.0, 1.0, 0.0]);
+    let t1 = if norm(&t) >= 0.01 { unit(&t) } else { unit(&cross(n, &[1.0, 0.0, 0.0])) };
+    let t2 = cross(n, &t1);
+    (t1, t2)
+}
+
+/// Principal curvatures `(κ_1, κ_2)`, `κ_1 ≥ κ_2`, of one point (9.5)–(9.8): the global
+/// curvature matrix `K = Σ_I n_I ⊗ ∇N_I(x_p)` (9.5) in the local basis `(n_p, t_1, t_2)`
+/// (9.6)–(9.8), `K_local = Tᵀ K T`, with the normal row and column deleted; the eigenvalues
+/// of the symmetric part of the remaining 2×2 block (a shape operator is symmetric; the
+/// discrete one is only nearly so). Zero where `n_p = 0`.
+pub fn principal_curvatures_at(k: &[[f64; 3]; 3], n_p: &[f64; 3]) -> [f64; 2] {
+    if norm(n_p) == 0.0 {
+        return [0.0; 2];
+    }
+    let (t1, t2) = tangents(n_p);
+    let kv = |a: &[f64; 3], b: &[f64; 3]| -> f64 {
+        let mut s = 0.0;
+        for i in 0..3 {
+            for j in 0..3 {
+                s += a[i] * k[i][j] * b[j];
+            }
+        }
+        s
+    };
+    let (a, d) = (kv(&t1, &t1), kv(&t2, &t2));
+    let b = 0.5 * (kv(&t1, &t2) + kv(&t2, &t1));
+    let m = 0.5 * (a + d);
+    let r = (0.25 * (a - d) * (a - d) + b * b).sqrt();
+    [m + r, m - r]
+}
+
+/// Principal curvatures (9.5)–(9.8) at every point from the nodal normals and the point
+/// normals `n_p` (7.8). The mean curvature (9.4) is their average (`1/R` on a sphere).
+pub fn principal_curvatures(
+    shape: &ShapeFunctions,
+    nodal_normals: &[[f64; 3]],
+    point_normals: &[[f64; 3]],
+) -> Result<Vec<[f64; 2]>> {
+    check_shape(shape, nodal_normals.len())?;
+    check_len("point_normals", shape.n_points(), point_normals.len())?;
+    Ok(par_map(shape.n_points(), |p| {
+        let mut k = [[0.0; 3]; 3];
+        for e in shape.range(p) {
+            let n = nodal_normals[shape.supports.nodes[e] as usize];
+            let g = shape.grad_n[e];
+            for i in 0..3 {
+                for j in 0..3 {
+                    k[i][j] += n[i] * g[j];
+                }
+            }
+        }
+        principal_curvatures_at(&k, &point_normals[p])
+    }))
+}
+
+// ------------------------------------------------------------------------------------------------
+// The improvement: the smoothed color field φ and its gradient
+
+/// Wendland C² kernel in 3D with support radius `r`, `∫ W dv = 1`: `W(d)`.
+#[inline]
+pub fn wendland(d: f64, r: f64) -> f64 {
+    let q = d / r;
+    if q >= 1.0 {
+        return 0.0;
+    }
+    21.0 / (2.0 * std::f64::consts::PI * r * r * r) * (1.0 - q).powi(4) * (1.0 + 4.0 * q)
+}
+
+/// `∇_x W(|x − y|)` of [`wendland`] for `dx = x − y`: `−420/(2π r⁵) (1 − q)³ dx`.
+#[inline]
+pub fn wendland_gradient(dx: &[f64; 3], r: f64) -> [f64; 3] {
+    let q = norm(dx) / r;
+    if q >= 1.0 {
+        return [0.0; 3];
+    }
+    let f = -420.0 / (2.0 * std::f64::consts::PI * r.powi(5)) * (1.0 - q).powi(3);
+    [f * dx[0], f * dx[1], f * dx[2]]
+}
+
+/// The smoothed color field (volume fraction) `φ(x_I) = Σ_p v_p W(|x_I − x_p|, r)` and its
+/// gradient at each of `at`, from the points `(x_p, v_p)`; summed in ascending point index.
+pub fn level_set_color(
+    at: &[[f64; 3]],
+    point_position: &[[f64; 3]],
+    point_volume: &[f64],
+    radius: f64,
+) -> Result<(Vec<f64>, Vec<[f64; 3]>)> {
+    check_len("point_volume", point_position.len(), point_volume.len())?;
+    if !(radius > 0.0 && radius.is_finite()) {
+        return Err(SurfaceError::OutOfRange { name: "level-set radius", value: radius, range: "(0, ∞)" });
+    }
+    if let Some(index) = point_volume.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+        return Err(SurfaceError::BadValue {
+            what: "point_volume",
+            index,
+            reason: "not finite and positive",
+        });
+    }
+    if let Some(index) = point_position.iter().position(|x| !x.iter().all(|c| c.is_finite())) {
+        return Err(SurfaceError::BadValue { what: "point_position", index, reason: "not finite" });
+    }
+    let cells = CellList::new(point_position, radius);
+    let out = par_map(at.len(), |i| {
+        let x = at[i];
+        let mut near = Vec::new();
+        cells.within(point_position, &x, radius, &mut near);
+        near.sort_unstable();
+        let (mut phi, mut g) = (0.0, [0.0; 3]);
+        for &p in &near {
+            let y = point_position[p as usize];
+            let dx = [x[0] - y[0], x[1] - y[1], x[2] - y[2]];
+            let v = point_volume[p as usize];
+            phi += v * wendland(norm(&dx), radius);
+            let w = wendland_gradient(&dx, radius);
+            for k in 0..3 {
+                g[k] += v * w[k];
+            }
+        }
+        (phi, g)
+    });
+    Ok(out.into_iter().unzip())
+}
+
+// ------------------------------------------------------------------------------------------------
+// Fig. 6.2 as one call
+
+/// The inputs of [`surface_geometry`]: one rank's nodes and points.
+#[derive(Debug, Clone, Copy)]
+pub struct SurfaceInput<'a> {
+    pub shape: &'a ShapeFunctions,
+    pub node_position: &'a [[f64; 3]],
+    pub point_position: &'a [[f64; 3]],
+    pub point_volume: &'a [f64],
+    pub point_mass: &'a [f64],
+}
+
+/// Everything fig. 6.2 computes, per node and per point.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SurfaceGeometry {
+    /// Raw nodal color gradient before the cut-off and smoothing ((9.9), or `−w̄ ∇φ`).
+    pub raw_color_gradient: Vec<[f64; 3]>,
+    /// Smoothed nodal color gradient `c_I` after the cut-off (9.10) and (6.19).
+    pub color_gradient: Vec<[f64; 3]>,
+    /// Smoothed nodal color `c̃_I` (6.19).
+    pub nodal_color: Vec<f64>,
+    /// Nodal volume `v_I = Σ_p N_I v_p`.
+    pub nodal_volume: Vec<f64>,
+    /// Smoothed color field φ at the nodes (level set only, else empty).
+    pub phi: Vec<f64>,
+    /// Nodal normals `n_I` (6.17).
+    pub nodal_normals: Vec<[f64; 3]>,
+    /// Point normals `n_p` (7.8) from `c_p` (6.18).
+    pub point_normals: Vec<[f64; 3]>,
+    /// Surface nodes: `φ_I < φ_s` (level set) or `c_I ≠ 0` after the cut-off (seed).
+    pub surface_node: Vec<bool>,
+    /// Surface points: `φ_p < φ_s` (level set) or `|c_p| ≥ C v_p^{1/3}` and `c_p ≠ 0` (seed).
+    pub surface_point: Vec<bool>,
+    /// `κ = div n` (4.42), (9.3), smoothed over surface points; 0 off the surface.
+    pub kappa_div: Vec<f64>,
+    /// Mean curvature `H` (9.4), smoothed over surface points; 0 off the surface.
+    pub kappa_mean: Vec<f64>,
+    /// The κ of (4.40) and (6.16): `kappa_div` or `2 kappa_mean` by the method.
+    pub kappa: Vec<f64>,
+}
+
+/// Fig. 6.2 (no forces): color, color gradient, cut-off, smoothing, normals, curvatures.
+pub fn surface_geometry(input: &SurfaceInput, params: &SurfaceParams) -> Result<SurfaceGeometry> {
+    params.validate()?;
+    let shape = input.shape;
+    let nn = input.node_position.len();
+    let np = shape.n_points();
+    check_shape(shape, nn)?;
+    check_len("point_position", np, input.point_position.len())?;
+    check_len("point_volume", np, input.point_volume.len())?;
+    check_len("point_mass", np, input.point_mass.len())?;
+    let color = match params.color {
+        ColorKind::Mass => input.point_mass,
+        ColorKind::Volume => input.point_volume,
+    };
+    let nodal_volume = nodal_color(shape, input.point_volume, nn)?;
+    let mut nodal_c = nodal_color(shape, color, nn)?;
+    let (raw, phi) = match params.gradient {
+        GradientKind::Seed => (nodal_color_gradient(shape, color, nn)?, Vec::new()),
+        GradientKind::LevelSet => {
+            let mean_v = input.point_volume.iter().sum::<f64>() / np.max(1) as f64;
+            let r = params.radius_factor * mean_v.cbrt();
+            let (phi, g) = level_set_color(input.node_position, input.point_position, input.point_volume, r)?;
+            // Same units and orientation as (9.9): c_I = −w̄ ∇φ with the mean nodal color
+            // w̄ = Σ_p w_p / n_nodes (a constant: scaling by the local v_I would inflate the
+            // interior, where TetGen's nodal volumes are ~10× the surface's).
+            let scale = color.iter().sum::<f64>() / nn.max(1) as f64;
+            let c = g.iter().map(|g| [-scale * g[0], -scale * g[1], -scale * g[2]]).collect();
+            (c, phi)
+        }
+    };
+    let mut c = raw.clone();
+    apply_cutoff(&mut c, &nodal_volume, params.cutoff_c_m)?;
+    let node_nbr = node_neighbours(shape, nn)?;
+    smooth_vectors(&node_nbr, &mut c, params.smoothing_passes)?;
+    smooth_scalars(&node_nbr, &mut nodal_c, params.smoothing_passes, None)?;
+    let nodal_normals = normalize(&c);
+    let cp = interpolate_unchecked(shape, &c);
+    let point_normals = normalize(&cp);
+    let (surface_node, surface_point) = match params.gradient {
+        GradientKind::LevelSet => {
+            let phi_p = interpolate_scalar(shape, &phi)?;
+            (
+                phi.iter().map(|&f| f < params.surface_level).collect(),
+                phi_p.iter().zip(&cp).map(|(&f, c)| f < params.surface_level && norm(c) > 0.0).collect(),
+            )
+        }
+        GradientKind::Seed => (
+            c.iter().map(|c| norm(c) > 0.0).collect(),
+            cp.iter()
+                .zip(input.point_volume)
+                .map(|(c, v)| norm(c) > 0.0 && norm(c) >= params.cutoff_c_m * v.cbrt())
+                .collect::<Vec<bool>>(),
+        ),
+    };
+    let mut kappa_div = divergence_curvature(shape, &nodal_normals)?;
+    let pc = principal_curvatures(shape, &nodal_normals, &point_normals)?;
+    let mut kappa_mean: Vec<f64> = pc.iter().map(|k| 0.5 * (k[0] + k[1])).collect();
+    for (p, &s) in surface_point.iter().enumerate() {
+        if !s {
+            kappa_div[p] = 0.0;
+            kappa_mean[p] = 0.0;
+        }
+    }
+    if params.curvature_passes > 0 {
+        let point_nbr = point_neighbours(shape, nn)?;
+        smooth_scalars(&point_nbr, &mut kappa_div, params.curvature_passes, Some(&surface_point))?;
+        smooth_scalars(&point_nbr, &mut kappa_mean, params.curvature_passes, Some(&surface_point))?;
+    }
+    let kappa = match params.curvature {
+        CurvatureMethod::Divergence => kappa_div.clone(),
+        CurvatureMethod::Principal => kappa_mean.iter().map(|h| 2.0 * h).collect(),
+    };
+    Ok(SurfaceGeometry {
+        raw_color_gradient: raw,
+        color_gradient: c,
+        nodal_color: nodal_c,
+        nodal_volume,
+        phi,
+        nodal_normals,
+        point_normals,
+        surface_node,
+        surface_point,
+        kappa_div,
+        kappa_mean,
+        kappa,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wendland_integrates_to_one_and_gradient_matches() {
+        let r = 2.0;
+        // ∫ 4π d² W(d) dd by the midpoint rule.
+        let n = 20000;
+        let s: f64 = (0..n)
+            .map(|i| {
+                let d = (i as f64 + 0.5) * r / n as f64;
+                4.0 * std::f64::consts::PI * d * d * wendland(d, r) * r / n as f64
+            })
+            .sum();
+        assert!((s - 1.0).abs() < 1e-8, "{s}");
+        let dx = [0.3, -0.4, 0.5];
+        let g = wendland_gradient(&dx, r);
+        for k in 0..3 {
+            let mut a = dx;
+            let mut b = dx;
+            a[k] += 1e-6;
+            b[k] -= 1e-6;
+            let fd = (wendland(norm(&a), r) - wendland(norm(&b), r)) / 2e-6;
+            assert!((fd - g[k]).abs() < 1e-8, "{k}: {fd} vs {}", g[k]);
+        }
+    }
+
+    #[test]
+    fn principal_curvatures_of_a_sphere_gradient() {
+        // K = ∇(x/|x|) = (1 − n⊗n)/r at x = r n: both principal curvatures 1/r.
+        let r = 2.0;
+        for n in [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.6, 0.0, 0.8], [1.0 / 3f64.sqrt(); 3]] {
+            let mut k = [[0.0; 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    k[i][j] = (f64::from(u8::from(i == j)) - n[i] * n[j]) / r;
+                }
+            }
+            let [k1, k2] = principal_curvatures_at(&k, &n);
+            assert!((k1 - 0.5).abs() < 1e-14 && (k2 - 0.5).abs() < 1e-14, "{n:?}: {k1} {k2}");
+            let (t1, t2) = tangents(&n);
+            assert!(dot(&t1, &n).abs() < 1e-15 && dot(&t2, &n).abs() < 1e-15 && dot(&t1, &t2).abs() < 1e-15);
+            assert!((norm(&t1) - 1.0).abs() < 1e-15 && (norm(&t2) - 1.0).abs() < 1e-15);
+        }
+        // A cylinder of radius r about e3 seen at n = e1: κ = (1/r, 0).
+        let k = [[0.0; 3], [0.0, 1.0 / r, 0.0], [0.0; 3]];
+        let [k1, k2] = principal_curvatures_at(&k, &[1.0, 0.0, 0.0]);
+        assert!((k1 - 0.5).abs() < 1e-15 && k2.abs() < 1e-15, "{k1} {k2}");
+    }
+
+    #[test]
+    fn params_validate_and_default() {
+        let p: SurfaceParams = toml::from_str("").unwrap();
+        assert_eq!(p, SurfaceParams::default());
+        assert_eq!(p.smoothing_passes, 5);
+        let bad = SurfaceParams { surface_level: 1.0, ..Default::default() };
+        assert!(matches!(bad.validate(), Err(SurfaceError::OutOfRange { name: "surface_level", .. })));
+        let bad = SurfaceParams { cutoff_c_m: -1.0, ..Default::default() };
+        assert!(matches!(bad.validate(), Err(SurfaceError::OutOfRange { name: "cutoff_c_m", .. })));
+        assert!(toml::from_str::<SurfaceParams>("cut_off = 1.0").is_err());
+    }
+}
