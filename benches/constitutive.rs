@@ -30,16 +30,22 @@ fn cases(m: &ConstitutiveModel) -> Vec<Case> {
     let virgin = |t: f64| PointHistory::virgin(m, t);
     // A plastic state at 400 K: a virgin point sheared by 1.5 % and stretched.
     let f_p = Matrix3::new(1.004, 0.015, 0.002, 0.001, 0.998, -0.004, 0.0, 0.003, 1.001);
-    let h_p = point_update(m, &virgin(400.0), &Matrix3::identity(), &f_p, 400.0, 1e-6).expect("plastic state").history;
+    let h_p = point_update(m, &virgin(400.0), &Matrix3::identity(), &f_p, 400.0, 1e-6)
+        .expect("plastic state")
+        .history;
     let f1 = Matrix3::new(1.05, 0.25, 0.0, 0.0, 0.97, 0.02, 0.01, 0.0, 1.0);
-    let h1 = point_update(m, &virgin(600.0), &Matrix3::identity(), &f1, 600.0, 1e-6).expect("finite state").history;
+    let h1 = point_update(m, &virgin(600.0), &Matrix3::identity(), &f1, 600.0, 1e-6)
+        .expect("finite state")
+        .history;
     let visco = Matrix3::new(1.003, 0.006, 0.0, 0.0, 0.998, 0.002, 0.0, 0.0, 1.0);
     vec![
         Case {
             name: "solid, elastic (500 K)",
             h: virgin(500.0),
             f_n: Matrix3::new(1.0001, 0.00004, 0.0, -0.00002, 0.99994, 0.00006, 0.00004, 0.0, 1.00002),
-            df: Matrix3::new(1.00004, 0.00006, -0.00002, 0.00002, 0.99996, 0.00004, -0.00004, 0.00002, 1.00006),
+            df: Matrix3::new(
+                1.00004, 0.00006, -0.00002, 0.00002, 0.99996, 0.00004, -0.00004, 0.00002, 1.00006,
+            ),
             theta: 500.0,
             dt: 1e-6,
         },
@@ -99,11 +105,15 @@ fn time(n: usize, mut f: impl FnMut()) -> f64 {
 }
 
 fn main() {
-    let n: usize = std::env::var("MELTPOINT_BENCH_CALLS").ok().and_then(|v| v.parse().ok()).unwrap_or(200_000);
+    let n: usize =
+        std::env::var("MELTPOINT_BENCH_CALLS").ok().and_then(|v| v.parse().ok()).unwrap_or(200_000);
     let data = MaterialData::library("ss316l").expect("ss316l data");
     let m = ConstitutiveModel::from_data(&data).expect("ss316l model");
     println!("constitutive update per point, SS316L, {n} calls per row, one thread");
-    println!("{:<36} {:>8} {:>14} {:>14} {:>10} {:>10}", "case", "phase", "update [ns]", "tangent [ns]", "upd/elast", "tan/elast");
+    println!(
+        "{:<36} {:>8} {:>14} {:>14} {:>10} {:>10}",
+        "case", "phase", "update [ns]", "tangent [ns]", "upd/elast", "tan/elast"
+    );
     let mut base: Option<(f64, f64)> = None;
     for c in cases(&m) {
         let u = point_update(&m, &c.h, &c.f_n, &c.df, c.theta, c.dt).expect("update");

@@ -224,7 +224,8 @@ fn bar_heat_cool(petsc: &Petsc) {
     // SS316L in all three regimes; Ti-6Al-4V (the second data file) heated by about 525 K:
     // its yield stress (880 MPa) against E α ≈ 1.1 MPa/K puts the first yield of the held bar
     // beyond 0.5 T_m, so it stays elastic and comes back stress-free.
-    for (library, power, regime) in [("ss316l", 0.12, 0), ("ss316l", 0.27, 1), ("ss316l", 0.5, 2), ("ti6al4v", 0.9, 0)]
+    for (library, power, regime) in
+        [("ss316l", 0.12, 0), ("ss316l", 0.27, 1), ("ss316l", 0.5, 2), ("ti6al4v", 0.9, 0)]
     {
         let d = meltpoint::material::MaterialData::library(library).unwrap();
         let m = ConstitutiveModel::from_data(&d).unwrap();

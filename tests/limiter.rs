@@ -112,7 +112,8 @@ fn limited_conduction_explicit() {
 /// counted in summary.json; 1 and 2 ranks agree.
 #[test]
 fn tightening_passes_keep_the_maximum_principle_at_large_dt() {
-    let set = ["--set", "time.end_s=2e-4", "--set", "time.dt_s=1e-5"];
+    let set =
+        ["--set", "time.end_s=2e-4", "--set", "time.dt_s=1e-5", "--set", "solver.newton.limiter_passes=20"];
     let off =
         ["--set", "time.end_s=2e-4", "--set", "time.dt_s=1e-5", "--set", "solver.newton.limiter_passes=0"];
     let frozen = run_with("limiter-large-dt-frozen", 1, "limited", &off);

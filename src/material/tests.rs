@@ -122,17 +122,17 @@ fn ti6al4v_data_file_loads_and_is_consistent() {
     assert_eq!(m.phase(1900.0), Phase::Mushy);
     assert_eq!(m.phase(1930.0), Phase::Liquid);
     let c = crate::physics::constitutive::ConstitutiveModel::from_data(&d).unwrap();
-    for t in [1878.0, 1928.0] {
-        let (a, b) = (c.young_modulus(t - 1e-9), c.young_modulus(t + 1e-9));
+    for t in [1878.0f64, 1928.0] {
+        let (a, b): (f64, f64) = (c.young_modulus(t - 1e-9), c.young_modulus(t + 1e-9));
         assert!((a - b).abs() < 1e-6 * a.max(b), "E jumps at {t} K: {a} vs {b}");
     }
-    for t in [1903.0, 2200.0] {
-        let (a, b) = (c.ln_thermal_jacobian(t - 1e-9), c.ln_thermal_jacobian(t + 1e-9));
+    for t in [1903.0f64, 2200.0] {
+        let (a, b): (f64, f64) = (c.ln_thermal_jacobian(t - 1e-9), c.ln_thermal_jacobian(t + 1e-9));
         assert!((a - b).abs() < 1e-12, "ln J_θ jumps at {t} K");
     }
     // E(300 K) = 113.8 GPa (MMPDS); the solid's density change to the liquidus.
-    assert!((c.young_modulus(300.0) - 113.8e9).abs() < 1e6);
-    let growth = c.ln_thermal_jacobian(2200.0).exp();
+    assert!((c.young_modulus(300.0f64) - 113.8e9).abs() < 1e6);
+    let growth = c.ln_thermal_jacobian(2200.0f64).exp();
     assert!((growth - 4420.0 / 3920.0).abs() < 2e-3, "volume growth to the melt: {growth}");
     // Enthalpy increasing with the latent heat of melting across the interval.
     let dh = m.enthalpy(1940.0) - m.enthalpy(1860.0);
