@@ -59,6 +59,10 @@ pub enum RunError {
     /// The heat source could not be evaluated.
     #[error("laser: {0}")]
     Source(String),
+    /// Moving the cloud failed: the point update, the support search and LME on the moved
+    /// cloud, its partition, or the gather of the increments.
+    #[error("moving cloud: {0}")]
+    Motion(String),
     /// A NaN or Inf appeared.
     #[error("temperature became {value} at node {node} at t = {t:e} s")]
     NotFinite {
@@ -489,6 +493,8 @@ impl<'p> ThermalRun<'p> {
                         StepOutcome::Converged { newton, ksp, backtracks, history, .. } => {
                             if limiter.unmet > 0 {
                                 self.state.counters.limiter_unmet_steps += 1;
+                            }
+                            if limiter.unmet > 0 && self.dist.rank == 0 {
                                 eprintln!(
                                     "warning: implicit step at t = {:e} s: the flux limiter's bounds are exceeded by {:.3e} K after {} tightening passes (solver.newton.limiter_passes)",
                                     t0 + done,
@@ -511,11 +517,14 @@ impl<'p> ThermalRun<'p> {
                             if halvings > self.scene.solver.newton.max_dt_cuts {
                                 return Err(RunError::Diverged { t: t0 + done, halvings, reason });
                             }
-                            eprintln!(
-                                "warning: implicit step at t = {:e} s: {reason}; retrying with dt = {:e} s",
-                                t0 + done,
-                                h_now / 2.0
-                            );
+                            // Every rank takes the same branch; one of them says so.
+                            if self.dist.rank == 0 {
+                                eprintln!(
+                                    "warning: implicit step at t = {:e} s: {reason}; retrying with dt = {:e} s",
+                                    t0 + done,
+                                    h_now / 2.0
+                                );
+                            }
                             h = h_now / 2.0;
                         }
                     }

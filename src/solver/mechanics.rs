@@ -370,7 +370,7 @@ impl TmRun {
                     self.state.energy.boundary_loss += h_now * self.robin_power(&x) - fixed_heat;
                     let before = self.momentum();
                     stages.time("point_update", || self.update(&x, h_now)).map_err(|e| {
-                        RunError::Source(format!("point update at t = {:e} s: {e}", ta + h_now))
+                        RunError::Motion(format!("point update at t = {:e} s: {e}", ta + h_now))
                     })?;
                     let after = self.momentum();
                     for a in 0..3 {
@@ -384,7 +384,7 @@ impl TmRun {
                         .sum();
                     let before = self.stored_enthalpy();
                     stages.time("shape_functions", || self.rebuild()).map_err(|e| {
-                        RunError::Source(format!(
+                        RunError::Motion(format!(
                             "support search / LME on the moved cloud at t = {:e} s: {e}",
                             ta + h_now
                         ))
@@ -398,10 +398,13 @@ impl TmRun {
                     if report.halvings > self.scene.solver.newton.max_dt_cuts {
                         return Err(RunError::Diverged { t: ta, halvings: report.halvings, reason });
                     }
-                    eprintln!(
-                        "warning: thermo-mechanical step at t = {ta:e} s: {reason}; retrying with dt = {:e} s",
-                        h_now / 2.0
-                    );
+                    // Every rank takes the same branch; one of them says so.
+                    if self.comm.as_ref().is_none_or(|c| c.rank() == 0) {
+                        eprintln!(
+                            "warning: thermo-mechanical step at t = {ta:e} s: {reason}; retrying with dt = {:e} s",
+                            h_now / 2.0
+                        );
+                    }
                     h = h_now / 2.0;
                 }
             }
@@ -498,7 +501,7 @@ impl TmRun {
             Some(c) if c.size() > 1 => {
                 let (l, d) = stages
                     .time("decomposition", || crate::parallel::decompose(c, &self.problem))
-                    .map_err(|e| RunError::Source(format!("partition of the moved cloud: {e}")))?;
+                    .map_err(|e| RunError::Motion(format!("partition of the moved cloud: {e}")))?;
                 Some((l, d))
             }
             _ => None,
@@ -1164,18 +1167,18 @@ fn gather_owned(dist: &Decomposition, x: &[f64], n_global: usize) -> Result<Vec<
         .map(|i| (dist.nodes.global_ids[i], [x[4 * i], x[4 * i + 1], x[4 * i + 2], x[4 * i + 3]]))
         .collect();
     let blob =
-        bincode::serialize(&mine).map_err(|e| RunError::Source(format!("gather of the increments: {e}")))?;
+        bincode::serialize(&mine).map_err(|e| RunError::Motion(format!("gather of the increments: {e}")))?;
     let mut out = vec![f64::NAN; 4 * n_global];
     for part in dist.all_gather_bytes(blob) {
         let v: Vec<(u64, [f64; 4])> = bincode::deserialize(&part)
-            .map_err(|e| RunError::Source(format!("gather of the increments: {e}")))?;
+            .map_err(|e| RunError::Motion(format!("gather of the increments: {e}")))?;
         for (g, u) in v {
             // Node gids are the global indices (bodies concatenated in declaration order).
             out[4 * g as usize..4 * g as usize + 4].copy_from_slice(&u);
         }
     }
     if out.iter().any(|v| v.is_nan()) {
-        return Err(RunError::Source("gather of the increments: a node is owned by no rank".into()));
+        return Err(RunError::Motion("gather of the increments: a node is owned by no rank".into()));
     }
     Ok(out)
 }
