@@ -132,7 +132,7 @@ pub fn mesh_bodies(scene: &Scene, scene_dir: &Path) -> Result<Vec<(String, TetMe
     let mut particles = Vec::new();
     let mut particle_edge = None;
     if let Some(pb) = &g.powder {
-        use crate::pack::spec::{BuiltinPacking, DistributionKind};
+        use crate::geometry::{BuiltinPacking, DistributionKind};
         let top = g.boxes.iter().map(|b| b.max_m[2]).fold(f64::NEG_INFINITY, f64::max);
         let (lo, hi) = (pb.diameter_min_m, pb.diameter_max_m);
         let diameters = match pb.distribution {

@@ -17,7 +17,10 @@ mod tetgen;
 pub use icosphere::icosphere;
 pub use mesh::{tet_signed_volume, TetMesh};
 pub use msh::{parse_msh4, read_msh4};
-pub use packing::{rain_deposition, DiameterDistribution, PackedBed, Particle, RainParams, Z90};
+pub use packing::{
+    rain_deposition, BuiltinPacking, DiameterDistribution, DistributionKind, PackedBed, Particle, RainParams,
+    Z90,
+};
 pub use packing_stats::{packing_report, PackingReport, PackingWindow};
 pub use settle::{settle_bed, SettleParams};
 pub use spheres_csv::{parse_spheres_csv, read_spheres_csv, write_spheres_csv, SPHERES_CSV_HEADER};

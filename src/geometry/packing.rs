@@ -16,6 +16,25 @@
 use super::random::{normal, streams, uniform};
 use super::GeometryError;
 
+/// Kinds of particle size distribution a scene or a pack file names (`distribution = "uniform" | "log-normal"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DistributionKind {
+    Uniform,
+    LogNormal,
+}
+
+/// Built-in packing variants.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BuiltinPacking {
+    /// Rain deposition followed by [`crate::geometry::settle_bed`].
+    #[default]
+    Settled,
+    /// Rain deposition alone (the packing before settling was added; density 0.31–0.45).
+    Rain,
+}
+
 /// Size distribution of particle diameters.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum DiameterDistribution {

@@ -8,6 +8,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::geometry::{BuiltinPacking, DistributionKind};
 use crate::geometry::{DiameterDistribution, SettleParams};
 use crate::scene::SceneError;
 
@@ -20,17 +21,6 @@ pub enum Engine {
     Builtin,
     /// The LIGGGHTS DEM binary (Debian package `liggghts`): Hertz contacts, gravity, walls.
     Liggghts,
-}
-
-/// Built-in packing variants.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum BuiltinPacking {
-    /// Rain deposition followed by [`crate::geometry::settle_bed`].
-    #[default]
-    Settled,
-    /// Rain deposition alone (the packing before settling was added; density 0.31–0.45).
-    Rain,
 }
 
 /// A pack file as written.
@@ -87,14 +77,6 @@ pub struct DiametersSpec {
     /// Truncation (log-normal) or range (uniform).
     pub min_m: f64,
     pub max_m: f64,
-}
-
-/// Kinds of [`DiametersSpec`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum DistributionKind {
-    Uniform,
-    LogNormal,
 }
 
 /// The measuring window in D50 (the distribution's nominal median).

@@ -143,14 +143,14 @@ pub struct PowderBed {
     /// `"uniform"` in `[diameter_min_m, diameter_max_m]`, or `"log-normal"` through
     /// `d10_m`, `d50_m`, `d90_m`.
     #[serde(default = "default_powder_distribution")]
-    pub distribution: crate::pack::spec::DistributionKind,
+    pub distribution: crate::geometry::DistributionKind,
     /// Number quantiles of a log-normal.
     pub d10_m: Option<f64>,
     pub d50_m: Option<f64>,
     pub d90_m: Option<f64>,
     /// `"settled"` (rain deposition, then settling) or `"rain"` (rain deposition alone).
     #[serde(default)]
-    pub packing: crate::pack::spec::BuiltinPacking,
+    pub packing: crate::geometry::BuiltinPacking,
     /// Lower (x, y) corner of the deposition region.
     pub region_min_m: [f64; 2],
     /// Upper (x, y) corner of the deposition region.
@@ -161,8 +161,8 @@ pub struct PowderBed {
     pub edge_length_m: Option<f64>,
 }
 
-fn default_powder_distribution() -> crate::pack::spec::DistributionKind {
-    crate::pack::spec::DistributionKind::Uniform
+fn default_powder_distribution() -> crate::geometry::DistributionKind {
+    crate::geometry::DistributionKind::Uniform
 }
 
 /// Support search (6.36) and LME (6.38) parameters.

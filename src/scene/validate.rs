@@ -257,7 +257,7 @@ impl Geometry {
                     ));
                 }
             }
-            use crate::pack::spec::DistributionKind;
+            use crate::geometry::DistributionKind;
             let q = [("d10_m", pb.d10_m), ("d50_m", pb.d50_m), ("d90_m", pb.d90_m)];
             match pb.distribution {
                 DistributionKind::Uniform => {

@@ -518,6 +518,22 @@ fn read_restart_state<C: Communicator>(
 #[allow(clippy::too_many_arguments)]
 /// The axis closest to a ray-traced beam's direction (the RCB does not cut across it), or
 /// `None` without rays.
+/// `time.stop_when_cooled`: the run ends once the cooling time is known, as at its last step.
+fn stops_cooled(sc: &crate::scene::Scene, qoi: &crate::diagnostics::qoi::ThermalQoi) -> bool {
+    sc.time.stop_when_cooled && qoi.cooling_time.is_some()
+}
+
+/// The line rank 0 prints when `time.stop_when_cooled` ends a run.
+fn announce_cooled(sc: &crate::scene::Scene, time: f64, step: u64) {
+    println!(
+        "cooled: every node within {} K of {} K at t = {:e} s (step {}); the run ends here (time.stop_when_cooled)",
+        sc.diagnostics.cooled_within_K.unwrap_or_default(),
+        sc.boundary.ambient_K,
+        time,
+        step
+    );
+}
+
 fn ray_axis(sc: &crate::scene::Scene) -> Option<usize> {
     let l = sc.laser.as_ref().filter(|l| l.source == crate::scene::SourceModel::Rays)?;
     let d = l.rays.as_ref()?.direction;
@@ -704,7 +720,7 @@ where
     while run.state.step < total {
         run.step(Some(petsc), stages).map_err(|e| Failure::Failed(e.to_string()))?;
         // `time.stop_when_cooled`: the cooling time ends the run like its last step.
-        let cooled = sc.time.stop_when_cooled && run.state.qoi.cooling_time.is_some();
+        let cooled = stops_cooled(sc, &run.state.qoi);
         let final_step = run.state.step == total || cooled;
         if run.state.step % sc.output.qoi_every_steps.max(1) == 0 || final_step {
             let e = run.state.energy;
@@ -769,13 +785,7 @@ where
         }
         if cooled {
             if root {
-                println!(
-                    "cooled: every node within {} K of {} K at t = {:e} s (step {}); the run ends here (time.stop_when_cooled)",
-                    sc.diagnostics.cooled_within_K.unwrap_or_default(),
-                    sc.boundary.ambient_K,
-                    run.state.time,
-                    run.state.step
-                );
+                announce_cooled(sc, run.state.time, run.state.step);
             }
             break;
         }

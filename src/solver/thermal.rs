@@ -451,17 +451,7 @@ impl ThermalSystem {
         let free = |j: usize| !is_fixed[j];
         let owned_offsets = &t.offsets[..=self.n_owned];
         if !frozen {
-            crate::physics::limiter::zalesak_ratios(
-                owned_offsets,
-                &t.col_local,
-                &t.kvals,
-                theta,
-                &free,
-                &mut self.r_plus,
-                &mut self.r_minus,
-            );
-            dist.forward(&mut self.r_plus)?;
-            dist.forward(&mut self.r_minus)?;
+            ratios_at(owned_offsets, &t, theta, &free, dist, (&mut self.r_plus, &mut self.r_minus))?;
         }
         let ratios = (!frozen).then_some((&self.r_plus[..], &self.r_minus[..]));
         crate::physics::limiter::limited_correction(
@@ -516,22 +506,12 @@ impl ThermalSystem {
         );
         let worst = dist.max(excess[..no].iter().fold(0.0, |m: f64, &x| m.max(x)));
         if worst > tol {
-            crate::physics::limiter::zalesak_ratios(
-                owned_offsets,
-                &t.col_local,
-                &t.kvals,
-                theta,
-                &free,
-                &mut self.r_plus,
-                &mut self.r_minus,
-            );
-            let forwarded = dist
-                .forward(&mut self.r_plus)
-                .and_then(|_| dist.forward(&mut self.r_minus))
-                .and_then(|_| dist.forward(&mut excess));
+            let forwarded =
+                ratios_at(owned_offsets, &t, theta, &free, dist, (&mut self.r_plus, &mut self.r_minus))
+                    .and_then(|_| dist.forward(&mut excess).map_err(SystemError::from));
             if let Err(e) = forwarded {
                 self.tangent = Some(t);
-                return Err(e.into());
+                return Err(e);
             }
             crate::physics::limiter::tighten(
                 owned_offsets,
@@ -776,6 +756,30 @@ impl ThermalSystem {
 
 /// The first `n` rows of a row-compressed value array, each as its own mutable slice (row
 /// `i` is `vals[offsets[i]..offsets[i + 1]]`), so that rows can be filled in parallel.
+/// Zalesak's ratios R_I^± of the owned rows at `theta` ([`crate::physics::limiter::zalesak_ratios`],
+/// from the assembled K_IJ in `t`), forwarded to their ghost copies. Collective.
+fn ratios_at(
+    owned_offsets: &[usize],
+    t: &TangentRows,
+    theta: &[f64],
+    free: &dyn Fn(usize) -> bool,
+    dist: &Decomposition,
+    (r_plus, r_minus): (&mut [f64], &mut [f64]),
+) -> Result<(), SystemError> {
+    crate::physics::limiter::zalesak_ratios(
+        owned_offsets,
+        &t.col_local,
+        &t.kvals,
+        theta,
+        free,
+        r_plus,
+        r_minus,
+    );
+    dist.forward(r_plus)?;
+    dist.forward(r_minus)?;
+    Ok(())
+}
+
 fn split_rows<'v>(vals: &'v mut [f64], offsets: &[usize], n: usize) -> Vec<(usize, &'v mut [f64])> {
     let mut rest = vals;
     let mut rows = Vec::with_capacity(n);

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use mpi::traits::*;
 
-use super::{Failure, RunContext, SimCadence, STOP_REQUESTED};
+use super::{announce_cooled, stops_cooled, Failure, RunContext, SimCadence, STOP_REQUESTED};
 use crate::diagnostics::fields;
 use crate::diagnostics::progress::Progress;
 use crate::diagnostics::stages::Stages;
@@ -215,7 +215,7 @@ where
     while run.state.step < total {
         run.step(petsc, stages).map_err(|e| Failure::Failed(e.to_string()))?;
         // `time.stop_when_cooled`: the cooling time ends the run like its last step.
-        let cooled = sc.time.stop_when_cooled && run.state.qoi.cooling_time.is_some();
+        let cooled = stops_cooled(sc, &run.state.qoi);
         let final_step = run.state.step == total || cooled;
         let q = run.qoi();
         for a in 0..3 {
@@ -297,13 +297,7 @@ where
         }
         if cooled {
             if root {
-                println!(
-                    "cooled: every node within {} K of {} K at t = {:e} s (step {}); the run ends here (time.stop_when_cooled)",
-                    sc.diagnostics.cooled_within_K.unwrap_or_default(),
-                    sc.boundary.ambient_K,
-                    run.state.time,
-                    run.state.step
-                );
+                announce_cooled(sc, run.state.time, run.state.step);
             }
             break;
         }
