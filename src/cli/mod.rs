@@ -5,6 +5,7 @@
 //! the rest and go to PETSc's options database after the scene's `solver.petsc_options`.
 
 mod check;
+pub mod launch;
 mod run;
 
 use std::path::PathBuf;
@@ -116,12 +117,15 @@ pub fn main() -> i32 {
     }
     // Before MPI_Init: ROMIO, not OMPIO (whose shared-file-pointer semaphores hang a later open after a crash).
     meltpoint_io::select_mpi_io_component();
+    // Before MPI_Init too: a rank waiting for a message yields its core (a shared machine).
+    launch::prefer_yield_when_idle();
     let Some(universe) = mpi::initialize_with_threading(mpi::Threading::Funneled).map(|(u, _)| u) else {
         eprintln!("error: MPI could not be initialized");
         return EXIT_FAILURE;
     };
     let world = universe.world();
     use mpi::traits::Communicator;
+    launch::size_thread_pool(&world);
     let rank = world.rank();
     let result = match cli.command {
         Command::Check { scene, set } => check::run(&world, &scene, &set),
