@@ -489,7 +489,16 @@ fn bitwise_independent_of_threads_and_restart() {
     let pool = |n| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
     let shape = s.cloud.initial_shape_functions(&ShapeParams::default()).unwrap();
     let t_cloud = RayTargets::from_cloud(&s.cloud, &shape, &RayParams::seed_defaults(R_ABS)).unwrap();
-    assert_eq!(t_cloud.normals(), t.normals());
+    let p0 = RayParams::seed_defaults(R_ABS);
+    let weighted = weighted_point_normals(
+        &shape,
+        &s.cloud.point_mass,
+        s.cloud.n_nodes(),
+        p0.normal_threshold,
+        p0.normal_weighting,
+    )
+    .unwrap();
+    assert_eq!(t_cloud.normals(), &weighted[..]);
     let (p1, t1) = pool(1).install(|| short_run(&t, 120, None, 0));
     let (p2, t2) = pool(2).install(|| short_run(&t, 120, None, 0));
     assert_eq!(bits(&p1), bits(&p2));
@@ -720,5 +729,67 @@ fn oblique_incidence_absorbs_the_fresnel_fraction() {
         assert!(a.residual_j.abs() <= 1e-12 * a.emitted_j, "audit {a:?}");
         assert_eq!(tot.reflections, tot.rays_created, "θ = {deg}°: one reflection per ray on a flat top");
         assert!((f - exact).abs() < 1e-9, "θ = {deg}°: absorbed {f}, Fresnel {exact}");
+    }
+}
+
+/// Grazing incidence on TetGen plates (issue #14, item 4): a top-hat beam (radius 3 µm) at
+/// θ = 0°…85° onto the top of a 200 × 40 × 8 µm TetGen plate at h = 4 and 2 µm, r_abs = 2 h,
+/// absorbs 1 − R(θ) of (7.12) only as well as n_refl (7.9) is vertical: 1 − R falls 2.7 points
+/// per degree at 80°. With the unit point normals of (7.8), the interior points' normals —
+/// the direction of color-gradient noise, |c_p| / max 8e-3…0.46 — count as much as the
+/// surface's and tilt n_refl (mean 5°, up to 14° on a 4 µm box); a reflected ray leaving at
+/// 90° − θ then meets a normal tilted towards it and reflects again (reflections > rays). The
+/// default weighting by |c_p| (`rays.normal_weighting = "gradient"`) lets them count in
+/// proportion to their gradient. Asserted: at 80° the weighted normals are within 2 points of
+/// 1 − R on the 2 µm plate and closer than the unit ones on both; the audit closes.
+#[test]
+fn grazing_incidence_on_tetgen_plates() {
+    println!("\n  h [um]  normals    θ [deg]   absorbed   1 − R(θ)   difference [pp]   rays   reflections");
+    for h in [4.0 * UM, 2.0 * UM] {
+        let m = mesh_box([-100.0 * UM, -20.0 * UM, 0.0], [100.0 * UM, 20.0 * UM, 8.0 * UM], h).unwrap();
+        let ra = 2.0 * h;
+        let mut s = scene(vec![m], RayParams::seed_defaults(ra).normal_threshold);
+        let shape = s.cloud.initial_shape_functions(&ShapeParams::default()).unwrap();
+        let mut at80 = Vec::new();
+        for w in [NormalWeighting::Unit, NormalWeighting::Gradient] {
+            let cut = RayParams::seed_defaults(ra).normal_threshold;
+            s.normals =
+                weighted_point_normals(&shape, &s.cloud.point_mass, s.cloud.n_nodes(), cut, w).unwrap();
+            let t = targets(&s, ra);
+            for deg in [0.0f64, 30.0, 60.0, 70.0, 75.0, 80.0, 85.0] {
+                let th = deg.to_radians();
+                let mut p = RayParams::seed_defaults(ra);
+                p.direction = [th.sin(), 0.0, -th.cos()];
+                p.rays_per_level = Some(200);
+                let power = PowerParams { power_w: 1.0, pulse: None, off_after_s: Some(2e-6) };
+                let b = beam(power, [0.0, 0.0], RadialKind::TopHat, 3.0 * UM);
+                let mut tr = RayTracer::new(&p, b, &t, DT).unwrap();
+                let _ = run(&mut tr, &t, DT, 2e-6, false);
+                let a = tr.audit();
+                let tot = tr.totals();
+                let f = a.absorbed_j / a.emitted_j;
+                let exact = absorptance(th, 2.4, 1.0);
+                println!(
+                    "  {:5.1}  {:<9}  {deg:7.0}   {f:.5}    {exact:.5}    {:+7.3}           {}   {}",
+                    h / UM,
+                    format!("{w:?}"),
+                    100.0 * (f - exact),
+                    tot.rays_created,
+                    tot.reflections
+                );
+                assert!(a.residual_j.abs() <= 1e-12 * a.emitted_j, "audit {a:?}");
+                if deg == 80.0 {
+                    at80.push(100.0 * (f - exact));
+                }
+            }
+        }
+        let (unit, weighted) = (at80[0], at80[1]);
+        assert!(
+            weighted.abs() < unit.abs(),
+            "h = {h:e}: weighted {weighted:+.3} pp, unit {unit:+.3} pp at 80°"
+        );
+        if h == 2.0 * UM {
+            assert!(weighted.abs() <= 2.0, "2 µm plate at 80°: {weighted:+.3} pp from 1 − R");
+        }
     }
 }

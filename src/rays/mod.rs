@@ -30,9 +30,9 @@ pub mod tracer;
 
 pub use error::{RayError, Result};
 pub use fresnel::{fresnel, Reflectivity};
-pub use normals::point_normals;
+pub use normals::{point_normals, weighted_point_normals};
 pub use output::RayOutput;
-pub use params::{admissible_speed, default_discretization, RayDiscretization, RayParams};
+pub use params::{admissible_speed, default_discretization, NormalWeighting, RayDiscretization, RayParams};
 pub use state::{CompensatedSum, RayState, RayTotals};
 pub use targets::RayTargets;
 pub use tracer::{Beam, RayAudit, RayCheckpoint, RayStepReport, RayTracer};

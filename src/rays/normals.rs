@@ -24,6 +24,7 @@ use crate::discretization::ShapeFunctions;
 use crate::physics::surface;
 
 use super::error::{in_range, RayError, Result};
+use super::params::NormalWeighting;
 
 /// Nodal color gradients `c_I` (6.17) of `n_nodes` nodes from the shape functions and the
 /// point colors (masses `m_p`, or volumes `v_p` as in ch. 9): the kernel of
@@ -96,4 +97,37 @@ fn check(shape: &ShapeFunctions, color: &[f64], n_nodes: usize) -> Result<()> {
         return Err(RayError::BadPoint { what: "color", index: i, reason: "not finite".into() });
     }
     Ok(())
+}
+
+/// Point normals for n_refl (7.9) with the weighting `w`: [`point_normals`] (unit, (7.8)) or,
+/// for [`NormalWeighting::Gradient`], each unit normal scaled by |c_p| / max_q |c_q|, so that
+/// the smoothed normal (7.9) is the Beer–Lambert-weighted mean of the color gradients
+/// themselves. Interior points of an irregular cloud carry gradients of discretization noise
+/// (|c_p| / max 8e-3…0.46 on a 4 µm TetGen box) whose unit normals point anywhere; scaled,
+/// they count in proportion to their gradient against the surface points' (≈ 1). Normals
+/// below the cut-off `threshold` stay zero in both.
+pub fn weighted_point_normals(
+    shape: &ShapeFunctions,
+    color: &[f64],
+    n_nodes: usize,
+    threshold: f64,
+    w: NormalWeighting,
+) -> Result<Vec<[f64; 3]>> {
+    match w {
+        NormalWeighting::Unit => point_normals(shape, color, n_nodes, threshold),
+        NormalWeighting::Gradient => {
+            let unit = point_normals(shape, color, n_nodes, threshold)?;
+            let cp = point_color_gradient(shape, &nodal_color_gradient(shape, color, n_nodes)?)?;
+            let len = |g: &[f64; 3]| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+            let max = cp.iter().map(len).fold(0.0, f64::max);
+            Ok(unit
+                .iter()
+                .zip(&cp)
+                .map(|(n, g)| {
+                    let f = if max > 0.0 { (len(g) / max).min(1.0) } else { 0.0 };
+                    [n[0] * f, n[1] * f, n[2] * f]
+                })
+                .collect())
+        }
+    }
 }

@@ -73,6 +73,15 @@ pub struct RayParams {
     /// (7.8) exactly.
     #[serde(default = "normal_cut")]
     pub normal_threshold: f64,
+    /// How the point normals enter n_refl (7.9): `"gradient"` (the default) weights each
+    /// point's unit normal by |c_p| / max |c| of its color gradient, so that the interior
+    /// points of an irregular cloud, whose color gradient is discretization noise of random
+    /// direction (ch. 9), count little against the surface points; `"unit"` is (7.8) as in
+    /// the seed, every point normal of length 1. On TetGen plates at 80° incidence the unit
+    /// form absorbs 5.5 / 0.9 points more than 1 − R(θ) at 4 / 2 µm edges, the weighted form
+    /// 2.8 / −0.9 (`cargo test --test rays grazing -- --nocapture`).
+    #[serde(default)]
+    pub normal_weighting: NormalWeighting,
     /// Time of the first ray level [s]; level `k` is created at `start_s + k Δt_r`.
     #[serde(default)]
     pub start_s: f64,
@@ -82,6 +91,17 @@ pub struct RayParams {
     /// Bound on the rays created in one call.
     #[serde(default = "max_new")]
     pub max_new_rays_per_step: u64,
+}
+
+/// The weighting of the point normals in n_refl (7.9); see [`RayParams::normal_weighting`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NormalWeighting {
+    /// |c_p| / max |c| times the unit normal.
+    #[default]
+    Gradient,
+    /// The unit normals of (7.8).
+    Unit,
 }
 
 fn one() -> f64 {
@@ -144,6 +164,7 @@ impl RayParams {
             min_energy_fraction: min_frac(),
             domain_margin_m: None,
             normal_threshold: normal_cut(),
+            normal_weighting: NormalWeighting::default(),
             start_s: 0.0,
             max_substeps: max_sub(),
             max_new_rays_per_step: max_new(),

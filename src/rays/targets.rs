@@ -8,7 +8,7 @@ use crate::discretization::{CellList, Cloud, ShapeFunctions};
 
 use super::error::{positive, RayError, Result};
 use super::kernels::{dist, smoothed_normal};
-use super::normals::point_normals;
+use super::normals::weighted_point_normals;
 use super::params::RayParams;
 
 /// Material points prepared for ray tracing. Rebuild (with [`RayTargets::new`]) whenever the
@@ -37,8 +37,8 @@ pub struct QueryScratch {
 }
 
 impl RayTargets {
-    /// Validates the per-point data (same lengths, finite positions, volumes > 0, unit or zero
-    /// normals) and builds the spatial index for absorption radius `r_abs`.
+    /// Validates the per-point data (same lengths, finite positions, volumes > 0, normals of
+    /// length at most 1: unit, zero, or weighted by [`super::weighted_point_normals`]) and builds the spatial index for absorption radius `r_abs`.
     pub fn new(
         positions: &[[f64; 3]],
         volumes: &[f64],
@@ -77,11 +77,11 @@ impl RayTargets {
             }
             let m = normals[p];
             let l = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
-            if !(l.is_finite() && (l == 0.0 || (l - 1.0).abs() < 1e-6)) {
+            if !(l.is_finite() && l <= 1.0 + 1e-6) {
                 return Err(RayError::BadPoint {
                     what: "normal",
                     index: p,
-                    reason: format!("|n| = {l}, not 0 or 1"),
+                    reason: format!("|n| = {l}, not in [0, 1]"),
                 });
             }
             let rd = v.cbrt();
@@ -113,9 +113,16 @@ impl RayTargets {
 
     /// Targets of all material points of `cloud` (current positions and volumes of the cloud),
     /// with normals from the color gradient of the point masses (6.17)–(6.18) on `shape`, the
-    /// cut-off `params.normal_threshold` and the absorption radius `params.r_abs_m`.
+    /// cut-off `params.normal_threshold`, the weighting `params.normal_weighting` and the
+    /// absorption radius `params.r_abs_m`.
     pub fn from_cloud(cloud: &Cloud, shape: &ShapeFunctions, params: &RayParams) -> Result<RayTargets> {
-        let normals = point_normals(shape, &cloud.point_mass, cloud.n_nodes(), params.normal_threshold)?;
+        let normals = weighted_point_normals(
+            shape,
+            &cloud.point_mass,
+            cloud.n_nodes(),
+            params.normal_threshold,
+            params.normal_weighting,
+        )?;
         RayTargets::new(
             &cloud.point_position,
             &cloud.point_volume,
