@@ -142,6 +142,50 @@ impl Decomposition {
         }
     }
 
+    /// Ghost → owner sum of a nodal field of `width` values per node (each rank scattered its
+    /// owned points' contributions into its local nodes), then owner → ghost copy of the sums
+    /// (timed like [`Self::forward`]). Deterministic (see `meltpoint_decomposition::reverse_add`);
+    /// across rank counts equal to round-off.
+    pub fn reverse_add_width(&self, data: &mut [f64], width: usize) -> Result<(), DecompError> {
+        match &self.comm {
+            Some(c) if self.size > 1 => {
+                let t = std::time::Instant::now();
+                let r = meltpoint_decomposition::reverse_add(
+                    c,
+                    &self.node_plan,
+                    data,
+                    width,
+                    meltpoint_decomposition::GhostsAfter::Refresh,
+                );
+                self.halo_time.set(self.halo_time.get() + t.elapsed());
+                r
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Every rank's `mine`, concatenated in rank order, on every rank.
+    pub fn all_gather_f64(&self, mine: &[f64]) -> Vec<f64> {
+        let bytes: Vec<u8> = mine.iter().flat_map(|x| x.to_le_bytes()).collect();
+        self.gather_words(bytes).into_iter().map(f64::from_le_bytes).collect()
+    }
+
+    /// [`Self::all_gather_f64`] for integers.
+    pub fn all_gather_u64(&self, mine: &[u64]) -> Vec<u64> {
+        let bytes: Vec<u8> = mine.iter().flat_map(|x| x.to_le_bytes()).collect();
+        self.gather_words(bytes).into_iter().map(u64::from_le_bytes).collect()
+    }
+
+    fn gather_words(&self, bytes: Vec<u8>) -> Vec<[u8; 8]> {
+        // all_gather_bytes wants a non-empty blob: a one-byte tag leads every rank's words.
+        let mut blob = vec![0u8];
+        blob.extend(bytes);
+        self.all_gather_bytes(blob)
+            .into_iter()
+            .flat_map(|b| b[1..].chunks_exact(8).map(|w| w.try_into().unwrap()).collect::<Vec<[u8; 8]>>())
+            .collect()
+    }
+
     /// Wall time spent in halo exchanges since the last call.
     pub fn take_halo_time(&self) -> std::time::Duration {
         self.halo_time.take()
@@ -254,6 +298,36 @@ impl Decomposition {
             }
             _ => vec![mine],
         }
+    }
+}
+
+/// The exchanges of the free-surface geometry ([`crate::physics::surface`]) over this layout.
+impl crate::physics::surface::SurfaceHalo for Decomposition {
+    fn owned_nodes(&self) -> usize {
+        self.nodes.n_owned
+    }
+    fn owned_points(&self) -> usize {
+        self.points.n_owned
+    }
+    fn reverse_add(&self, data: &mut [f64], width: usize) -> crate::physics::surface::Result<()> {
+        self.reverse_add_width(data, width)
+            .map_err(|e| crate::physics::surface::SurfaceError::Halo(e.to_string()))
+    }
+    fn forward(&self, data: &mut [f64], width: usize) -> crate::physics::surface::Result<()> {
+        self.forward_width(data, width)
+            .map_err(|e| crate::physics::surface::SurfaceError::Halo(e.to_string()))
+    }
+    fn sum(&self, x: f64) -> f64 {
+        Decomposition::sum(self, x)
+    }
+    fn max(&self, x: f64) -> f64 {
+        Decomposition::max(self, x)
+    }
+    fn all_gather_f64(&self, mine: &[f64]) -> crate::physics::surface::Result<Vec<f64>> {
+        Ok(Decomposition::all_gather_f64(self, mine))
+    }
+    fn all_gather_u64(&self, mine: &[u64]) -> crate::physics::surface::Result<Vec<u64>> {
+        Ok(Decomposition::all_gather_u64(self, mine))
     }
 }
 

@@ -48,12 +48,29 @@
 //! (9.3), (9.5) need at the interior nodes of a surface point's support. It is the SPH color
 //! function of Morris (2000), which the seed cites for its cut-off.
 //!
-//! Single rank: on several ranks `c_I`, `c̃_I`, the smoothing and `φ` need the reverse-add and
-//! the ghost layer (the kernel radius `r_φ` must fit in it); not done yet.
+//! # On a partitioned cloud
+//!
+//! [`surface_geometry_on`] runs fig. 6.2 on one rank's part (owned nodes and points first, then
+//! ghosts, as [`crate::parallel`] lays them out) through a [`SurfaceHalo`]; the result at every
+//! owned entity is that of one rank up to the re-association of the nodal sums (round-off):
+//!
+//! - nodal sums (`c_I` of (9.9), `c̃_I`, `v_I`) are scattered from the *owned* points only,
+//!   reverse-added onto the owners and forwarded to the ghosts ([`SurfaceHalo::reverse_add`]);
+//! - each smoothing pass (6.19) of nodal values updates the owned nodes (whose neighbour lists
+//!   are complete: every point of an owned node's influence domain is local) and forwards;
+//! - point quantities (6.18), (4.42), (9.5)–(9.8) only read the nodes of the point's support,
+//!   all local and current after the forward;
+//! - the level set φ and the curvature smoothing over point neighbours reach further than the
+//!   one-support ghost layer (radius `r_φ`; neighbours of neighbours), so the owned points'
+//!   positions, volumes, supports (by node gid) and curvatures are all-gathered and those
+//!   steps run on the gathered cloud in global-id order — O(global points) per rank, like the
+//!   setup today; a point halo of width `r_φ` is the scalable form (not done).
+//!
+//! [`surface_geometry`] is the one-rank call ([`OneRank`]): the same code with no exchanges.
 
 use rayon::prelude::*;
 
-use crate::discretization::{CellList, ShapeFunctions};
+use crate::discretization::{CellList, ShapeFunctions, Supports};
 
 /// Points (or nodes) per parallel work item (fixed, so the split never depends on the thread
 /// count and results are bitwise reproducible).
@@ -74,6 +91,9 @@ pub enum SurfaceError {
     /// A parameter outside its admissible range.
     #[error("surface parameter `{name}` = {value} is outside {range}")]
     OutOfRange { name: &'static str, value: f64, range: &'static str },
+    /// A halo exchange or gather of the partitioned cloud failed.
+    #[error("surface geometry: halo exchange: {0}")]
+    Halo(String),
 }
 
 /// Result of the surface kernels.
@@ -193,6 +213,166 @@ impl SurfaceParams {
         )?;
         Ok(())
     }
+}
+
+// ------------------------------------------------------------------------------------------------
+// The exchanges of a partitioned cloud
+
+/// What the surface geometry needs from the decomposition of a partitioned cloud (local nodes
+/// and points: owned first, then ghosts). [`OneRank`] is the no-exchange form;
+/// `crate::parallel::Decomposition` implements it over MPI.
+pub trait SurfaceHalo {
+    /// Owned nodes (the first local nodes).
+    fn owned_nodes(&self) -> usize;
+    /// Owned points (the first local points).
+    fn owned_points(&self) -> usize;
+    /// Ghost → owner sum of a nodal field of `width` values per node (the owners' values
+    /// become the complete sums), then owner → ghost copy.
+    fn reverse_add(&self, data: &mut [f64], width: usize) -> Result<()>;
+    /// Owner → ghost copy of a nodal field of `width` values per node.
+    fn forward(&self, data: &mut [f64], width: usize) -> Result<()>;
+    /// Σ over ranks.
+    fn sum(&self, x: f64) -> f64;
+    /// Max over ranks.
+    fn max(&self, x: f64) -> f64;
+    /// Every rank's `mine`, concatenated in rank order, on every rank.
+    fn all_gather_f64(&self, mine: &[f64]) -> Result<Vec<f64>>;
+    /// [`Self::all_gather_f64`] for integers.
+    fn all_gather_u64(&self, mine: &[u64]) -> Result<Vec<u64>>;
+}
+
+/// The one-rank "decomposition": everything owned, no exchanges.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OneRank {
+    /// Nodes.
+    pub nodes: usize,
+    /// Points.
+    pub points: usize,
+}
+
+impl SurfaceHalo for OneRank {
+    fn owned_nodes(&self) -> usize {
+        self.nodes
+    }
+    fn owned_points(&self) -> usize {
+        self.points
+    }
+    fn reverse_add(&self, _: &mut [f64], _: usize) -> Result<()> {
+        Ok(())
+    }
+    fn forward(&self, _: &mut [f64], _: usize) -> Result<()> {
+        Ok(())
+    }
+    fn sum(&self, x: f64) -> f64 {
+        x
+    }
+    fn max(&self, x: f64) -> f64 {
+        x
+    }
+    fn all_gather_f64(&self, mine: &[f64]) -> Result<Vec<f64>> {
+        Ok(mine.to_vec())
+    }
+    fn all_gather_u64(&self, mine: &[u64]) -> Result<Vec<u64>> {
+        Ok(mine.to_vec())
+    }
+}
+
+fn flat(v: &[[f64; 3]]) -> Vec<f64> {
+    v.iter().flatten().copied().collect()
+}
+
+fn unflat(v: &[f64]) -> Vec<[f64; 3]> {
+    v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+/// Reverse-add of nodal vectors (see [`SurfaceHalo::reverse_add`]).
+fn reverse_add_vectors(halo: &dyn SurfaceHalo, v: &mut Vec<[f64; 3]>) -> Result<()> {
+    let mut f = flat(v);
+    halo.reverse_add(&mut f, 3)?;
+    *v = unflat(&f);
+    Ok(())
+}
+
+/// Forward of nodal vectors (see [`SurfaceHalo::forward`]).
+fn forward_vectors(halo: &dyn SurfaceHalo, v: &mut Vec<[f64; 3]>) -> Result<()> {
+    let mut f = flat(v);
+    halo.forward(&mut f, 3)?;
+    *v = unflat(&f);
+    Ok(())
+}
+
+/// Checks the halo's owned counts against the local ones.
+fn check_halo(halo: &dyn SurfaceHalo, n_nodes: usize, n_points: usize) -> Result<()> {
+    if halo.owned_nodes() > n_nodes || halo.owned_points() > n_points {
+        return Err(SurfaceError::Halo(format!(
+            "{} owned nodes and {} owned points of {n_nodes} local nodes and {n_points} local points",
+            halo.owned_nodes(),
+            halo.owned_points()
+        )));
+    }
+    Ok(())
+}
+
+/// Nodal sums `Σ_{p owned} N_I(x_p) w_p` over the owned points, reverse-added: the nodal
+/// color `c̃_I` (or volume `v_I`) of a partitioned cloud.
+fn nodal_color_on(
+    shape: &ShapeFunctions,
+    color: &[f64],
+    n_nodes: usize,
+    halo: &dyn SurfaceHalo,
+) -> Result<Vec<f64>> {
+    let mut c = vec![0.0; n_nodes];
+    for (p, &m) in color.iter().enumerate().take(halo.owned_points()) {
+        for e in shape.range(p) {
+            c[shape.supports.nodes[e] as usize] += shape.n[e] * m;
+        }
+    }
+    halo.reverse_add(&mut c, 1)?;
+    Ok(c)
+}
+
+/// The nodal color gradient (6.17), (9.9) of a partitioned cloud: scattered from the owned
+/// points, reverse-added onto the owners and forwarded to the ghosts. Checked.
+pub fn nodal_color_gradient_on(
+    shape: &ShapeFunctions,
+    color: &[f64],
+    n_nodes: usize,
+    halo: &dyn SurfaceHalo,
+) -> Result<Vec<[f64; 3]>> {
+    check_shape(shape, n_nodes)?;
+    check_len("color", shape.n_points(), color.len())?;
+    check_finite("color", color)?;
+    check_halo(halo, n_nodes, shape.n_points())?;
+    let mut c = scatter_color_gradient(shape, &color[..halo.owned_points()], n_nodes);
+    reverse_add_vectors(halo, &mut c)?;
+    Ok(c)
+}
+
+/// Unit point normals `n_p = c_p / |c_p|` (7.8) from the color gradient (6.17)–(6.18) on a
+/// partitioned cloud, zero where `|c_p| <= threshold · max_q |c_q|` (max over the owned points
+/// of all ranks): the normals of the ray tracer ([`crate::rays::normals`]).
+pub fn point_normals_on(
+    shape: &ShapeFunctions,
+    color: &[f64],
+    n_nodes: usize,
+    threshold: f64,
+    halo: &dyn SurfaceHalo,
+) -> Result<Vec<[f64; 3]>> {
+    let nodal = nodal_color_gradient_on(shape, color, n_nodes, halo)?;
+    let cp = interpolate_unchecked(shape, &nodal);
+    let mine = cp[..halo.owned_points()].iter().map(norm).fold(0.0, f64::max);
+    let cut = threshold * halo.max(mine);
+    Ok(cp
+        .iter()
+        .map(|g| {
+            let l = norm(g);
+            if l > cut && l > 0.0 && l.is_finite() {
+                [g[0] / l, g[1] / l, g[2] / l]
+            } else {
+                [0.0; 3]
+            }
+        })
+        .collect())
 }
 
 // ------------------------------------------------------------------------------------------------
@@ -383,19 +563,19 @@ impl Neighbours {
 }
 
 /// Points of each node's influence domain (the transpose of the supports), ascending.
-fn influence_points(shape: &ShapeFunctions, n_nodes: usize) -> Neighbours {
+fn influence_points(supports: &Supports, n_nodes: usize) -> Neighbours {
     let mut offsets = vec![0usize; n_nodes + 1];
-    for &i in &shape.supports.nodes {
+    for &i in &supports.nodes {
         offsets[i as usize + 1] += 1;
     }
     for i in 0..n_nodes {
         offsets[i + 1] += offsets[i];
     }
     let mut fill = offsets.clone();
-    let mut list = vec![0u32; shape.supports.nodes.len()];
-    for p in 0..shape.n_points() {
-        for e in shape.range(p) {
-            let i = shape.supports.nodes[e] as usize;
+    let mut list = vec![0u32; supports.nodes.len()];
+    for p in 0..supports.len() {
+        for e in supports.offsets[p]..supports.offsets[p + 1] {
+            let i = supports.nodes[e] as usize;
             list[fill[i]] = p as u32;
             fill[i] += 1;
         }
@@ -406,16 +586,21 @@ fn influence_points(shape: &ShapeFunctions, n_nodes: usize) -> Neighbours {
 /// Node neighbours of (6.19): nodes `J` that share at least one material point with `I`.
 pub fn node_neighbours(shape: &ShapeFunctions, n_nodes: usize) -> Result<Neighbours> {
     check_shape(shape, n_nodes)?;
-    let infl = influence_points(shape, n_nodes);
+    let infl = influence_points(&shape.supports, n_nodes);
     Ok(union_lists(n_nodes, n_nodes, |i| infl.of(i), |p| shape.supports.of(p as usize)))
 }
 
 /// Point neighbours of (6.19): points whose supports share at least one node with `p`'s.
 pub fn point_neighbours(shape: &ShapeFunctions, n_nodes: usize) -> Result<Neighbours> {
     check_shape(shape, n_nodes)?;
-    let infl = influence_points(shape, n_nodes);
-    let np = shape.n_points();
-    Ok(union_lists(np, np, |p| shape.supports.of(p), |i| infl.of(i as usize)))
+    Ok(point_neighbours_of(&shape.supports, n_nodes))
+}
+
+/// [`point_neighbours`] of bare supports (node indices below `n_nodes`, unchecked).
+fn point_neighbours_of(supports: &Supports, n_nodes: usize) -> Neighbours {
+    let infl = influence_points(supports, n_nodes);
+    let np = supports.len();
+    union_lists(np, np, |p| supports.of(p), |i| infl.of(i as usize))
 }
 
 /// `out[i] = ⋃_{a ∈ first(i)} second(a)` over `n` entities with targets in `0..n_targets`,
@@ -697,10 +882,33 @@ pub struct SurfaceGeometry {
     pub kappa_mean: Vec<f64>,
     /// The κ of (4.40) and (6.16): `kappa_div` or `2 kappa_mean` by the method.
     pub kappa: Vec<f64>,
+    /// The surface delta `δ_p = |c_p| / [c̃]` of (6.16) [1/m], meant to give `∫ δ dv` = the
+    /// area over the surface points. Level set: the force acts on the points between the
+    /// level sets `φ = ½` (the surface) and `φ = φ_s` (the inner edge of the surface band),
+    /// across which the color changes by `[c̃] = w̄ (φ_s − ½)` (Brackbill et al.'s jump `[c]`
+    /// of the band; by the coarea formula `∫_band |∇φ| dv = (φ_s − ½) A`), so
+    /// `δ_p = |∇φ|_p / (φ_s − ½)` (zero when `φ_s ≤ ½`). Seed's gradient: `[c̃] = c̃_p`, the
+    /// smoothed nodal color interpolated to the point, as (6.16) reads.
+    pub delta: Vec<f64>,
 }
 
-/// Fig. 6.2 (no forces): color, color gradient, cut-off, smoothing, normals, curvatures.
+/// Fig. 6.2 (no forces) on one rank: color, color gradient, cut-off, smoothing, normals,
+/// curvatures ([`surface_geometry_on`] with [`OneRank`] and global ids `0..n`).
 pub fn surface_geometry(input: &SurfaceInput, params: &SurfaceParams) -> Result<SurfaceGeometry> {
+    let gid: Vec<u64> = (0..input.point_position.len() as u64).collect();
+    let halo = OneRank { nodes: input.node_position.len(), points: input.point_position.len() };
+    surface_geometry_on(input, &gid, params, &halo)
+}
+
+/// Fig. 6.2 (no forces) on one rank's part of a partitioned cloud (module documentation, "On a
+/// partitioned cloud"): `point_gid` are the global ids of the local points (owned first); the
+/// values at every local node and point are those of the whole cloud.
+pub fn surface_geometry_on(
+    input: &SurfaceInput,
+    point_gid: &[u64],
+    params: &SurfaceParams,
+    halo: &dyn SurfaceHalo,
+) -> Result<SurfaceGeometry> {
     params.validate()?;
     let shape = input.shape;
     let nn = input.node_position.len();
@@ -709,31 +917,55 @@ pub fn surface_geometry(input: &SurfaceInput, params: &SurfaceParams) -> Result<
     check_len("point_position", np, input.point_position.len())?;
     check_len("point_volume", np, input.point_volume.len())?;
     check_len("point_mass", np, input.point_mass.len())?;
+    check_len("point_gid", np, point_gid.len())?;
+    check_halo(halo, nn, np)?;
     let color = match params.color {
         ColorKind::Mass => input.point_mass,
         ColorKind::Volume => input.point_volume,
     };
-    let nodal_volume = nodal_color(shape, input.point_volume, nn)?;
-    let mut nodal_c = nodal_color(shape, color, nn)?;
+    check_finite("color", color)?;
+    check_finite("point_volume", input.point_volume)?;
+    let (nno, npo) = (halo.owned_nodes(), halo.owned_points());
+    let nodal_volume = nodal_color_on(shape, input.point_volume, nn, halo)?;
+    let mut nodal_c = nodal_color_on(shape, color, nn, halo)?;
+    let mut jump = 0.0;
     let (raw, phi) = match params.gradient {
-        GradientKind::Seed => (nodal_color_gradient(shape, color, nn)?, Vec::new()),
+        GradientKind::Seed => (nodal_color_gradient_on(shape, color, nn, halo)?, Vec::new()),
         GradientKind::LevelSet => {
-            let mean_v = input.point_volume.iter().sum::<f64>() / np.max(1) as f64;
+            let n_points = halo.sum(npo as f64);
+            let mean_v = halo.sum(input.point_volume[..npo].iter().sum::<f64>()) / n_points.max(1.0);
             let r = params.radius_factor * mean_v.cbrt();
-            let (phi, g) = level_set_color(input.node_position, input.point_position, input.point_volume, r)?;
+            // φ reaches r_φ beyond the supports: evaluated at the owned nodes from the points
+            // of all ranks (in global-id order), then forwarded.
+            let (x, v) = gather_points(input, point_gid, halo)?;
+            let (phi_o, g_o) = level_set_color(&input.node_position[..nno], &x, &v, r)?;
+            let mut pg = vec![0.0; 4 * nn];
+            for i in 0..nno {
+                pg[4 * i] = phi_o[i];
+                pg[4 * i + 1..4 * i + 4].copy_from_slice(&g_o[i]);
+            }
+            halo.forward(&mut pg, 4)?;
             // Same units and orientation as (9.9): c_I = −w̄ ∇φ with the mean nodal color
             // w̄ = Σ_p w_p / n_nodes (a constant: scaling by the local v_I would inflate the
             // interior, where TetGen's nodal volumes are ~10× the surface's).
-            let scale = color.iter().sum::<f64>() / nn.max(1) as f64;
-            let c = g.iter().map(|g| [-scale * g[0], -scale * g[1], -scale * g[2]]).collect();
+            let scale = halo.sum(color[..npo].iter().sum::<f64>()) / halo.sum(nno as f64).max(1.0);
+            jump = scale;
+            let phi: Vec<f64> = pg.chunks_exact(4).map(|c| c[0]).collect();
+            let c = pg.chunks_exact(4).map(|g| [-scale * g[1], -scale * g[2], -scale * g[3]]).collect();
             (c, phi)
         }
     };
     let mut c = raw.clone();
     apply_cutoff(&mut c, &nodal_volume, params.cutoff_c_m)?;
+    // (6.19) pass by pass: the owned nodes' neighbour lists are complete, the ghosts are
+    // refreshed after each pass.
     let node_nbr = node_neighbours(shape, nn)?;
-    smooth_vectors(&node_nbr, &mut c, params.smoothing_passes)?;
-    smooth_scalars(&node_nbr, &mut nodal_c, params.smoothing_passes, None)?;
+    for _ in 0..params.smoothing_passes {
+        smooth_vectors(&node_nbr, &mut c, 1)?;
+        forward_vectors(halo, &mut c)?;
+        smooth_scalars(&node_nbr, &mut nodal_c, 1, None)?;
+        halo.forward(&mut nodal_c, 1)?;
+    }
     let nodal_normals = normalize(&c);
     let cp = interpolate_unchecked(shape, &c);
     let point_normals = normalize(&cp);
@@ -763,13 +995,28 @@ pub fn surface_geometry(input: &SurfaceInput, params: &SurfaceParams) -> Result<
         }
     }
     if params.curvature_passes > 0 {
-        let point_nbr = point_neighbours(shape, nn)?;
-        smooth_scalars(&point_nbr, &mut kappa_div, params.curvature_passes, Some(&surface_point))?;
-        smooth_scalars(&point_nbr, &mut kappa_mean, params.curvature_passes, Some(&surface_point))?;
+        smooth_point_curvatures(
+            shape,
+            point_gid,
+            &surface_point,
+            [&mut kappa_div, &mut kappa_mean],
+            params.curvature_passes,
+            halo,
+        )?;
     }
     let kappa = match params.curvature {
         CurvatureMethod::Divergence => kappa_div.clone(),
         CurvatureMethod::Principal => kappa_mean.iter().map(|h| 2.0 * h).collect(),
+    };
+    let delta = match params.gradient {
+        GradientKind::LevelSet => {
+            let band = jump * (params.surface_level - 0.5);
+            cp.iter().map(|c| if band > 0.0 { norm(c) / band } else { 0.0 }).collect()
+        }
+        GradientKind::Seed => {
+            let cs = interpolate_scalar(shape, &nodal_c)?;
+            cp.iter().zip(&cs).map(|(c, &w)| if w > 0.0 { norm(c) / w } else { 0.0 }).collect()
+        }
     };
     Ok(SurfaceGeometry {
         raw_color_gradient: raw,
@@ -784,7 +1031,143 @@ pub fn surface_geometry(input: &SurfaceInput, params: &SurfaceParams) -> Result<
         kappa_div,
         kappa_mean,
         kappa,
+        delta,
     })
+}
+
+// ------------------------------------------------------------------------------------------------
+// The CSF force (4.40), (6.12), (6.16)
+
+/// The nodal surface-tension load of (6.16) without the Marangoni term: the traction (4.40)
+/// `t = −γ κ n` as the volumetric force `f_p δ_p` of the CSF model (6.12), `f_p = −γ_p κ_p n_p`,
+/// `δ_p = |c_p| / [c̃]` ([`SurfaceGeometry::delta`]), scattered with the shape functions,
+///
+/// `P_I = Σ_p N_I(x_p) (−γ_p κ_p n_p) δ_p v_p` (6.16),
+///
+/// over the first `n_points` points (the owned ones: on a partitioned cloud reverse-add the
+/// result, [`SurfaceHalo::reverse_add`]). κ is the sum of the principal curvatures (`2/R` on a
+/// sphere, the module's convention), so a sphere feels the Laplace pressure `γ κ = 2γ/R`.
+/// Points with `κ_p = 0` (off the surface) carry no force. By the partition of unity
+/// `Σ_I P_I = Σ_p f_p δ_p v_p` exactly. Sequential scatter in point order.
+#[allow(clippy::too_many_arguments)]
+pub fn csf_nodal_forces(
+    shape: &ShapeFunctions,
+    n_nodes: usize,
+    n_points: usize,
+    gamma: &[f64],
+    kappa: &[f64],
+    normals: &[[f64; 3]],
+    delta: &[f64],
+    volume: &[f64],
+) -> Result<Vec<[f64; 3]>> {
+    check_shape(shape, n_nodes)?;
+    if n_points > shape.n_points() {
+        return Err(SurfaceError::LengthMismatch {
+            what: "points",
+            expected: shape.n_points(),
+            got: n_points,
+        });
+    }
+    for (what, v) in [("gamma", gamma), ("kappa", kappa), ("delta", delta), ("volume", volume)] {
+        check_len(what, shape.n_points(), v.len())?;
+        check_finite(what, v)?;
+    }
+    check_len("normals", shape.n_points(), normals.len())?;
+    let mut p_out = vec![[0.0; 3]; n_nodes];
+    for p in 0..n_points {
+        let w = -gamma[p] * kappa[p] * delta[p] * volume[p];
+        if w == 0.0 {
+            continue;
+        }
+        let f = [w * normals[p][0], w * normals[p][1], w * normals[p][2]];
+        for e in shape.range(p) {
+            let i = shape.supports.nodes[e] as usize;
+            for k in 0..3 {
+                p_out[i][k] += shape.n[e] * f[k];
+            }
+        }
+    }
+    Ok(p_out)
+}
+
+/// Positions and volumes of the owned points of all ranks, in ascending global id.
+fn gather_points(
+    input: &SurfaceInput,
+    point_gid: &[u64],
+    halo: &dyn SurfaceHalo,
+) -> Result<(Vec<[f64; 3]>, Vec<f64>)> {
+    let npo = halo.owned_points();
+    let gid = halo.all_gather_u64(&point_gid[..npo])?;
+    let x = unflat(&halo.all_gather_f64(&flat(&input.point_position[..npo]))?);
+    let v = halo.all_gather_f64(&input.point_volume[..npo])?;
+    if x.len() != gid.len() || v.len() != gid.len() {
+        return Err(SurfaceError::Halo(format!(
+            "gathered {} ids, {} positions, {} volumes",
+            gid.len(),
+            x.len(),
+            v.len()
+        )));
+    }
+    let mut order: Vec<usize> = (0..gid.len()).collect();
+    order.sort_by_key(|&k| gid[k]);
+    Ok((order.iter().map(|&k| x[k]).collect(), order.iter().map(|&k| v[k]).collect()))
+}
+
+/// `passes` smoothing passes (6.19) of point curvatures over the surface points among the
+/// point neighbours (points sharing a node). The neighbours of an owned point reach beyond the
+/// ghost layer, so the owned points' supports (by node gid), flags and values are gathered and
+/// smoothed in global-id order on every rank; the local points take their values back.
+fn smooth_point_curvatures(
+    shape: &ShapeFunctions,
+    point_gid: &[u64],
+    surface_point: &[bool],
+    values: [&mut Vec<f64>; 2],
+    passes: u32,
+    halo: &dyn SurfaceHalo,
+) -> Result<()> {
+    let npo = halo.owned_points();
+    let bad = |what: &str| SurfaceError::Halo(format!("gathered {what} do not match the gathered ids"));
+    let gid = halo.all_gather_u64(&point_gid[..npo])?;
+    let len: Vec<u64> = (0..npo).map(|p| shape.range(p).len() as u64).collect();
+    let len = halo.all_gather_u64(&len)?;
+    let sup = halo.all_gather_u64(&shape.node_gid[..shape.supports.offsets[npo]])?;
+    let flag: Vec<u64> = surface_point[..npo].iter().map(|&b| u64::from(b)).collect();
+    let flag = halo.all_gather_u64(&flag)?;
+    if len.len() != gid.len() || flag.len() != gid.len() || len.iter().sum::<u64>() as usize != sup.len() {
+        return Err(bad("supports"));
+    }
+    let mut start = Vec::with_capacity(gid.len() + 1);
+    start.push(0usize);
+    for &l in &len {
+        start.push(start.last().unwrap() + l as usize);
+    }
+    let mut order: Vec<usize> = (0..gid.len()).collect();
+    order.sort_by_key(|&k| gid[k]);
+    let mut nodes_by_gid = sup.clone();
+    nodes_by_gid.sort_unstable();
+    nodes_by_gid.dedup();
+    let dense = |g: u64| nodes_by_gid.binary_search(&g).unwrap_or(0) as u32;
+    let mut supports = Supports { offsets: vec![0], nodes: Vec::with_capacity(sup.len()) };
+    for &k in &order {
+        supports.nodes.extend(sup[start[k]..start[k + 1]].iter().map(|&g| dense(g)));
+        supports.offsets.push(supports.nodes.len());
+    }
+    let nbr = point_neighbours_of(&supports, nodes_by_gid.len());
+    let active: Vec<bool> = order.iter().map(|&k| flag[k] != 0).collect();
+    let sorted_gid: Vec<u64> = order.iter().map(|&k| gid[k]).collect();
+    for v in values {
+        let all = halo.all_gather_f64(&v[..npo])?;
+        if all.len() != gid.len() {
+            return Err(bad("curvatures"));
+        }
+        let mut s: Vec<f64> = order.iter().map(|&k| all[k]).collect();
+        smooth_scalars(&nbr, &mut s, passes, Some(&active))?;
+        for (p, x) in v.iter_mut().enumerate() {
+            let k = sorted_gid.binary_search(&point_gid[p]).map_err(|_| bad("points"))?;
+            *x = s[k];
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -30,7 +30,7 @@ pub mod tracer;
 
 pub use error::{RayError, Result};
 pub use fresnel::{fresnel, Reflectivity};
-pub use normals::point_normals;
+pub use normals::{point_normals, point_normals_on};
 pub use output::RayOutput;
 pub use params::{admissible_speed, default_discretization, RayDiscretization, RayParams};
 pub use state::{CompensatedSum, RayState, RayTotals};

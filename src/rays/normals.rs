@@ -17,8 +17,11 @@
 //! TetGen clouds the interior gradient is discretization error of 1e-2 … 0.5 of the maximum
 //! (fig. 9.4), which no cut-off separates from the surface; r_abs-weighting (7.9) averages it.
 //!
-//! This is the single-rank form: on several ranks `c_I` needs the reverse-add of the ghost
-//! contributions before (6.18) (the halo exchange of the decomposition crate).
+//! One implementation with the surface geometry: [`point_normals_on`] is
+//! [`crate::physics::surface::point_normals_on`], which on a partitioned cloud scatters `c_I`
+//! from the owned points, reverse-adds it onto the owners and forwards it to the ghosts before
+//! (6.18), and takes the cut-off's maximum over all ranks; [`point_normals`] is its one-rank
+//! form (the ray targets are built on the whole cloud on every rank today).
 
 use crate::discretization::ShapeFunctions;
 use crate::physics::surface;
@@ -50,22 +53,24 @@ pub fn point_normals(
     n_nodes: usize,
     threshold: f64,
 ) -> Result<Vec<[f64; 3]>> {
+    let halo = surface::OneRank { nodes: n_nodes, points: shape.n_points() };
+    point_normals_on(shape, color, n_nodes, threshold, &halo)
+}
+
+/// [`point_normals`] on one rank's part of a partitioned cloud (local nodes and points, owned
+/// first; `halo` is the decomposition): the normals of every local point are those of the
+/// whole cloud up to round-off.
+pub fn point_normals_on(
+    shape: &ShapeFunctions,
+    color: &[f64],
+    n_nodes: usize,
+    threshold: f64,
+    halo: &dyn surface::SurfaceHalo,
+) -> Result<Vec<[f64; 3]>> {
     in_range("normal_threshold", threshold, 0.0, 1.0, false, true, "[0, 1)")?;
-    let nodal = nodal_color_gradient(shape, color, n_nodes)?;
-    let cp = point_color_gradient(shape, &nodal)?;
-    let max = cp.iter().map(|g| (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt()).fold(0.0, f64::max);
-    let cut = threshold * max;
-    Ok(cp
-        .iter()
-        .map(|g| {
-            let l = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
-            if l > cut && l > 0.0 && l.is_finite() {
-                [g[0] / l, g[1] / l, g[2] / l]
-            } else {
-                [0.0; 3]
-            }
-        })
-        .collect())
+    check(shape, color, n_nodes)?;
+    surface::point_normals_on(shape, color, n_nodes, threshold, halo)
+        .map_err(|e| RayError::Normals(e.to_string()))
 }
 
 fn check(shape: &ShapeFunctions, color: &[f64], n_nodes: usize) -> Result<()> {
