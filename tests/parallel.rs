@@ -328,6 +328,83 @@ fn thermo_elastic_restart_on_another_rank_count() {
     }
 }
 
+/// A per-gid field of `width` values (rows in file order, keyed by `gid_set`).
+fn rows_by_gid(
+    file: &Path,
+    gid_set: &str,
+    values: &str,
+    width: usize,
+) -> std::collections::BTreeMap<u64, Vec<f64>> {
+    let g = h5_u64(file, gid_set);
+    let v = h5_f64(file, values);
+    assert_eq!(v.len(), width * g.len(), "{values} in {}", file.display());
+    g.into_iter().zip(v.chunks_exact(width).map(|c| c.to_vec())).collect()
+}
+
+/// The free-surface diagnostics (#17) of the sphere on 1 and 2 ranks: the nodal color
+/// gradient and nodal sums are reverse-added, the smoothing passes forwarded, the level set and
+/// the curvature smoothing gathered (src/physics/surface.rs, "On a partitioned cloud"); every
+/// surface field by gid and every QoI agree to 1e-10, the surface flags exactly. With the
+/// level-set gradient (default) and with the seed's (9.9), whose c_I is the ray tracer's.
+#[test]
+fn sphere_curvature_surface_same_on_1_2_ranks() {
+    for (tag, extra) in [
+        ("sphere-ls", vec![]),
+        (
+            "sphere-seed",
+            vec![
+                "--set",
+                "diagnostics.surface.gradient=\"seed\"",
+                "--set",
+                "diagnostics.surface.cutoff_c_m=5e-7",
+            ],
+        ),
+    ] {
+        let scene = "jobs/scenes/sphere-curvature-ci.toml";
+        let r1 = run_on(1, scene, tag, &extra);
+        let r2 = run_on(2, scene, tag, &extra);
+        assert_same_answer(&r1, &r2, &format!("{tag} 1 vs 2 ranks"));
+        let (f1, f2) = (final_fields(&r1), final_fields(&r2));
+        let mut worst = 0.0f64;
+        for (set, name, width) in [
+            ("points", "kappa", 1),
+            ("points", "kappa_div", 1),
+            ("points", "mean_curvature", 1),
+            ("points", "normal", 3),
+            ("nodes", "normal", 3),
+            ("nodes", "color_gradient", 3),
+            ("nodes", "phi", 1),
+        ] {
+            let gids = format!("/{set}/gid");
+            let path = format!("/{set}/{name}");
+            let (a, b) = (rows_by_gid(&f1, &gids, &path, width), rows_by_gid(&f2, &gids, &path, width));
+            assert!(a.keys().eq(b.keys()), "{tag}: {path}: different ids");
+            let scale = a.values().flatten().fold(0.0f64, |m, v| m.max(v.abs())).max(f64::MIN_POSITIVE);
+            let d = a
+                .iter()
+                .flat_map(|(k, v)| v.iter().zip(&b[k]).map(|(x, y)| (x - y).abs()))
+                .fold(0.0, f64::max)
+                / scale;
+            eprintln!("{tag} 1 vs 2 ranks: {path} differs by {d:.2e} (relative to its largest value)");
+            assert!(d <= CROSS_RANK, "{tag}: {path}: {d:e}");
+            worst = worst.max(d);
+        }
+        for set in ["points", "nodes"] {
+            let flags = |f: &Path| -> std::collections::BTreeMap<u64, u8> {
+                h5_u64(f, &format!("/{set}/gid"))
+                    .into_iter()
+                    .zip(h5_bytes(f, &format!("/{set}/surface")))
+                    .collect()
+            };
+            assert_eq!(flags(&f1), flags(&f2), "{tag}: /{set}/surface");
+        }
+        let (s1, s2) = (summary_of(&r1), summary_of(&r2));
+        assert_eq!(s1["counts"]["surface"], s2["counts"]["surface"], "{tag}: surface counts");
+        assert!(s1["qoi"]["surface_kappa_mean_1_m"].as_f64().is_some(), "{tag}: no surface QoIs");
+        eprintln!("{tag}: worst surface field difference {worst:.2e}");
+    }
+}
+
 #[test]
 fn every_ci_scene_is_covered() {
     // A new CI scene must get a cross-rank test above.
@@ -352,7 +429,7 @@ fn every_ci_scene_is_covered() {
         // Scan strategies: plate_hatch_and_two_beams_same_on_1_2_3_ranks.
         "plate-hatch-ci",
         "plate-two-beams-ci",
-        // Surface geometry only (no run): single-rank so far (tests/surface.rs; #17).
+        // Surface diagnostics: sphere_curvature_surface_same_on_1_2_ranks.
         "sphere-curvature-ci",
     ];
     for e in std::fs::read_dir(root().join("jobs/scenes")).unwrap() {

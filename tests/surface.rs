@@ -6,6 +6,8 @@
 //!
 //! `cargo test --release --test surface -- --nocapture` prints the tables.
 
+mod common;
+
 use meltpoint::discretization::{Cloud, ShapeFunctions};
 use meltpoint::geometry::TetMesh;
 use meltpoint::physics::boundary::{surface_triangles, surface_vertices, SurfaceSelect};
@@ -321,4 +323,174 @@ fn errors_not_panics() {
         surface_geometry(&input, &SurfaceParams::default()),
         Err(SurfaceError::LengthMismatch { what: "point_mass", .. })
     ));
+}
+
+// ------------------------------------------------------------------------------------------------
+// The diagnostics of a run (`[diagnostics.surface]`)
+
+/// The last field file of a run.
+fn last_fields(dir: &std::path::Path) -> std::path::PathBuf {
+    let mut v: Vec<_> = std::fs::read_dir(dir.join("fields"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "h5") && !p.to_string_lossy().contains("rays"))
+        .collect();
+    v.sort();
+    v.pop().expect("a field file")
+}
+
+/// `meltpoint run jobs/scenes/sphere-curvature-ci.toml` writes the surface fields and QoIs:
+/// the fields are those of the library's fig. 6.2 on the same cloud (to round-off), and the
+/// curvature is the sphere's closed form. Convention: `kappa` is the κ of (4.40), κ₁ + κ₂
+/// (principal, the scene default) = div n (4.42) = 2/R; `mean_curvature` is H = 1/R (9.4).
+#[test]
+fn run_writes_surface_fields_and_qois_of_the_sphere() {
+    let out = common::scratch("surface-run-ci");
+    let mut c = common::meltpoint_on(1);
+    c.current_dir(common::root()).args(["run", "jobs/scenes/sphere-curvature-ci.toml", "--out"]).arg(&out);
+    let o = common::run_limited(c, std::time::Duration::from_secs(900));
+    let (so, se) = common::text(&o);
+    assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
+    let s = sphere("sphere-curvature-ci");
+    let g = surface_geometry(
+        &SurfaceInput {
+            shape: &s.shape,
+            node_position: &s.cloud.node_position,
+            point_position: &s.cloud.point_position,
+            point_volume: &s.cloud.point_volume,
+            point_mass: &s.cloud.point_mass,
+        },
+        &SurfaceParams::default(),
+    )
+    .unwrap();
+    // Fields against the library, by gid (gid = index of the global cloud).
+    let f = last_fields(&out);
+    for (name, want) in [("kappa", &g.kappa), ("kappa_div", &g.kappa_div), ("mean_curvature", &g.kappa_mean)]
+    {
+        let got = common::by_gid(&f, "/points/gid", &format!("/points/{name}"));
+        assert_eq!(got.len(), s.cloud.n_points());
+        let scale = 2.0 / R;
+        let d = got.iter().map(|(&k, v)| (v - want[k as usize]).abs()).fold(0.0, f64::max) / scale;
+        assert!(d < 1e-12, "{name}: field vs library {d:e}");
+    }
+    let flag = common::h5_bytes(&f, "/points/surface");
+    let gid = common::h5_u64(&f, "/points/gid");
+    let normal = common::h5_f64(&f, "/points/normal");
+    assert_eq!((flag.len(), normal.len()), (gid.len(), 3 * gid.len()));
+    let kappa = common::by_gid(&f, "/points/gid", "/points/kappa");
+    // Closed form at the exact surface points (tetrahedron with a boundary face): κ R/2 → 1,
+    // n → x/|x|.
+    let (mut e2, mut n_dot, mut k) = (0.0, 0.0, 0usize);
+    for (row, &id) in gid.iter().enumerate() {
+        let p = id as usize;
+        assert_eq!(flag[row] != 0, g.surface_point[p], "surface flag of point {id}");
+        if s.surface_point[p] {
+            let x = s.cloud.point_position[p];
+            let r = x.iter().map(|a| a * a).sum::<f64>().sqrt();
+            let n = &normal[3 * row..3 * row + 3];
+            n_dot += (n[0] * x[0] + n[1] * x[1] + n[2] * x[2]) / r;
+            e2 += (kappa[&id] * R / 2.0 - 1.0).powi(2);
+            k += 1;
+        }
+    }
+    let (rms, n_dot) = ((e2 / k as f64).sqrt(), n_dot / k as f64);
+    // QoIs over the surface points of the method (the exact ones and a band inside, φ < 0.75).
+    let q = &common::summary_of(&out)["qoi"];
+    let get = |k: &str| q[k].as_f64().unwrap_or_else(|| panic!("qoi {k} missing: {q}"));
+    let (km, ks, kd, h, ratio) = (
+        get("surface_kappa_mean_1_m"),
+        get("surface_kappa_std_1_m"),
+        get("surface_kappa_div_mean_1_m"),
+        get("surface_mean_curvature_mean_1_m"),
+        get("surface_interior_gradient_ratio"),
+    );
+    println!(
+        "sphere-curvature-ci run: exact surface points {k}: κR/2 rms err {rms:.4}, mean n·x̂ {n_dot:.4}; \
+         QoIs: mean κ R/2 = {:.4} (spread {:.4}), mean div n R/2 = {:.4}, mean H R = {:.4}, interior |c| ratio {ratio:.4}",
+        km * R / 2.0,
+        ks * R / 2.0,
+        kd * R / 2.0,
+        h * R
+    );
+    assert!(rms < 0.06, "rms error of κ at the exact surface points {rms}");
+    assert!(n_dot > 0.99, "normals {n_dot}");
+    for (what, v) in [("kappa", km * R / 2.0), ("kappa_div", kd * R / 2.0), ("H", h * R)] {
+        assert!((v - 1.0).abs() < 0.1, "{what}: mean over the surface points {v} of the exact 1");
+    }
+    assert!(ks * R / 2.0 < 0.25, "spread {}", ks * R / 2.0);
+    assert!(ratio > 0.0 && ratio < 0.2, "interior ratio {ratio}");
+    let counts = &common::summary_of(&out)["counts"]["surface"];
+    assert_eq!(
+        counts["surface_points"].as_u64(),
+        Some(g.surface_point.iter().filter(|&&b| b).count() as u64)
+    );
+}
+
+// ------------------------------------------------------------------------------------------------
+// The CSF force (4.40), (6.16)
+
+/// The surface-tension load (6.16) on a sphere of R = 20 µm, γ = 1.7 N/m (fig. 8.3's value),
+/// level-set geometry at the defaults. Closed forms: by the partition of unity Σ_I P_I equals
+/// Σ_p f_p δ_p v_p (round-off); a uniform pressure jump Δp on a closed surface has the virial
+/// Σ_I P_I · x_I = −Δp ∮ n·x da = −3 Δp V, so Δp = −Σ_I P_I·x_I / (3V) must be Laplace's
+/// 2γ/R; by symmetry the net force vanishes (up to the mesh's asymmetry, relative to γκA);
+/// and ∫ δ dv over the surface points is the area 4πR².
+#[test]
+#[allow(clippy::needless_range_loop)]
+fn csf_force_on_a_sphere_gives_the_laplace_pressure() {
+    let gamma = 1.7;
+    let laplace = 2.0 * gamma / R;
+    let mut errs = Vec::new();
+    for name in ["sphere-curvature-ci", "sphere-curvature"] {
+        let s = sphere(name);
+        let (nn, np) = (s.cloud.n_nodes(), s.cloud.n_points());
+        let g = surface_geometry(
+            &SurfaceInput {
+                shape: &s.shape,
+                node_position: &s.cloud.node_position,
+                point_position: &s.cloud.point_position,
+                point_volume: &s.cloud.point_volume,
+                point_mass: &s.cloud.point_mass,
+            },
+            &SurfaceParams::default(),
+        )
+        .unwrap();
+        let v = &s.cloud.point_volume;
+        let p = csf_nodal_forces(&s.shape, nn, np, &vec![gamma; np], &g.kappa, &g.point_normals, &g.delta, v)
+            .unwrap();
+        let (mut direct, mut scale, mut area) = ([0.0f64; 3], 0.0f64, 0.0f64);
+        for q in 0..np {
+            let w = -gamma * g.kappa[q] * g.delta[q] * v[q];
+            for k in 0..3 {
+                direct[k] += w * g.point_normals[q][k];
+            }
+            scale += w.abs();
+            if g.kappa[q] != 0.0 {
+                area += g.delta[q] * v[q];
+            }
+        }
+        let total: [f64; 3] =
+            (0..3).map(|k| p.iter().map(|f| f[k]).sum::<f64>()).collect::<Vec<_>>().try_into().unwrap();
+        let pu = (0..3).map(|k| (total[k] - direct[k]).abs()).fold(0.0, f64::max) / scale;
+        let net = total.iter().map(|x| x * x).sum::<f64>().sqrt() / scale;
+        let virial: f64 =
+            p.iter().zip(&s.cloud.node_position).map(|(f, x)| f[0] * x[0] + f[1] * x[1] + f[2] * x[2]).sum();
+        let volume: f64 = v.iter().sum();
+        let dp = -virial / (3.0 * volume);
+        let exact_area = 4.0 * std::f64::consts::PI * R * R;
+        println!(
+            "{name}: CSF on the sphere: Δp = {dp:.5e} Pa vs Laplace 2γ/R = {laplace:.5e} Pa ({:+.4}), \
+             |Σ P| / Σ|f δ v| = {net:.2e}, partition of unity {pu:.1e}, ∫δ dv / 4πR² = {:.4}, V / (4/3 πR³) = {:.4}",
+            dp / laplace - 1.0,
+            area / exact_area,
+            volume / (exact_area * R / 3.0)
+        );
+        assert!(pu < 1e-12, "Σ_I P_I against Σ_p f_p δ_p v_p: {pu:e}");
+        assert!(net < 0.05, "net force {net:e} of the total");
+        errs.push((dp / laplace - 1.0).abs());
+    }
+    // Measured: +17.6 % (5 µm), +21.0 % (3 µm) — the band's ∫δ dv over-counts the area by
+    // 21–23 % and does not converge with h (docs/accuracy.md); the bound keeps it from getting
+    // worse, it is not the 5 % of the droplet must-show.
+    assert!(errs.iter().all(|&e| e < 0.25), "Laplace pressure errors {errs:?}");
 }

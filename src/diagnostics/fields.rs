@@ -6,6 +6,10 @@
 //! - `points` (material points): `positions [p, 3]`, `temperature [p]` (K, interpolated
 //!   from the nodes), `phase [p]` (u8: 0 solid, 1 mushy, 2 liquid, 3 vapor), `gid [p]`,
 //!
+//! with `[diagnostics.surface]` also the surface fields of [`super::surface`] (nodes `surface`,
+//! `normal`, `color_gradient`, `phi`; points `surface`, `normal`, `kappa`, `kappa_div`,
+//! `mean_curvature`),
+//!
 //! each rank writing its owned rows after those of the lower ranks,
 //!
 //! and rewrites `fields/field.xdmf` (open it with ParaView's "XDMF Reader").
@@ -87,7 +91,9 @@ pub struct Owned<'a> {
 }
 
 /// Writes one step (collective over `comm`: every rank passes its owned nodes and points, which
-/// follow those of the lower ranks in the file; `gid` arrays map the rows to the entities).
+/// follow those of the lower ranks in the file; `gid` arrays map the rows to the entities),
+/// with the surface fields when `surface` is given (on every rank or none).
+#[allow(clippy::too_many_arguments)]
 pub fn write_step<C: mpi::traits::Communicator>(
     series: &mut XdmfSeries,
     comm: &C,
@@ -96,6 +102,7 @@ pub fn write_step<C: mpi::traits::Communicator>(
     material: &Thermal,
     nodes: Owned<'_>,
     points: Owned<'_>,
+    surface: Option<&super::surface::SurfaceReport>,
 ) -> Result<PathBuf, IoError> {
     let node_x: Vec<f64> = nodes.position.iter().flatten().copied().collect();
     let point_x: Vec<f64> = points.position.iter().flatten().copied().collect();
@@ -119,6 +126,22 @@ pub fn write_step<C: mpi::traits::Communicator>(
             ],
         },
     ];
+    let mut grids = grids;
+    if let Some(s) = surface {
+        grids[0].arrays.extend([
+            PointArray { name: "surface", width: 1, data: ArrayData::U8(&s.node_surface) },
+            PointArray { name: "normal", width: 3, data: ArrayData::F64(&s.node_normal) },
+            PointArray { name: "color_gradient", width: 3, data: ArrayData::F64(&s.node_color_gradient) },
+            PointArray { name: "phi", width: 1, data: ArrayData::F64(&s.node_phi) },
+        ]);
+        grids[1].arrays.extend([
+            PointArray { name: "surface", width: 1, data: ArrayData::U8(&s.point_surface) },
+            PointArray { name: "normal", width: 3, data: ArrayData::F64(&s.point_normal) },
+            PointArray { name: "kappa", width: 1, data: ArrayData::F64(&s.point_kappa) },
+            PointArray { name: "kappa_div", width: 1, data: ArrayData::F64(&s.point_kappa_div) },
+            PointArray { name: "mean_curvature", width: 1, data: ArrayData::F64(&s.point_mean_curvature) },
+        ]);
+    }
     series.write_step(comm, step, time, &grids)
 }
 

@@ -4,3 +4,4 @@ pub mod progress;
 pub mod qoi;
 pub mod stages;
 pub mod summary;
+pub mod surface;

@@ -19,6 +19,7 @@ pub const STAGES: &[&str] = &[
     "sources",
     "explicit_update",
     "rays",
+    "surface",
     "halo_exchange",
     "io",
     "stack_test",

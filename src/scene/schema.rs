@@ -998,6 +998,12 @@ pub struct Diagnostics {
     /// fixed point in space, Σ N_I(x) u_I with LME shape functions at x, in qoi.csv.
     #[serde(default, rename = "probe")]
     pub probes: Vec<Probe>,
+    /// `[diagnostics.surface]`: the free-surface geometry of fig. 6.2 (#17) as fields and
+    /// QoIs of a thermal run; the table's presence turns it on, its keys and defaults are those
+    /// of [`crate::physics::surface::SurfaceParams`] (color "volume" | "mass", gradient
+    /// "level-set" | "seed", curvature "principal" | "divergence", smoothing_passes,
+    /// curvature_passes, cutoff_c_m, radius_factor, surface_level).
+    pub surface: Option<crate::physics::surface::SurfaceParams>,
 }
 
 /// A probe: a name (letters, digits, `_`, `-`) and a point in space.

@@ -684,3 +684,26 @@ fn beam_keys_are_checked_at_their_path() {
         .unwrap_err();
     assert_eq!(e.path, "laser.beam.0.spot_m");
 }
+
+#[test]
+fn surface_diagnostics_parse_with_defaults_and_bad_values_name_their_key() {
+    let text = format!("{GOOD}[diagnostics.surface]\ncurvature = \"divergence\"\n");
+    let s = parse(&text, &[]).expect("valid").scene;
+    let p = s.diagnostics.surface.expect("the table turns the diagnostics on");
+    assert_eq!(p.curvature, crate::physics::surface::CurvatureMethod::Divergence);
+    assert_eq!(p.smoothing_passes, crate::physics::surface::SurfaceParams::default().smoothing_passes);
+    assert!(parse(GOOD, &[]).unwrap().scene.diagnostics.surface.is_none());
+    for (set, path, reason) in [
+        ("diagnostics.surface.surface_level=1.5", "diagnostics.surface.surface_level", "(0, 1)"),
+        ("diagnostics.surface.cutoff_c_m=-1e-7", "diagnostics.surface.cutoff_c_m", "[0, ∞)"),
+        ("diagnostics.surface.radius_factor=0.0", "diagnostics.surface.radius_factor", "(0, ∞)"),
+    ] {
+        let e = err(&text, &[set]);
+        assert_eq!(e.path, path, "{e}");
+        assert!(e.reason.contains(reason), "{e}");
+    }
+    let e = err(&text.replace("curvature = \"divergence\"", "curvature = \"gauss\""), &[]);
+    assert!(e.path.starts_with("diagnostics.surface"), "{e}");
+    let e = err(&text.replace("curvature = \"divergence\"", "cut_off = 1.0"), &[]);
+    assert_eq!(e.path, "diagnostics.surface.cut_off", "{e}");
+}

@@ -136,6 +136,15 @@ impl Scene {
         } else if self.diagnostics.gap_box_min_m.is_some() != self.diagnostics.gap_box_max_m.is_some() {
             return Err(SceneError::new("diagnostics", "gap_box_min_m and gap_box_max_m go together"));
         }
+        if let Some(sp) = &self.diagnostics.surface {
+            sp.validate().map_err(surface_error)?;
+            if self.physics.mechanics.is_mechanical() {
+                return Err(SceneError::new(
+                    "diagnostics.surface",
+                    "not written by thermo-mechanical runs yet (thermal runs only): remove it",
+                ));
+            }
+        }
         if let Some(s) = &self.stack_test {
             if s.unknowns < 2 {
                 return Err(SceneError::new(
@@ -559,6 +568,17 @@ impl Beam {
             non_negative(&format!("{p}.off_after_s"), t, "s")?;
         }
         Ok(())
+    }
+}
+
+/// A surface-parameter error at its key below `diagnostics.surface`.
+fn surface_error(e: crate::physics::surface::SurfaceError) -> SceneError {
+    use crate::physics::surface::SurfaceError;
+    match e {
+        SurfaceError::OutOfRange { name, value, range } => {
+            SceneError::new(format!("diagnostics.surface.{name}"), format!("must be in {range}, got {value}"))
+        }
+        e => SceneError::new("diagnostics.surface", e.to_string()),
     }
 }
 

@@ -442,6 +442,8 @@ struct OutputLog {
     checkpoints: Vec<serde_json::Value>,
     field_steps: u64,
     last_checkpoint: Option<(u64, PathBuf)>,
+    /// The surface diagnostics of the last field step (`[diagnostics.surface]`).
+    surface: Option<crate::diagnostics::surface::SurfaceReport>,
 }
 
 /// Writes a checkpoint of `run` (collective over `world`), timed under `io`.
@@ -746,7 +748,7 @@ where
         }
         let fields_due = fields_sim.due(run.state.time);
         if every(sc.output.fields_every_steps, run.state.step) || fields_due || final_step {
-            write_fields(&mut series, ray_series.as_mut(), world, &run, stages, &mut log)?;
+            write_fields(&mut series, ray_series.as_mut(), world, &run, sc, stages, &mut log)?;
         }
         let wall_due =
             sc.output.checkpoint_wall_s.is_some_and(|w| last_ckpt_wall.elapsed().as_secs_f64() >= w);
@@ -792,7 +794,7 @@ where
     }
     if log.field_steps == 0 {
         // A restart from the final checkpoint: still leave the last step's fields.
-        write_fields(&mut series, ray_series.as_mut(), world, &run, stages, &mut log)?;
+        write_fields(&mut series, ray_series.as_mut(), world, &run, sc, stages, &mut log)?;
     }
     let final_ckpt = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
     if root {
@@ -810,6 +812,14 @@ where
     });
     counts.extra.insert("extreme_nodes".into(), extremes);
     qoi.insert("absorbed_energy_J".into(), run.state.energy.input);
+    if let Some(r) = &log.surface {
+        qoi.extend(r.qoi.iter().map(|&(k, v)| (k.to_owned(), v)));
+        counts.extra.insert(
+            "surface".into(),
+            serde_json::json!({"surface_nodes": r.counts[0], "surface_points": r.counts[1],
+                               "interior_nodes": r.counts[2]}),
+        );
+    }
     if sc.laser.is_some() {
         qoi.insert("emitted_energy_J".into(), run.emitted_energy());
     }
@@ -955,10 +965,19 @@ fn write_fields<C: Communicator>(
     ray_series: Option<&mut meltpoint_io::XdmfSeries>,
     world: &C,
     run: &crate::solver::driver::ThermalRun<'_>,
+    sc: &crate::scene::Scene,
     stages: &mut Stages,
     log: &mut OutputLog,
 ) -> Result<(), Failure> {
     let d = run.decomposition();
+    if let Some(params) = &sc.diagnostics.surface {
+        let r = stages
+            .time("surface", || {
+                crate::diagnostics::surface::evaluate(run.problem(), run.global_problem(), d, params)
+            })
+            .map_err(|e| Failure::Failed(format!("surface diagnostics at step {}: {e}", run.state.step)))?;
+        log.surface = Some(r);
+    }
     let (no, np) = (d.n_owned_nodes(), d.n_owned_points());
     let c = &run.problem().cloud;
     let nodes = fields::Owned {
@@ -981,6 +1000,7 @@ fn write_fields<C: Communicator>(
                 &run.problem().material,
                 nodes,
                 points,
+                log.surface.as_ref().filter(|_| sc.diagnostics.surface.is_some()),
             )
         })
         .map_err(|e| Failure::Output(format!("fields at step {}: {e}", run.state.step)))?;
