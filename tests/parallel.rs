@@ -363,7 +363,8 @@ fn sphere_curvature_surface_same_on_1_2_ranks() {
         let scene = "jobs/scenes/sphere-curvature-ci.toml";
         let r1 = run_on(1, scene, tag, &extra);
         let r2 = run_on(2, scene, tag, &extra);
-        assert_same_answer(&r1, &r2, &format!("{tag} 1 vs 2 ranks"));
+        // Not assert_same_answer: with no heating the stored energy is 0 on one rank and
+        // round-off (−7e-21 J) on two, which a relative bound cannot compare.
         let (f1, f2) = (final_fields(&r1), final_fields(&r2));
         let mut worst = 0.0f64;
         for (set, name, width) in [
@@ -400,7 +401,23 @@ fn sphere_curvature_surface_same_on_1_2_ranks() {
         }
         let (s1, s2) = (summary_of(&r1), summary_of(&r2));
         assert_eq!(s1["counts"]["surface"], s2["counts"]["surface"], "{tag}: surface counts");
-        assert!(s1["qoi"]["surface_kappa_mean_1_m"].as_f64().is_some(), "{tag}: no surface QoIs");
+        let q1 = s1["qoi"].as_object().unwrap();
+        let names: Vec<&String> = q1.keys().filter(|k| k.starts_with("surface_")).collect();
+        assert_eq!(names.len(), 5, "{tag}: surface QoIs {names:?}");
+        for k in names {
+            let (x, y) = (q1[k].as_f64().unwrap(), s2["qoi"][k].as_f64().unwrap());
+            let d = (x - y).abs() / x.abs();
+            eprintln!("{tag} 1 vs 2 ranks: qoi.{k} = {x:.6e}, differs by {d:.2e}");
+            assert!(d <= CROSS_RANK, "{tag}: qoi.{k}: {x:e} vs {y:e}");
+        }
+        // The two parts really split the sphere and hold ghosts (the exchanges ran).
+        let ranks = s2["counts"]["decomposition"]["ranks"].as_array().unwrap().clone();
+        assert_eq!(ranks.len(), 2);
+        for r in &ranks {
+            assert!(r["owned_points"].as_u64().unwrap() > 0 && r["ghost_nodes"].as_u64().unwrap() > 0, "{r}");
+        }
+        let t1 = by_gid(&f1, "/points/gid", "/points/temperature");
+        assert_eq!(field_difference(&t1, &by_gid(&f2, "/points/gid", "/points/temperature")), 0.0);
         eprintln!("{tag}: worst surface field difference {worst:.2e}");
     }
 }
