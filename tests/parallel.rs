@@ -403,7 +403,7 @@ fn sphere_curvature_surface_same_on_1_2_ranks() {
         assert_eq!(s1["counts"]["surface"], s2["counts"]["surface"], "{tag}: surface counts");
         let q1 = s1["qoi"].as_object().unwrap();
         let names: Vec<&String> = q1.keys().filter(|k| k.starts_with("surface_")).collect();
-        assert_eq!(names.len(), 5, "{tag}: surface QoIs {names:?}");
+        assert_eq!(names.len(), 7, "{tag}: surface QoIs {names:?}");
         for k in names {
             let (x, y) = (q1[k].as_f64().unwrap(), s2["qoi"][k].as_f64().unwrap());
             let d = (x - y).abs() / x.abs();

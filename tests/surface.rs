@@ -419,6 +419,15 @@ fn run_writes_surface_fields_and_qois_of_the_sphere() {
     }
     assert!(ks * R / 2.0 < 0.25, "spread {}", ks * R / 2.0);
     assert!(ratio > 0.0 && ratio < 0.2, "interior ratio {ratio}");
+    // The CSF load at γ = 1.7 N/m (scene): the run's virial pressure is the library's
+    // (csf_force_on_a_sphere_gives_the_laplace_pressure, +17.6 % of 2γ/R at this edge).
+    let (dp, net) = (get("surface_csf_pressure_Pa"), get("surface_csf_net_force_relative"));
+    let laplace = 2.0 * 1.7 / R;
+    println!(
+        "CSF load: Δp = {dp:.5e} Pa vs 2γ/R = {laplace:.5e} Pa ({:+.4}), net {net:.2e}",
+        dp / laplace - 1.0
+    );
+    assert!((dp / laplace - 1.0).abs() < 0.25 && net < 0.05, "{dp} {net}");
     let counts = &common::summary_of(&out)["counts"]["surface"];
     assert_eq!(
         counts["surface_points"].as_u64(),
@@ -493,4 +502,24 @@ fn csf_force_on_a_sphere_gives_the_laplace_pressure() {
     // 21–23 % and does not converge with h (docs/accuracy.md); the bound keeps it from getting
     // worse, it is not the 5 % of the droplet must-show.
     assert!(errs.iter().all(|&e| e < 0.25), "Laplace pressure errors {errs:?}");
+}
+
+/// A bad `[diagnostics.surface]` value is bad input: exit 2, the message names the key.
+#[test]
+fn run_rejects_a_bad_surface_key_with_exit_2() {
+    for (set, key) in [
+        ("diagnostics.surface.surface_level=1.5", "diagnostics.surface.surface_level"),
+        ("diagnostics.surface.curvature=\"gauss\"", "diagnostics.surface.curvature"),
+    ] {
+        let out = common::scratch("surface-run-bad");
+        let mut c = common::meltpoint_on(1);
+        c.current_dir(common::root())
+            .args(["run", "jobs/scenes/sphere-curvature-ci.toml", "--out"])
+            .arg(&out)
+            .args(["--set", set]);
+        let o = common::run_limited(c, std::time::Duration::from_secs(300));
+        let (so, se) = common::text(&o);
+        assert_eq!(o.status.code(), Some(2), "{set}: {so}\n{se}");
+        assert!(se.contains(key), "{set}: the message must name {key}: {se}");
+    }
 }

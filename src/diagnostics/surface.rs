@@ -16,12 +16,18 @@
 //! from every mesh-boundary vertex, `h = (6√2 v̄)^{1/3}` the edge of a regular tetrahedron of
 //! the mean point volume `v̄` (tests/surface.rs measures the depth from the exact sphere
 //! instead, so its figures differ slightly).
+//!
+//! With `csf_gamma_N_m = γ` also the CSF load (6.16) of [`csf_nodal_forces`] (evaluated, not
+//! applied), reverse-added onto the owners: `surface_csf_pressure_Pa`, the pressure jump of
+//! its virial `Δp = −Σ_I P_I·x_I / 3V` (Laplace: `2γ/R` on a sphere), and
+//! `surface_csf_net_force_relative`, `|Σ_I P_I| / Σ_p |γ κ_p δ_p v_p|` (0 on a closed surface).
 
 use crate::discretization::CellList;
 use crate::parallel::Decomposition;
 use crate::physics::boundary::{surface_vertices, SurfaceSelect};
 use crate::physics::surface::{
-    surface_geometry_on, SurfaceError, SurfaceGeometry, SurfaceInput, SurfaceParams,
+    csf_nodal_forces, surface_geometry_on, SurfaceError, SurfaceGeometry, SurfaceHalo, SurfaceInput,
+    SurfaceParams,
 };
 use crate::setup::Problem;
 
@@ -91,6 +97,11 @@ pub fn evaluate(
         ("surface_mean_curvature_mean_1_m", stats.mean_curvature),
         ("surface_interior_gradient_ratio", ratio),
     ];
+    if let Some(gamma) = params.csf_gamma_N_m {
+        let [dp, net] = csf_load(&g, local, dist, gamma)?;
+        r.qoi.push(("surface_csf_pressure_Pa", dp));
+        r.qoi.push(("surface_csf_net_force_relative", net));
+    }
     let surface_nodes = g.surface_node[..no].iter().filter(|&&b| b).count() as u64;
     r.counts = [dist.sum_u64(surface_nodes), stats.n, n_interior];
     Ok(r)
@@ -162,4 +173,34 @@ fn interior_ratio(
         return (f64::NAN, n_in);
     }
     (((s_in / n_in as f64) / (s_b / n_b as f64)).sqrt(), n_in)
+}
+
+/// The virial pressure and the relative net force of the CSF load (6.16) at a constant γ:
+/// scattered from the owned points, reverse-added onto the owned nodes, summed over ranks.
+fn csf_load(
+    g: &SurfaceGeometry,
+    local: &Problem,
+    dist: &Decomposition,
+    gamma: f64,
+) -> Result<[f64; 2], SurfaceError> {
+    let c = &local.cloud;
+    let (nn, np, no) = (c.n_nodes(), c.n_points(), dist.n_owned_points());
+    let gam = vec![gamma; np];
+    let p =
+        csf_nodal_forces(&local.shape, nn, no, &gam, &g.kappa, &g.point_normals, &g.delta, &c.point_volume)?;
+    let mut flat: Vec<f64> = p.iter().flatten().copied().collect();
+    SurfaceHalo::reverse_add(dist, &mut flat, 3)?;
+    let (mut virial, mut total) = (0.0, [0.0; 3]);
+    for (f, x) in flat.chunks_exact(3).zip(&c.node_position).take(dist.n_owned_nodes()) {
+        virial += f[0] * x[0] + f[1] * x[1] + f[2] * x[2];
+        for k in 0..3 {
+            total[k] += f[k];
+        }
+    }
+    let scale: f64 = (0..no).map(|q| (gamma * g.kappa[q] * g.delta[q] * c.point_volume[q]).abs()).sum();
+    let volume: f64 = c.point_volume[..no].iter().sum();
+    let (virial, scale, volume) = (dist.sum(virial), dist.sum(scale), dist.sum(volume));
+    let total = total.map(|t| dist.sum(t));
+    let net = total.iter().map(|t| t * t).sum::<f64>().sqrt() / scale.max(f64::MIN_POSITIVE);
+    Ok([-virial / (3.0 * volume), net])
 }

@@ -147,6 +147,7 @@ fn default_surface_level() -> f64 {
 }
 
 /// Parameters of [`surface_geometry`]; every default is one of the functions above.
+#[allow(non_snake_case)]
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SurfaceParams {
@@ -176,6 +177,11 @@ pub struct SurfaceParams {
     /// is φ ≈ 1/2, the interior φ ≈ 1).
     #[serde(default = "default_surface_level")]
     pub surface_level: f64,
+    /// Run diagnostics only: a constant surface tension γ [N/m] for which the CSF load (6.16)
+    /// is evaluated and reported (net force, the pressure jump by the virial), not applied
+    /// (default none: no CSF diagnostics).
+    #[serde(default)]
+    pub csf_gamma_N_m: Option<f64>,
 }
 
 impl Default for SurfaceParams {
@@ -189,6 +195,7 @@ impl Default for SurfaceParams {
             cutoff_c_m: default_cutoff_c(),
             radius_factor: default_radius_factor(),
             surface_level: default_surface_level(),
+            csf_gamma_N_m: None,
         }
     }
 }
@@ -211,6 +218,9 @@ impl SurfaceParams {
             self.surface_level > 0.0 && self.surface_level < 1.0,
             "(0, 1)",
         )?;
+        if let Some(g) = self.csf_gamma_N_m {
+            bad("csf_gamma_N_m", g, g > 0.0, "(0, ∞)")?;
+        }
         Ok(())
     }
 }

@@ -697,6 +697,7 @@ fn surface_diagnostics_parse_with_defaults_and_bad_values_name_their_key() {
         ("diagnostics.surface.surface_level=1.5", "diagnostics.surface.surface_level", "(0, 1)"),
         ("diagnostics.surface.cutoff_c_m=-1e-7", "diagnostics.surface.cutoff_c_m", "[0, ∞)"),
         ("diagnostics.surface.radius_factor=0.0", "diagnostics.surface.radius_factor", "(0, ∞)"),
+        ("diagnostics.surface.csf_gamma_N_m=-1.7", "diagnostics.surface.csf_gamma_N_m", "(0, ∞)"),
     ] {
         let e = err(&text, &[set]);
         assert_eq!(e.path, path, "{e}");
@@ -706,4 +707,11 @@ fn surface_diagnostics_parse_with_defaults_and_bad_values_name_their_key() {
     assert!(e.path.starts_with("diagnostics.surface"), "{e}");
     let e = err(&text.replace("curvature = \"divergence\"", "cut_off = 1.0"), &[]);
     assert_eq!(e.path, "diagnostics.surface.cut_off", "{e}");
+}
+
+#[test]
+fn surface_diagnostics_are_refused_on_thermo_mechanical_runs() {
+    let e = err(&format!("{}[diagnostics.surface]\n", thermo_elastic()), &[]);
+    assert_eq!(e.path, "diagnostics.surface", "{e}");
+    assert!(e.reason.contains("thermal runs only"), "{e}");
 }
