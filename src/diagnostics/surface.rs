@@ -7,7 +7,8 @@
 //! `normal [p, 3]` (7.8), `kappa` (the κ of (4.40): `div n` or `κ_1 + κ_2`, so `2/R` on a
 //! sphere), `kappa_div` (4.42), `mean_curvature` (H of (9.4), `1/R` on a sphere), all in 1/m.
 //!
-//! QoIs (summary.json): `surface_kappa_mean_1_m` and `surface_kappa_std_1_m` (mean and
+//! QoIs (summary.json; a figure that is undefined — no interior node, no surface point — is
+//! left out): `surface_kappa_mean_1_m` and `surface_kappa_std_1_m` (mean and
 //! population standard deviation of `kappa` over the surface points of the method),
 //! `surface_kappa_div_mean_1_m`, `surface_mean_curvature_mean_1_m`, and
 //! `surface_interior_gradient_ratio`: rms |c_I| of the raw color gradient (before cut-off and
@@ -118,7 +119,8 @@ struct Stats {
 fn curvature_stats(g: &SurfaceGeometry, np: usize, dist: &Decomposition) -> Stats {
     let on: Vec<usize> = (0..np).filter(|&p| g.surface_point[p]).collect();
     let n = dist.sum_u64(on.len() as u64);
-    let nf = (n as f64).max(1.0);
+    // No surface point: undefined (NaN, left out of summary.json).
+    let nf = if n > 0 { n as f64 } else { f64::NAN };
     let mean = |v: &[f64]| dist.sum(on.iter().map(|&p| v[p]).sum::<f64>()) / nf;
     let m = mean(&g.kappa);
     let var = dist.sum(on.iter().map(|&p| (g.kappa[p] - m).powi(2)).sum::<f64>()) / nf;

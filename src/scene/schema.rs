@@ -1002,7 +1002,7 @@ pub struct Diagnostics {
     /// QoIs of a thermal run; the table's presence turns it on, its keys and defaults are those
     /// of [`crate::physics::surface::SurfaceParams`] (color "volume" | "mass", gradient
     /// "level-set" | "seed", curvature "principal" | "divergence", smoothing_passes,
-    /// curvature_passes, cutoff_c_m, radius_factor, surface_level).
+    /// curvature_passes, cutoff_c_m, radius_factor, surface_level, csf_gamma_N_m).
     pub surface: Option<crate::physics::surface::SurfaceParams>,
 }
 

@@ -813,7 +813,8 @@ where
     counts.extra.insert("extreme_nodes".into(), extremes);
     qoi.insert("absorbed_energy_J".into(), run.state.energy.input);
     if let Some(r) = &log.surface {
-        qoi.extend(r.qoi.iter().map(|&(k, v)| (k.to_owned(), v)));
+        // An undefined figure (no interior node, no surface point) is left out, not NaN.
+        qoi.extend(r.qoi.iter().filter(|(_, v)| v.is_finite()).map(|&(k, v)| (k.to_owned(), v)));
         counts.extra.insert(
             "surface".into(),
             serde_json::json!({"surface_nodes": r.counts[0], "surface_points": r.counts[1],
