@@ -321,6 +321,12 @@ impl Thermal {
 mod tests;
 
 impl Thermal {
+    /// Whether k and c + c_L are constants (no latent heat): then h is linear in θ and
+    /// conduction linear in θ.
+    pub fn is_constant(&self) -> bool {
+        self.conductivity.is_constant() && self.apparent.is_constant()
+    }
+
     /// dk/dθ (the slope of the piece holding θ), for the consistent tangent.
     pub fn conductivity_slope(&self, theta: f64) -> f64 {
         self.conductivity.slope(theta)

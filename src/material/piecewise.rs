@@ -64,6 +64,11 @@ impl Piecewise {
         Self { segs: vec![Segment { from_K: 0.0, to_K: 1e9, a: v, b: 0.0 }] }
     }
 
+    /// Whether the function is one constant on the whole real line.
+    pub fn is_constant(&self) -> bool {
+        self.segs.iter().all(|s| s.b == 0.0 && s.a == self.segs[0].a)
+    }
+
     /// The segments.
     pub fn segments(&self) -> &[Segment] {
         &self.segs

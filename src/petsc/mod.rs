@@ -192,6 +192,15 @@ impl Petsc {
         }
     }
 
+    /// Sets option `name` (e.g. `"-thermal_pc_type"`) to `value` (`None`: a flag) in the
+    /// options database; objects created after it read it (`KSPSetFromOptions`).
+    pub fn set_option(&self, name: &str, value: Option<&str>) -> Result<(), PetscError> {
+        let key = CString::new(name).map_err(|_| PetscError::BadOption(name.into()))?;
+        let val = value.map(|v| CString::new(v).map_err(|_| PetscError::BadOption(v.into()))).transpose()?;
+        let vp = val.as_ref().map_or(std::ptr::null(), |v| v.as_ptr());
+        unsafe { check("PetscOptionsSetValue", sys::PetscOptionsSetValue(std::ptr::null_mut(), key.as_ptr(), vp)) }
+    }
+
     /// Options given to PETSc that no PETSc object queried (PETSc's `-options_left`).
     pub fn unused_options(&self) -> Result<Vec<(String, Option<String>)>, PetscError> {
         let mut n: sys::PetscInt = 0;

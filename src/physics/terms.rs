@@ -63,6 +63,10 @@ pub trait ThermalTerm: Send + Sync {
     fn outflow(&self, _theta: &[f64], _counts: &dyn Fn(usize) -> bool) -> f64 {
         0.0
     }
+    /// Whether the term's rate is affine in θ (its tangent does not depend on θ).
+    fn is_linear(&self) -> bool {
+        false
+    }
     /// Whether the term has point contributions (the assembler skips the point loop of a
     /// model without any).
     fn has_point_terms(&self) -> bool {
@@ -133,6 +137,10 @@ impl ThermalTerm for Conduction {
         }
     }
 
+    fn is_linear(&self) -> bool {
+        self.material.is_constant()
+    }
+
     fn has_point_terms(&self) -> bool {
         true
     }
@@ -155,6 +163,10 @@ impl ThermalTerm for PointSource {
                 o[e - e0] += f.sf.n[e] * pw;
             }
         }
+    }
+
+    fn is_linear(&self) -> bool {
+        true
     }
 
     fn has_point_terms(&self) -> bool {
@@ -192,6 +204,10 @@ impl ThermalTerm for Robin {
         &self.entries
     }
 
+    fn is_linear(&self) -> bool {
+        true
+    }
+
     fn outflow(&self, theta: &[f64], counts: &dyn Fn(usize) -> bool) -> f64 {
         self.entries
             .iter()
@@ -224,6 +240,10 @@ impl ThermalTerm for SurfaceFlux {
         for &(i, q) in &self.entries {
             rate[i as usize] += q;
         }
+    }
+
+    fn is_linear(&self) -> bool {
+        true
     }
 }
 

@@ -938,10 +938,18 @@ pub struct Newton {
     /// docs/accuracy.md for what it costs.
     #[serde(default = "default_limiter_passes")]
     pub limiter_passes: u32,
-    /// Keep the preconditioner of a step's first tangent for its later Newton iterations
-    /// (`KSPSetReusePreconditioner`; rebuilt when a solve fails with it).
+    /// How long a preconditioner is kept (`KSPSetReusePreconditioner`; rebuilt when a solve
+    /// fails with it): `false` (every tangent gets its own), `true` or `"step"` (a step's
+    /// first tangent serves its later Newton iterations), `"run"` (kept across steps until
+    /// Δt changes or a solve fails).
     #[serde(default)]
-    pub reuse_preconditioner: bool,
+    pub reuse_preconditioner: PcReuse,
+    /// Steps whose system is linear in θ (constant properties, Galerkin conduction, no
+    /// radiation; decided once from the terms): `"reuse"` solves them with one Newton update
+    /// and keeps their tangent and preconditioner while Δt is unchanged, `"reassemble"` takes
+    /// one update on a tangent assembled every step, `"newton"` treats them as nonlinear.
+    #[serde(default)]
+    pub linear_steps: LinearSteps,
     /// Halvings of a line-search step at most.
     #[serde(default = "default_line_search_max_halvings")]
     pub line_search_max_halvings: u32,
@@ -959,7 +967,8 @@ impl Default for Newton {
             ksp_rtol: default_ksp_rtol(),
             ksp_max_iterations: default_ksp_max_iterations(),
             line_search: LineSearch::default(),
-            reuse_preconditioner: false,
+            reuse_preconditioner: PcReuse::default(),
+            linear_steps: LinearSteps::default(),
             limiter_iterations: default_limiter_iterations(),
             limiter_tolerance_K: default_limiter_tolerance_K(),
             limiter_passes: default_limiter_passes(),
@@ -967,6 +976,64 @@ impl Default for Newton {
             max_dt_cuts: default_max_dt_cuts(),
         }
     }
+}
+
+/// How long the preconditioner of a Newton tangent is kept (`solver.newton.reuse_preconditioner`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum PcReuse {
+    /// Every tangent gets its own preconditioner (`false`).
+    #[default]
+    Never,
+    /// A step's first tangent's preconditioner serves its later iterations (`true`, `"step"`).
+    Step,
+    /// Kept across iterations and steps until Δt changes or a solve fails with it (`"run"`).
+    Run,
+}
+
+impl Serialize for PcReuse {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Self::Never => s.serialize_bool(false),
+            Self::Step => s.serialize_str("step"),
+            Self::Run => s.serialize_str("run"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for PcReuse {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = PcReuse;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("false, true, \"step\" or \"run\"")
+            }
+            fn visit_bool<E: serde::de::Error>(self, v: bool) -> Result<PcReuse, E> {
+                Ok(if v { PcReuse::Step } else { PcReuse::Never })
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<PcReuse, E> {
+                match v {
+                    "step" => Ok(PcReuse::Step),
+                    "run" => Ok(PcReuse::Run),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)),
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// What Newton does with a step whose system is linear in θ (`solver.newton.linear_steps`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LinearSteps {
+    /// One update, on the tangent and preconditioner of the previous step while Δt is the same.
+    #[default]
+    Reuse,
+    /// One update, on a tangent and preconditioner built every step (for comparisons).
+    Reassemble,
+    /// Newton's convergence test as for a nonlinear system, a tangent per iteration.
+    Newton,
 }
 
 /// Line search of a Newton update δx.

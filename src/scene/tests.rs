@@ -498,6 +498,15 @@ fn newton_keys_are_range_checked() {
     assert_eq!(s.time.max_substeps, 10_000);
     let s = parse(GOOD, &["solver.newton.line_search=\"backtrack\"".into()]).unwrap().scene;
     assert_eq!(s.solver.newton.line_search, LineSearch::Backtrack);
+    assert_eq!((n.reuse_preconditioner, n.linear_steps), (PcReuse::Never, LinearSteps::Reuse));
+    for (v, want) in
+        [("false", PcReuse::Never), ("true", PcReuse::Step), ("\"step\"", PcReuse::Step), ("\"run\"", PcReuse::Run)]
+    {
+        let s = parse(GOOD, &[format!("solver.newton.reuse_preconditioner={v}")]).unwrap().scene;
+        assert_eq!(s.solver.newton.reuse_preconditioner, want, "{v}");
+    }
+    let s = parse(GOOD, &["solver.newton.linear_steps=\"reassemble\"".into()]).unwrap().scene;
+    assert_eq!(s.solver.newton.linear_steps, LinearSteps::Reassemble);
     for (set, path) in [
         ("solver.newton.rtol=0", "solver.newton.rtol"),
         ("solver.newton.rtol=1", "solver.newton.rtol"),
@@ -507,6 +516,9 @@ fn newton_keys_are_range_checked() {
         ("solver.newton.ksp_max_iterations=0", "solver.newton.ksp_max_iterations"),
         ("time.max_substeps=0", "time.max_substeps"),
         ("solver.newton.line_search=\"armijo\"", "solver.newton.line_search"),
+        ("solver.newton.reuse_preconditioner=\"always\"", "solver.newton.reuse_preconditioner"),
+        ("solver.newton.reuse_preconditioner=1", "solver.newton.reuse_preconditioner"),
+        ("solver.newton.linear_steps=\"once\"", "solver.newton.linear_steps"),
     ] {
         let e = parse(GOOD, &[set.to_owned()]).expect_err(set);
         assert_eq!(e.path, path, "{set}: {e}");

@@ -124,6 +124,15 @@ pub struct Counters {
     pub limiter_unmet_steps: u64,
 }
 
+/// Linear-algebra work of the implicit steps of one process.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinearWork {
+    /// Tangents assembled into the PETSc matrix.
+    pub tangent_assemblies: u64,
+    /// Preconditioners built.
+    pub pc_setups: u64,
+}
+
 /// What a run evolves and owns. Everything else — supports, N, ∇N, influence domains,
 /// lumped masses and capacities, the stable step, laser depths, ray targets, the tangent
 /// pattern and the partition — is derived from the scene and the cloud and rebuilt, never
@@ -199,6 +208,9 @@ pub struct ThermalRun<'p> {
     pub stability: StabilityInfo,
     /// ‖F‖∞ of each Newton iterate of the last converged implicit (sub)step.
     pub last_newton_history: Vec<f64>,
+    /// Implicit work of this process (not of a run before a restart, whose tangent is built
+    /// again): tangents assembled and preconditioners built.
+    pub linear_work: LinearWork,
     nodes_below_initial: u64,
     body_mean_mass: Vec<f64>,
     power: Vec<f64>,
@@ -324,6 +336,7 @@ impl<'p> ThermalRun<'p> {
                 substeps,
             },
             last_newton_history: Vec::new(),
+            linear_work: LinearWork::default(),
             nodes_below_initial: 0,
             body_mean_mass: Vec::new(),
             power: vec![0.0; np],
@@ -421,9 +434,16 @@ impl<'p> ThermalRun<'p> {
     /// One time step of length `dt` (explicit substeps or implicit with automatic halving).
     /// `petsc` is needed by implicit scenes only. Collective over the decomposition's ranks.
     pub fn step(&mut self, petsc: Option<&'p Petsc>, stages: &mut Stages) -> Result<(), RunError> {
-        let dt = self.scene.time.dt_s.min(self.scene.time.end_s - self.state.time).max(0.0);
+        let (dt_s, rest) = (self.scene.time.dt_s, self.scene.time.end_s - self.state.time);
+        let mut dt = dt_s.min(rest).max(0.0);
         if dt <= 0.0 {
             return Ok(());
+        }
+        // An implicit step that falls short of the end time by round-off of the summed time
+        // is a full step: it keeps the tangent of the others (a linear system's is per Δt).
+        let snapped = self.scene.time.scheme == Scheme::Implicit && dt < dt_s && dt_s - rest <= 1e-9 * dt_s;
+        if snapped {
+            dt = dt_s;
         }
         let t0 = self.state.time;
         match self.scene.time.scheme {
@@ -481,6 +501,8 @@ impl<'p> ThermalRun<'p> {
                     // KSP (PC set-up and solves) apart; assembly is the rest: residuals,
                     // Jacobians, Mat assembly and Newton's updates, less the halo exchanges.
                     let ksp_t = std::mem::take(&mut self.system.ksp_time);
+                    self.linear_work.tangent_assemblies += std::mem::take(&mut self.system.tangent_assemblies);
+                    self.linear_work.pc_setups += std::mem::take(&mut self.system.pc_setups);
                     self.system.assembly_time = Default::default();
                     let halo = self.dist.take_halo_time();
                     stages.add("ksp", ksp_t);
@@ -532,7 +554,7 @@ impl<'p> ThermalRun<'p> {
                 self.linear = Some(ws);
             }
         }
-        self.state.time = t0 + dt;
+        self.state.time = if snapped { (t0 + dt).min(self.scene.time.end_s) } else { t0 + dt };
         self.state.step += 1;
         let no = self.dist.n_owned_nodes();
         let bad = self.state.theta[..no].iter().enumerate().find(|(_, v)| !v.is_finite());
@@ -716,6 +738,11 @@ impl<'p> ThermalRun<'p> {
     /// The ray energy audit, when rays are on.
     pub fn ray_audit(&self) -> Option<crate::rays::RayAudit> {
         self.source.rays.as_ref().map(|r| r.tracer.audit())
+    }
+
+    /// Whether the implicit system is linear in θ ([`ThermalSystem::is_linear`]).
+    pub fn implicit_is_linear(&self) -> bool {
+        self.system.is_linear()
     }
 
     /// Largest malloc count of an assembled implicit tangent on this rank (`MatGetInfo`).

@@ -9,12 +9,21 @@
 //! (‖F(x + α δx)‖₂ > (1 − 10⁻⁴ α) ‖F(x)‖₂). With α = 1 accepted the iterates are exactly
 //! those of a plain Newton method. Every decision uses all-reduced norms, so all ranks take
 //! the same branch.
+//!
+//! A system that says it is linear ([`NonlinearSystem::is_linear`]: F affine in x, J
+//! constant) is accepted after one update — its residual after the update is the linear
+//! solve's, at the KSP tolerance, and is taken as F(x) + J δx (one matrix-vector product)
+//! unless the system needs its residual evaluated at the solution. When such a system also names its Jacobian
+//! ([`NonlinearSystem::jacobian_key`]) and the matrix already holds the Jacobian of that key
+//! (the previous step's, same Δt), the tangent is not assembled again and its preconditioner
+//! is kept (`KSPSetReusePreconditioner`); a solve that fails with a kept preconditioner is
+//! logged and repeated on a fresh tangent and preconditioner.
 
 use std::time::{Duration, Instant};
 
 use crate::parallel::Decomposition;
 use crate::petsc::{Ksp, KspOutcome, Mat, Petsc, PetscError, Vector};
-use crate::scene::{LineSearch, Newton};
+use crate::scene::{LineSearch, LinearSteps, Newton, PcReuse};
 
 /// A failure of the distributed machinery under a step (not of the numerics).
 #[derive(Debug, thiserror::Error)]
@@ -46,6 +55,34 @@ pub trait NonlinearSystem {
     fn not_finite_reason(&self) -> Option<String> {
         None
     }
+    /// Whether F is affine in x, so that J does not depend on x and one Newton update solves
+    /// F(x) = 0 to the KSP tolerance. Decided by the system from its terms, not by a flag.
+    fn is_linear(&self) -> bool {
+        false
+    }
+    /// Whether the caller needs [`NonlinearSystem::residual`] evaluated at the solution
+    /// (caches it reads afterwards). When it does not, a linear system's residual after its
+    /// update is F(x) + J δx, one matrix-vector product instead of an evaluation.
+    fn needs_residual_at_solution(&self) -> bool {
+        true
+    }
+    /// What the Jacobian's values depend on besides x: two calls with equal keys assemble the
+    /// same matrix (the same on every rank). `None`: unknown, assemble every time.
+    fn jacobian_key(&self) -> Option<JacobianKey> {
+        None
+    }
+}
+
+/// Names a Jacobian: the system it belongs to (a new discretization is a new system), the
+/// time step it is taken with and a version of anything else frozen in it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct JacobianKey {
+    /// Identity of the system (unique in the process).
+    pub system: u64,
+    /// Δt, by its bits.
+    pub dt_bits: u64,
+    /// Version of other frozen data (0 when there is none).
+    pub version: u64,
 }
 
 /// Work counts of one Newton solve.
@@ -65,6 +102,10 @@ pub struct NewtonReport {
     pub assembly: Duration,
     /// Wall time in KSP (preconditioner set-up and solves).
     pub ksp: Duration,
+    /// Tangents assembled into the matrix.
+    pub tangent_assemblies: usize,
+    /// Linear solves that built a new preconditioner.
+    pub pc_setups: usize,
 }
 
 impl NewtonReport {
@@ -78,6 +119,8 @@ impl NewtonReport {
         self.history.extend_from_slice(&later.history);
         self.assembly += later.assembly;
         self.ksp += later.ksp;
+        self.tangent_assemblies += later.tangent_assemblies;
+        self.pc_setups += later.pc_setups;
     }
 }
 
@@ -87,6 +130,11 @@ impl NewtonReport {
 pub struct LinearWorkspace<'p> {
     petsc: &'p Petsc,
     parts: Option<Parts<'p>>,
+    /// The matrix holds the Jacobian of this key (a linear system's), assembled whole.
+    held: Option<JacobianKey>,
+    /// The preconditioner was built for a Jacobian of this system and Δt (`None` inside: a
+    /// system without key); `None`: no preconditioner yet.
+    pc_for: Option<Option<(u64, u64)>>,
 }
 
 struct Parts<'p> {
@@ -101,7 +149,7 @@ struct Parts<'p> {
 impl<'p> LinearWorkspace<'p> {
     /// An empty workspace over `petsc`.
     pub fn new(petsc: &'p Petsc) -> Self {
-        Self { petsc, parts: None }
+        Self { petsc, parts: None, held: None, pc_for: None }
     }
 
     /// The parts for `dist`'s owned nodes with `block` unknowns each (AIJ for 1, BAIJ with
@@ -130,6 +178,8 @@ impl<'p> LinearWorkspace<'p> {
             let mut ksp = Ksp::new(self.petsc, &comm, &a, prefix)?;
             ksp.set_tolerances(params.ksp_rtol, 1e-300, params.ksp_max_iterations as usize)?;
             self.parts = Some(Parts { rows: no, block, a, b, x, ksp });
+            self.held = None;
+            self.pc_for = None;
         }
         Ok(self.parts.as_mut().expect("built above"))
     }
@@ -175,7 +225,16 @@ pub fn solve<S: NonlinearSystem>(
 ) -> Result<NewtonOutcome, SystemError> {
     let bs = system.block_size();
     let no = dist.n_owned_nodes() * bs;
-    let Parts { a, b, x: dxv, ksp, .. } = ws.parts(dist, params, prefix, bs)?;
+    ws.parts(dist, params, prefix, bs)?;
+    let LinearWorkspace { parts, held, pc_for, .. } = ws;
+    let Parts { a, b, x: dxv, ksp, .. } = parts.as_mut().expect("built above");
+    let linear = system.is_linear() && params.linear_steps != LinearSteps::Newton;
+    let key = system.jacobian_key();
+    // The key under which the matrix may be kept for a later step (a linear system's only).
+    let hold = if linear && params.linear_steps == LinearSteps::Reuse { key } else { None };
+    let context = key.map(|k| (k.system, k.dt_bits));
+    // F(x + δx) = F(x) + J δx for an affine F.
+    let affine = linear && !dist.any(system.needs_residual_at_solution());
     let mut th = x.to_vec();
     let mut f = vec![0.0; no];
     let mut report = NewtonReport::default();
@@ -198,7 +257,7 @@ pub fn solve<S: NonlinearSystem>(
         }
         report.history.push(fmax);
         let energy_ok = params.energy_rtol > 0.0 && e_last <= params.energy_rtol * e_first;
-        if it > 1 && (fmax <= params.rtol * scale || energy_ok) {
+        if it > 1 && (fmax <= params.rtol * scale || energy_ok || linear) {
             if let Some(why) = system.inadmissible(&th, dist) {
                 return Ok(NewtonOutcome::Diverged { reason: why, report });
             }
@@ -207,26 +266,66 @@ pub fn solve<S: NonlinearSystem>(
             return Ok(NewtonOutcome::Converged(report));
         }
         let clock = Instant::now();
-        a.zero()?;
-        system.jacobian(a)?;
-        a.assemble()?;
-        *mallocs = (*mallocs).max(a.assembly_mallocs()?);
+        // A linear system's tangent is kept while its key is the one in the matrix (on every
+        // rank); otherwise assembled.
+        let kept = hold.is_some() && !dist.any(*held != hold);
+        let mut assemble = |a: &mut Mat<'_>, report: &mut NewtonReport| -> Result<(), SystemError> {
+            *held = None;
+            a.zero()?;
+            system.jacobian(a)?;
+            a.assemble()?;
+            *mallocs = (*mallocs).max(a.assembly_mallocs()?);
+            *held = hold;
+            report.tangent_assemblies += 1;
+            Ok(())
+        };
+        if !kept {
+            assemble(a, &mut report)?;
+        }
         let rhs: Vec<f64> = f.iter().map(|v| -v).collect();
         b.set_local(&rhs)?;
         report.assembly += clock.elapsed();
         let clock = Instant::now();
-        // The preconditioner of the step's first tangent serves its later iterations when
-        // asked; a solve that fails with a reused preconditioner is retried with a fresh one.
-        let reuse = params.reuse_preconditioner && it > 1;
+        // A kept tangent keeps its preconditioner. Otherwise, as asked: the step's first
+        // tangent's serves its later iterations ("step"), or the last one built for this
+        // system and Δt serves on ("run").
+        let reuse = kept
+            || match params.reuse_preconditioner {
+                PcReuse::Never => false,
+                PcReuse::Step => it > 1,
+                PcReuse::Run => !dist.any(*pc_for != Some(context)),
+            };
         ksp.set_reuse_preconditioner(reuse)?;
-        ksp.set_operators(a)?;
+        if !kept {
+            ksp.set_operators(a)?;
+        }
         let mut outcome = ksp.solve(b, dxv)?;
-        if reuse && matches!(outcome, KspOutcome::Diverged { .. }) {
+        if !reuse {
+            report.pc_setups += 1;
+            *pc_for = Some(context);
+        }
+        report.ksp += clock.elapsed();
+        if let (true, KspOutcome::Diverged { reason, .. }) = (reuse, &outcome) {
+            // A solve that fails with a kept preconditioner is repeated with a fresh one (and,
+            // for a kept tangent, a fresh tangent: PETSc rebuilds only for a changed matrix).
+            if dist.rank == 0 {
+                eprintln!(
+                    "note: KSP diverged (reason {reason}) with a kept preconditioner at Newton iteration {it}; rebuilding it"
+                );
+            }
+            if kept {
+                let clock = Instant::now();
+                assemble(a, &mut report)?;
+                report.assembly += clock.elapsed();
+            }
+            let clock = Instant::now();
             ksp.set_reuse_preconditioner(false)?;
             ksp.set_operators(a)?;
             outcome = ksp.solve(b, dxv)?;
+            report.pc_setups += 1;
+            *pc_for = Some(context);
+            report.ksp += clock.elapsed();
         }
-        report.ksp += clock.elapsed();
         match outcome {
             KspOutcome::Converged { iterations, .. } => report.ksp_iterations += iterations,
             KspOutcome::Diverged { reason, iterations } => {
@@ -254,7 +353,15 @@ pub fn solve<S: NonlinearSystem>(
             }
             dist.forward_width(&mut trial, bs)?;
             let clock = Instant::now();
-            system.residual(&trial, &mut f_trial)?;
+            if affine && alpha == 1.0 {
+                a.mult(dxv, b)?;
+                let jdx = b.to_local()?;
+                for ((ft, fv), j) in f_trial.iter_mut().zip(&f).zip(&jdx) {
+                    *ft = fv + j;
+                }
+            } else {
+                system.residual(&trial, &mut f_trial)?;
+            }
             report.assembly += clock.elapsed();
             if !search {
                 break;

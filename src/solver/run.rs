@@ -639,6 +639,22 @@ where
             }
         );
     }
+    if root && sc.time.scheme == crate::scene::Scheme::Implicit {
+        let n = &sc.solver.newton;
+        let how = match (run.implicit_is_linear(), n.linear_steps) {
+            (false, _) => "nonlinear in θ: Newton to solver.newton.rtol, a tangent per update",
+            (true, crate::scene::LinearSteps::Reuse) => {
+                "linear in θ: one Newton update per step, tangent and preconditioner kept while dt is unchanged"
+            }
+            (true, crate::scene::LinearSteps::Reassemble) => {
+                "linear in θ: one Newton update per step on a tangent assembled every step"
+            }
+            (true, crate::scene::LinearSteps::Newton) => {
+                "linear in θ, solved as nonlinear (solver.newton.linear_steps = \"newton\")"
+            }
+        };
+        println!("  implicit      : {how}");
+    }
     if let (true, Some(line)) = (root, run.ray_description()) {
         println!("  rays          : {line}");
     }
@@ -856,6 +872,8 @@ where
     x.insert("ksp_iterations".into(), serde_json::json!(run.state.counters.ksp_iterations));
     x.insert("dt_halvings".into(), serde_json::json!(run.state.counters.dt_halvings));
     x.insert("line_search_backtracks".into(), serde_json::json!(run.state.counters.line_search_backtracks));
+    x.insert("tangent_assemblies".into(), serde_json::json!(run.linear_work.tangent_assemblies));
+    x.insert("pc_setups".into(), serde_json::json!(run.linear_work.pc_setups));
     let mallocs = run.decomposition().gather_u64(run.assembly_mallocs()).into_iter().max().unwrap_or(0);
     x.insert("assembly_mallocs".into(), serde_json::json!(mallocs));
     x.insert("orphan_nodes".into(), serde_json::json!(orphans));

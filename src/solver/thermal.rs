@@ -27,7 +27,10 @@ use crate::physics::thermal::{for_each_chunk_entries, point_fields};
 use crate::scene::{CapacityForm, Newton};
 use crate::setup::Problem;
 pub use crate::solver::newton::SystemError;
-use crate::solver::newton::{LinearWorkspace, NewtonOutcome, NewtonReport, NonlinearSystem};
+use crate::solver::newton::{JacobianKey, LinearWorkspace, NewtonOutcome, NewtonReport, NonlinearSystem};
+
+/// Identities of thermal systems, for [`JacobianKey::system`].
+static NEXT_SYSTEM_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// Energy bookkeeping of one step [J].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -85,6 +88,14 @@ pub struct ThermalSystem {
     pub assembly_time: std::time::Duration,
     /// Wall time of implicit KSP set-up and solves, not yet reported.
     pub ksp_time: std::time::Duration,
+    /// Implicit tangents assembled and preconditioners built, not yet reported.
+    pub tangent_assemblies: u64,
+    /// See `tangent_assemblies`.
+    pub pc_setups: u64,
+    /// Whether the backward Euler system is linear in θ ([`Self::is_linear`]).
+    linear: bool,
+    /// Identity of this system (its Jacobians are not another system's).
+    id: u64,
     /// Row-compressed pattern of the tangent's owned rows, built at the first implicit step.
     tangent: Option<TangentRows>,
     /// Flux-corrected conduction ([`crate::physics::limiter`]) instead of Galerkin.
@@ -147,6 +158,14 @@ impl ThermalSystem {
         self.limited
     }
 
+    /// Whether the backward Euler system F(θ) = m (h(θ) − h(θ^n)) − Δt R(θ) is linear in θ:
+    /// constant properties without latent heat (h linear, k constant), Galerkin conduction
+    /// (the limiter's α follows the iterate) and only terms affine in θ (sources, surface
+    /// flux, Robin; not radiation). Its tangent then depends on Δt only.
+    pub fn is_linear(&self) -> bool {
+        self.linear
+    }
+
     /// Build over a discretization (shape functions, influence domains, point volumes and
     /// masses, material, boundary sets); the first `n_owned` nodes are owned (all of them on
     /// one rank). `with_source`: the scene has a volumetric heat source (else no point source
@@ -184,6 +203,7 @@ impl ThermalSystem {
         if !boundary.radiation.is_empty() {
             terms.push(Box::new(Radiation::new(boundary.radiation.clone(), boundary.ambient)));
         }
+        let linear = !limited && disc.material.is_constant() && terms.iter().all(|t| t.is_linear());
         Self {
             disc: disc.clone(),
             mass,
@@ -198,6 +218,10 @@ impl ThermalSystem {
             assembly_mallocs: 0,
             assembly_time: Default::default(),
             ksp_time: Default::default(),
+            tangent_assemblies: 0,
+            pc_setups: 0,
+            linear,
+            id: NEXT_SYSTEM_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
             tangent: None,
             limited,
             r_plus: vec![0.0; n_nodes],
@@ -643,9 +667,13 @@ impl ThermalSystem {
         let (NewtonOutcome::Converged(report) | NewtonOutcome::Diverged { report, .. }) = &outcome;
         self.assembly_time += report.assembly;
         self.ksp_time += report.ksp;
+        self.tangent_assemblies += report.tangent_assemblies as u64;
+        self.pc_setups += report.pc_setups as u64;
         match outcome {
             NewtonOutcome::Converged(r) => {
-                // The residual of the last iterate was evaluated at `th`: self.rate is R(θ^{n+1}).
+                // The residual of the last iterate was evaluated at `th` (or, for a linear
+                // system without fixed nodes, taken as F + J δθ): self.rate is R(θ^{n+1}) at
+                // the fixed nodes, the only rates boundary_power reads.
                 let boundary_loss = dt * self.boundary_power(&th, dist);
                 theta.copy_from_slice(&th);
                 Ok((
@@ -835,6 +863,20 @@ impl NonlinearSystem for ImplicitStep<'_> {
         let r = self.sys.assemble_tangent(a, &th, self.dt, self.rows);
         self.theta = th;
         r
+    }
+
+    fn is_linear(&self) -> bool {
+        self.sys.linear
+    }
+
+    fn needs_residual_at_solution(&self) -> bool {
+        // The energy audit reads the rates at the solution at fixed nodes (the flux they
+        // absorb); Robin and radiation losses are evaluated from θ.
+        !self.sys.boundary.fixed.is_empty()
+    }
+
+    fn jacobian_key(&self) -> Option<JacobianKey> {
+        Some(JacobianKey { system: self.sys.id, dt_bits: self.dt.to_bits(), version: 0 })
     }
 
     fn inadmissible(&self, x: &[f64], dist: &Decomposition) -> Option<String> {
