@@ -172,15 +172,14 @@ struct LinearCase {
 const GMRES_ILU: &[(&str, &str)] = &[("-thermal_ksp_type", "gmres"), ("-thermal_pc_type", "ilu")];
 const CG_HYPRE: &[(&str, &str)] = &[("-thermal_ksp_type", "cg"), ("-thermal_pc_type", "hypre")];
 const CG_GAMG: &[(&str, &str)] = &[("-thermal_ksp_type", "cg"), ("-thermal_pc_type", "gamg")];
-const CG_ICC: &[(&str, &str)] = &[
-    ("-thermal_ksp_type", "cg"),
-    ("-thermal_pc_type", "bjacobi"),
-    ("-thermal_sub_pc_type", "icc"),
-];
+const CG_ICC: &[(&str, &str)] =
+    &[("-thermal_ksp_type", "cg"), ("-thermal_pc_type", "bjacobi"), ("-thermal_sub_pc_type", "icc")];
 const GALERKIN: &[&str] = &["physics.conduction=\"galerkin\""];
-const GALERKIN_NEWTON: &[&str] = &["physics.conduction=\"galerkin\"", "solver.newton.linear_steps=\"newton\""];
+const GALERKIN_NEWTON: &[&str] =
+    &["physics.conduction=\"galerkin\"", "solver.newton.linear_steps=\"newton\""];
 const LIMITED: &[&str] = &["physics.conduction=\"limited\""];
-const LIMITED_RUN: &[&str] = &["physics.conduction=\"limited\"", "solver.newton.reuse_preconditioner=\"run\""];
+const LIMITED_RUN: &[&str] =
+    &["physics.conduction=\"limited\"", "solver.newton.reuse_preconditioner=\"run\""];
 
 /// The implicit step of a linear problem against one KSP solve of its tangent (issue #15,
 /// item 2: goal ≤ 1.5). `jobs/scenes/peer-halfspace-ci.toml` (constant properties, 10 µm
@@ -204,11 +203,23 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
         LinearCase { name: "galerkin, CG + BoomerAMG", set: GALERKIN, options: CG_HYPRE },
         LinearCase { name: "galerkin, CG + GAMG", set: GALERKIN, options: CG_GAMG },
         LinearCase { name: "galerkin, CG + bjacobi/ICC(0)", set: GALERKIN, options: CG_ICC },
-        LinearCase { name: "galerkin as nonlinear, GMRES + ILU(0)", set: GALERKIN_NEWTON, options: GMRES_ILU },
+        LinearCase {
+            name: "galerkin as nonlinear, GMRES + ILU(0)",
+            set: GALERKIN_NEWTON,
+            options: GMRES_ILU,
+        },
         LinearCase { name: "galerkin as nonlinear, CG + BoomerAMG", set: GALERKIN_NEWTON, options: CG_HYPRE },
         LinearCase { name: "limited, GMRES + ILU(0)", set: LIMITED, options: GMRES_ILU },
-        LinearCase { name: "limited, CG + BoomerAMG, PC kept (\"run\")", set: LIMITED_RUN, options: CG_HYPRE },
-        LinearCase { name: "limited, GMRES + ILU(0), PC kept (\"run\")", set: LIMITED_RUN, options: GMRES_ILU },
+        LinearCase {
+            name: "limited, CG + BoomerAMG, PC kept (\"run\")",
+            set: LIMITED_RUN,
+            options: CG_HYPRE,
+        },
+        LinearCase {
+            name: "limited, GMRES + ILU(0), PC kept (\"run\")",
+            set: LIMITED_RUN,
+            options: GMRES_ILU,
+        },
     ];
     let sc0 = parse(&text, &base).expect("scene").scene;
     let p = std::sync::Arc::new(build(&sc0, path.parent().expect("scene dir")).expect("build"));
@@ -263,7 +274,11 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
         steps_of.push((case.name, step));
     }
     let (solve, name) = best.expect("cases");
-    let step = steps_of.iter().filter(|(n, _)| n.starts_with("galerkin,")).map(|c| c.1).fold(f64::INFINITY, f64::min);
+    let step = steps_of
+        .iter()
+        .filter(|(n, _)| n.starts_with("galerkin,"))
+        .map(|c| c.1)
+        .fold(f64::INFINITY, f64::min);
     println!(
         "  fastest linear step {step:.2} ms against one KSP solve with the best preconditioner ({name}) {solve:.2} ms: ratio {:.2} (goal <= 1.5)",
         step / solve

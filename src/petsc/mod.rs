@@ -198,7 +198,9 @@ impl Petsc {
         let key = CString::new(name).map_err(|_| PetscError::BadOption(name.into()))?;
         let val = value.map(|v| CString::new(v).map_err(|_| PetscError::BadOption(v.into()))).transpose()?;
         let vp = val.as_ref().map_or(std::ptr::null(), |v| v.as_ptr());
-        unsafe { check("PetscOptionsSetValue", sys::PetscOptionsSetValue(std::ptr::null_mut(), key.as_ptr(), vp)) }
+        unsafe {
+            check("PetscOptionsSetValue", sys::PetscOptionsSetValue(std::ptr::null_mut(), key.as_ptr(), vp))
+        }
     }
 
     /// Options given to PETSc that no PETSc object queried (PETSc's `-options_left`).

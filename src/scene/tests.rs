@@ -499,9 +499,12 @@ fn newton_keys_are_range_checked() {
     let s = parse(GOOD, &["solver.newton.line_search=\"backtrack\"".into()]).unwrap().scene;
     assert_eq!(s.solver.newton.line_search, LineSearch::Backtrack);
     assert_eq!((n.reuse_preconditioner, n.linear_steps), (PcReuse::Never, LinearSteps::Reuse));
-    for (v, want) in
-        [("false", PcReuse::Never), ("true", PcReuse::Step), ("\"step\"", PcReuse::Step), ("\"run\"", PcReuse::Run)]
-    {
+    for (v, want) in [
+        ("false", PcReuse::Never),
+        ("true", PcReuse::Step),
+        ("\"step\"", PcReuse::Step),
+        ("\"run\"", PcReuse::Run),
+    ] {
         let s = parse(GOOD, &[format!("solver.newton.reuse_preconditioner={v}")]).unwrap().scene;
         assert_eq!(s.solver.newton.reuse_preconditioner, want, "{v}");
     }

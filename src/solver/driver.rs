@@ -501,7 +501,8 @@ impl<'p> ThermalRun<'p> {
                     // KSP (PC set-up and solves) apart; assembly is the rest: residuals,
                     // Jacobians, Mat assembly and Newton's updates, less the halo exchanges.
                     let ksp_t = std::mem::take(&mut self.system.ksp_time);
-                    self.linear_work.tangent_assemblies += std::mem::take(&mut self.system.tangent_assemblies);
+                    self.linear_work.tangent_assemblies +=
+                        std::mem::take(&mut self.system.tangent_assemblies);
                     self.linear_work.pc_setups += std::mem::take(&mut self.system.pc_setups);
                     self.system.assembly_time = Default::default();
                     let halo = self.dist.take_halo_time();
