@@ -11,7 +11,7 @@
 #     --fenicsx-edges LIST    the same for FEniCSx (P1 cell size)
 #     --dt S                  time step of both codes (default: the scene's)
 #     --ranks LIST            MPI rank counts, default 1 (e.g. 1,2)
-#     --meltpoint-forms LIST  meltpoint's source forms, default layer,surface (also: layer-on-body):
+#     --meltpoint-forms LIST  meltpoint's source forms, default layer,surface (also: layer-on-body, surface-galerkin):
 #                             the scene's gaussian layer, the (5.4) surface flux, the layer at the
 #                             beam's power on the body
 #     --no-dt-check           skip FEniCSx at its finest edge with dt/2 (the time-step error)

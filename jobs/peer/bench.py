@@ -116,7 +116,8 @@ def main():
     ap.add_argument("--ranks", default="1", help="comma-separated MPI rank counts, e.g. 1,2")
     ap.add_argument("--meltpoint-forms", default="layer,surface",
                     help="meltpoint source forms: layer (the scene's gaussian layer source), layer-on-body (the same with "
-                         "laser.layer_power = on-body), surface (the (5.4) surface flux)")
+                         "laser.layer_power = on-body), surface (the (5.4) surface flux), surface-galerkin (the same "
+                         "with physics.conduction = galerkin: a linear system)")
     ap.add_argument("--no-dt-check", dest="dt_check", action="store_false",
                     help="skip the FEniCSx run at its finest edge with dt/2 (which measures the time-step error)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per configuration; the fastest counts")
@@ -133,7 +134,12 @@ def main():
     ranks = [int(x) for x in a.ranks.split(",") if x]
     forms = [x for x in a.meltpoint_forms.split(",") if x]
     form_sets = {"layer": [], "layer-on-body": ["--set", "laser.layer_power=on-body"],
-                 "surface": ["--set", "laser.source=surface-flux", "--set", "laser.profile=gaussian-untruncated"]}
+                 "surface": ["--set", "laser.source=surface-flux", "--set", "laser.profile=gaussian-untruncated"],
+                 # The same with Galerkin conduction: a linear system (constant properties), which
+                 # meltpoint solves with one Newton update per step on a tangent and PC kept for the
+                 # run (solver.newton.linear_steps = "reuse"), as FEniCSx assembles once.
+                 "surface-galerkin": ["--set", "laser.source=surface-flux", "--set",
+                                      "laser.profile=gaussian-untruncated", "--set", "physics.conduction=galerkin"]}
     for fm in forms:
         if fm not in form_sets:
             sys.exit(f"bench-peer: --meltpoint-forms: unknown form `{fm}` (known: {', '.join(form_sets)})")
@@ -289,6 +295,7 @@ def main():
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.0), sharex=True)
     series = [("fenicsx", "", "5.4", "FEniCSx P1 vs exact (5.4)", "C0", "o", "-"),
               ("meltpoint", "surface", "5.4", "meltpoint surface flux (5.4) vs exact (5.4)", "C2", "D", "-"),
+              ("meltpoint", "surface-galerkin", "5.4", "meltpoint surface flux, Galerkin (linear steps), vs exact (5.4)", "C4", "v", "-"),
               ("meltpoint", "layer", "5.4", "meltpoint layer (5.5), d = h, vs exact (5.4), the problem posed", "C3", "s", "-"),
               ("meltpoint", "layer", "5.5", "meltpoint layer vs exact (5.5) on the surface", "C3", "s", "--"),
               ("meltpoint", "layer", "5.5_layer", "meltpoint layer vs exact (5.5) in its layer d = h", "C1", "^", ":")]
