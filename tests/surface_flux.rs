@@ -18,10 +18,6 @@ const UM: f64 = 1e-6;
 const PLATE: ([f64; 3], [f64; 3]) = ([0.0, 0.0, 0.0], [200.0 * UM, 100.0 * UM, 20.0 * UM]);
 const R: f64 = 25.0 * UM;
 
-fn erf(x: f64) -> f64 {
-    2.0 / std::f64::consts::PI.sqrt() * integrate(|t| (-t * t).exp(), 0.0, x, 1e-18, 1e-15, 4096).unwrap()
-}
-
 /// ∫ (5.4) over the plate's top: ¼ Π_k (erf(√2 (b_k − s_k)/R) − erf(√2 (a_k − s_k)/R)).
 fn gaussian54_on_plate(spot: [f64; 2]) -> f64 {
     let s2 = 2f64.sqrt() / R;

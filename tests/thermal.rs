@@ -1,6 +1,8 @@
 //! Heat conduction on meshfree clouds against analytic solutions (library level, explicit).
 //! Tables print with `--nocapture`; the figures are quoted in the issue notes.
 
+mod common;
+use common::erf;
 use meltpoint::diagnostics::stages::Stages;
 use meltpoint::scene::parse;
 use meltpoint::setup::build;
@@ -83,46 +85,6 @@ fn run_with(
         r.stability.step_dt,
         r.state.energy.relative_error(),
     )
-}
-
-fn erf(x: f64) -> f64 {
-    // Abramowitz–Stegun 7.1.26 is too coarse for convergence tests: use the series/continued
-    // fraction split, accurate to ~1e-15.
-    if x < 0.0 {
-        return -erf(-x);
-    }
-    if x < 2.5 {
-        let mut sum = x;
-        let mut term = x;
-        let mut n = 0.0;
-        loop {
-            n += 1.0;
-            term *= -x * x / n;
-            let add = term / (2.0 * n + 1.0);
-            sum += add;
-            if add.abs() <= 1e-17 * sum.abs() || n > 300.0 {
-                break;
-            }
-        }
-        2.0 / std::f64::consts::PI.sqrt() * sum
-    } else {
-        // erfc continued fraction (Lentz)
-        let mut f = x;
-        let mut c = x;
-        let mut d = 0.0;
-        for k in 1..200 {
-            let a = k as f64 / 2.0;
-            d = x + a * d;
-            d = 1.0 / d;
-            c = x + a / c;
-            let delta = c * d;
-            f *= delta;
-            if (delta - 1.0).abs() < 1e-16 {
-                break;
-            }
-        }
-        1.0 - (-x * x).exp() / (f * std::f64::consts::PI.sqrt())
-    }
 }
 
 #[test]

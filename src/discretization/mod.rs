@@ -25,6 +25,6 @@ pub use search::{
     MOVED_CLOUD_VOLUME_MARGIN,
 };
 pub use shape::{
-    compute_shape_functions, evaluate_lme_on_supports, search_supports, ShapeFunctions, ShapeParams,
-    ShapeStats,
+    compute_shape_functions, evaluate_lme_on_supports, probe_weights, search_supports, ShapeFunctions,
+    ShapeParams, ShapeStats,
 };

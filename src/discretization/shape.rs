@@ -559,3 +559,47 @@ impl Cloud {
         )
     }
 }
+
+/// Interpolation weights of a fixed point `x` in space (a probe): the LME shape functions
+/// (6.38)–(6.41) at x on the union of the supports of the material points nearest to x (the
+/// nearest [`PROBE_NEIGHBOURS`]), with the nearest point's h (2 × the distance from it to its
+/// nearest support node) and β = γ_LME / h², as at the points. The union puts x inside the
+/// hull of its support where one point's support (a Kuhn cell's few nodes) need not. Returns
+/// the (node index, N_I(x)) pairs, Σ N_I = 1, in ascending node index; a single (node, 1) when
+/// x is a node; `None` when the cloud is empty or LME has no solution at x (outside the hull).
+pub fn probe_weights(
+    node_position: &[[f64; 3]],
+    point_position: &[[f64; 3]],
+    supports: &Supports,
+    gamma_lme: f64,
+    x: &[f64; 3],
+) -> Option<Vec<(u32, f64)>> {
+    let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
+    let mut near: Vec<usize> = (0..point_position.len()).collect();
+    near.sort_by(|&a, &b| d2(&point_position[a], x).total_cmp(&d2(&point_position[b], x)).then(a.cmp(&b)));
+    near.truncate(PROBE_NEIGHBOURS);
+    let p = *near.first()?;
+    let mut sup: Vec<u32> = near.iter().flat_map(|&q| supports.of(q).iter().copied()).collect();
+    sup.sort_unstable();
+    sup.dedup();
+    if let Some(&i) = sup.iter().find(|&&i| d2(&node_position[i as usize], x) == 0.0) {
+        return Some(vec![(i, 1.0)]);
+    }
+    let xp = &point_position[p];
+    let r = supports
+        .of(p)
+        .iter()
+        .map(|&i| d2(&node_position[i as usize], xp).sqrt())
+        .fold(f64::INFINITY, f64::min);
+    let coords: Vec<[f64; 3]> = sup.iter().map(|&i| node_position[i as usize]).collect();
+    let h = 2.0 * r;
+    let lme = LmeParams { gamma: gamma_lme, ..Default::default() };
+    let beta = lme.gamma / (h * h);
+    let (mut n, mut grad) = (vec![0.0; sup.len()], vec![[0.0; 3]; sup.len()]);
+    let mut lam = [0.0; 3];
+    lme_shape_functions(x, &coords, beta, h, &mut lam, &mut n, &mut grad, &lme).ok()?;
+    Some(sup.into_iter().zip(n).collect())
+}
+
+/// How many nearest material points lend their supports to a probe ([`probe_weights`]).
+pub const PROBE_NEIGHBOURS: usize = 8;

@@ -651,8 +651,8 @@ impl Boundary {
 }
 
 impl Scene {
-    /// `[[diagnostics.probe]]`: names unique and usable in column names, positions finite;
-    /// read by thermo-elastic runs only.
+    /// `[[diagnostics.probe]]`: names unique and usable in column names, positions finite
+    /// (read by thermal and thermo-mechanical runs).
     fn validate_probes(&self) -> R {
         let probes = &self.diagnostics.probes;
         for (i, p) in probes.iter().enumerate() {
@@ -665,12 +665,6 @@ impl Scene {
                 return Err(SceneError::new(key, format!("`{}` is used twice", p.name)));
             }
             all_finite(&format!("diagnostics.probe.{i}.position_m"), &p.position_m, "m")?;
-        }
-        if !probes.is_empty() && self.physics.mechanics == Mechanics::Off {
-            return Err(SceneError::new(
-                "diagnostics.probe",
-                "probes are read by thermo-elastic runs only so far (they would be ignored)",
-            ));
         }
         Ok(())
     }

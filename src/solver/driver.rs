@@ -213,6 +213,9 @@ pub struct ThermalRun<'p> {
     pub linear_work: LinearWork,
     nodes_below_initial: u64,
     body_mean_mass: Vec<f64>,
+    /// Per `[[diagnostics.probe]]`: (node gid, N_I(x)) of its interpolation, `None` outside
+    /// the cloud ([`crate::discretization::probe_weights`]).
+    probes: Vec<Option<Vec<(u64, f64)>>>,
     power: Vec<f64>,
     global_power: Vec<f64>,
     /// Surface-flux powers of every node of the whole problem, and of the owned nodes.
@@ -313,8 +316,26 @@ impl<'p> ThermalRun<'p> {
         let point_z = problem.cloud.point_position.iter().map(|x| x[2]).collect();
         let total_volume = global.cloud.point_volume.iter().sum();
         let n_global_nodes = global.cloud.n_nodes();
+        // `[[diagnostics.probe]]`: interpolation weights on the whole problem, by node gid.
+        let probes = scene
+            .diagnostics
+            .probes
+            .iter()
+            .map(|pr| {
+                let g = &global.cloud;
+                crate::discretization::probe_weights(
+                    &g.node_position,
+                    &g.point_position,
+                    &global.shape.supports,
+                    scene.discretization.gamma_lme,
+                    &pr.position_m,
+                )
+                .map(|w| w.into_iter().map(|(i, n)| (g.node_gid[i as usize], n)).collect())
+            })
+            .collect();
         Ok(Self {
             scene: scene.clone(),
+            probes,
             global,
             problem,
             linear: None,
@@ -654,6 +675,36 @@ impl<'p> ThermalRun<'p> {
     /// Nodes below the initial temperature minus 1 K after the last step.
     pub fn nodes_below_initial(&self) -> u64 {
         self.nodes_below_initial
+    }
+
+    /// Indices of the `[[diagnostics.probe]]`s that lie outside the cloud (no interpolation:
+    /// their columns are NaN).
+    pub fn probes_outside(&self) -> Vec<usize> {
+        self.probes.iter().enumerate().filter(|(_, w)| w.is_none()).map(|(i, _)| i).collect()
+    }
+
+    /// θ(x) = Σ N_I(x) θ_I at every `[[diagnostics.probe]]` (NaN outside the cloud): each rank
+    /// sums over the probe's nodes it owns, then all-reduced. Collective.
+    pub fn probe_temperatures(&self) -> Vec<f64> {
+        let c = &self.problem.cloud;
+        let no = self.dist.n_owned_nodes();
+        let owned = &c.node_gid[..no];
+        self.probes
+            .iter()
+            .map(|w| match w {
+                None => {
+                    self.dist.sum(0.0);
+                    f64::NAN
+                }
+                Some(w) => {
+                    let mine: f64 = w
+                        .iter()
+                        .filter_map(|&(g, n)| owned.binary_search(&g).ok().map(|i| n * self.state.theta[i]))
+                        .sum();
+                    self.dist.sum(mine)
+                }
+            })
+            .collect()
     }
 
     /// What the coldest (`coldest = true`) or hottest node seen is, now: position, body,

@@ -797,34 +797,19 @@ impl TmRun {
     /// when x is outside that support's hull (LME has no solution there).
     pub fn probe(&self, x: &[f64; 3]) -> Option<([f64; 3], f64)> {
         let c = &self.problem.cloud;
-        let sf = &self.problem.shape;
-        let d2 = |a: &[f64; 3]| (0..3).map(|k| (a[k] - x[k]).powi(2)).sum::<f64>();
-        let p = (0..c.n_points())
-            .min_by(|&a, &b| d2(&c.point_position[a]).total_cmp(&d2(&c.point_position[b])))?;
-        let sup = sf.supports.of(p);
-        let coords: Vec<[f64; 3]> = sup.iter().map(|&i| c.node_position[i as usize]).collect();
-        let r = coords.iter().map(|y| d2(y).sqrt()).fold(f64::INFINITY, f64::min);
-        if !(r > 0.0) {
-            // x is a node: its own values.
-            let i = sup[coords.iter().position(|y| d2(y) == 0.0)?] as usize;
-            return Some((self.mech.u[i], self.state.theta[i]));
-        }
-        let h = 2.0 * r;
-        let lme = crate::discretization::LmeParams {
-            gamma: self.scene.discretization.gamma_lme,
-            ..Default::default()
-        };
-        let beta = lme.gamma / (h * h);
-        let (mut n, mut grad) = (vec![0.0; sup.len()], vec![[0.0; 3]; sup.len()]);
-        let mut lam = [0.0; 3];
-        crate::discretization::lme_shape_functions(x, &coords, beta, h, &mut lam, &mut n, &mut grad, &lme)
-            .ok()?;
+        let w = crate::discretization::probe_weights(
+            &c.node_position,
+            &c.point_position,
+            &self.problem.shape.supports,
+            self.scene.discretization.gamma_lme,
+            x,
+        )?;
         let (mut u, mut t) = ([0.0; 3], 0.0);
-        for (k, &i) in sup.iter().enumerate() {
+        for &(i, n) in &w {
             for a in 0..3 {
-                u[a] += n[k] * self.mech.u[i as usize][a];
+                u[a] += n * self.mech.u[i as usize][a];
             }
-            t += n[k] * self.state.theta[i as usize];
+            t += n * self.state.theta[i as usize];
         }
         Some((u, t))
     }

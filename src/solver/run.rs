@@ -704,6 +704,19 @@ where
         "pool_solidification_rate_m_s",
         "pool_cooling_rate_K_s",
     ];
+    if root {
+        for i in run.probes_outside() {
+            let p = &sc.diagnostics.probes[i];
+            eprintln!(
+                "warning: diagnostics.probe.{i} (`{}` at {:?} m) lies outside the cloud: its column is NaN",
+                p.name, p.position_m
+            );
+        }
+    }
+    // `[[diagnostics.probe]]`: θ interpolated at fixed points, one column each.
+    let probe_cols: Vec<String> =
+        sc.diagnostics.probes.iter().map(|p| format!("probe_{}_temperature_K", p.name)).collect();
+    let csv_cols: Vec<&str> = csv_cols.iter().copied().chain(probe_cols.iter().map(String::as_str)).collect();
     let csv_path = out.join("qoi.csv");
     if root {
         std::fs::create_dir_all(out).map_err(|e| Failure::Output(format!("{}: {e}", out.display())))?;
@@ -760,6 +773,7 @@ where
                 row.extend(extreme_columns(run.extreme_node(coldest), run.global_problem()));
             }
             row.extend(pool_columns(run.state.qoi.pool.as_ref()));
+            row.extend(run.probe_temperatures());
             table.row(&row).map_err(|e| Failure::Output(e.to_string()))?;
         }
         let fields_due = fields_sim.due(run.state.time);
@@ -822,6 +836,12 @@ where
     }
     run.finish();
     qoi.extend(run.state.qoi.to_map());
+    // The probes' end values (collective; NaN outside the cloud is left out).
+    for (p, t) in sc.diagnostics.probes.iter().zip(run.probe_temperatures()) {
+        if t.is_finite() {
+            qoi.insert(format!("probe_{}_temperature_K", p.name), t);
+        }
+    }
     let extremes = serde_json::json!({
         "coldest": run.extreme_node(true),
         "hottest": run.extreme_node(false),
