@@ -190,10 +190,13 @@ fn e3_explicit_dt_at_and_above_the_bound() {
         &args(&sets(&["time.end_s=1e-7", "physics.conduction=\"limited\""]), &[]),
     );
     completed("3 bound probe, limited", &rl, AUDIT);
-    assert_eq!(
-        rl.qoi("explicit_dt_limit_s"),
-        0.5 * bound,
-        "limited conduction keeps half the Gershgorin bound"
+    // Half exactly in summary.json; serde_json's default float parser (no `float_roundtrip`)
+    // may read the two decimal strings back 1 ulp apart, so compare to 2 ulp.
+    let limit = rl.qoi("explicit_dt_limit_s");
+    assert!(
+        (limit - 0.5 * bound).abs() <= 2.0 * f64::EPSILON * limit,
+        "limited conduction keeps half the Gershgorin bound: {limit:e} vs {:e}",
+        0.5 * bound
     );
     // Substepping starts above 0.95 × bound; stay a hair below it against decimal round-off.
     let at = 0.95 * bound * (1.0 - 1e-9);

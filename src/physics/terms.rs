@@ -9,8 +9,11 @@
 
 use std::ops::Range;
 
+use rayon::prelude::*;
+
 use crate::discretization::ShapeFunctions;
 use crate::material::Thermal;
+use crate::physics::thermal::CHUNK;
 
 /// Point fields of the current iterate that the point terms read.
 #[derive(Debug, Clone, Copy)]
@@ -96,19 +99,24 @@ impl ThermalTerm for Conduction {
     }
 
     fn prepare(&mut self, f: &PointFields<'_>) {
-        for (k, &t) in self.k_p.iter_mut().zip(f.theta_p) {
-            *k = self.material.conductivity(t);
-        }
+        let m = &self.material;
+        self.k_p
+            .par_iter_mut()
+            .zip(f.theta_p.par_iter())
+            .with_min_len(CHUNK)
+            .for_each(|(k, &t)| *k = m.conductivity(t));
     }
 
     fn add_point_rates(&self, points: Range<usize>, f: &PointFields<'_>, o: &mut [f64]) {
-        let e0 = f.sf.supports.offsets[points.start];
+        let offsets = &f.sf.supports.offsets;
+        let e0 = offsets[points.start];
+        let grad_n = &f.sf.grad_n[e0..offsets[points.end]];
         for p in points {
             let g = f.grad_p[p];
             let vk = f.volume[p] * self.k_p[p];
-            for e in f.sf.range(p) {
-                let dn = f.sf.grad_n[e];
-                o[e - e0] += -vk * (dn[0] * g[0] + dn[1] * g[1] + dn[2] * g[2]);
+            let r = offsets[p] - e0..offsets[p + 1] - e0;
+            for (o, dn) in o[r.clone()].iter_mut().zip(&grad_n[r]) {
+                *o += -vk * (dn[0] * g[0] + dn[1] * g[1] + dn[2] * g[2]);
             }
         }
     }
@@ -148,11 +156,14 @@ impl ThermalTerm for PointSource {
     }
 
     fn add_point_rates(&self, points: Range<usize>, f: &PointFields<'_>, o: &mut [f64]) {
-        let e0 = f.sf.supports.offsets[points.start];
+        let offsets = &f.sf.supports.offsets;
+        let e0 = offsets[points.start];
+        let n = &f.sf.n[e0..offsets[points.end]];
         for p in points {
             let pw = f.power_p[p];
-            for e in f.sf.range(p) {
-                o[e - e0] += f.sf.n[e] * pw;
+            let r = offsets[p] - e0..offsets[p + 1] - e0;
+            for (o, n) in o[r.clone()].iter_mut().zip(&n[r]) {
+                *o += n * pw;
             }
         }
     }

@@ -80,11 +80,13 @@ pub fn point_fields(sf: &ShapeFunctions, theta: &[f64], theta_p: &mut [f64], gra
     theta_p.par_iter_mut().zip(grad_p.par_iter_mut()).enumerate().with_min_len(CHUNK).for_each(
         |(p, (t, g))| {
             let (mut tv, mut gv) = (0.0, [0.0; 3]);
-            for e in sf.range(p) {
-                let th = theta[sf.supports.nodes[e] as usize];
-                tv += sf.n[e] * th;
-                for (k, gk) in gv.iter_mut().enumerate() {
-                    *gk += sf.grad_n[e][k] * th;
+            let r = sf.range(p);
+            for ((&i, &n), dn) in sf.supports.nodes[r.clone()].iter().zip(&sf.n[r.clone()]).zip(&sf.grad_n[r])
+            {
+                let th = theta[i as usize];
+                tv += n * th;
+                for (gk, &dk) in gv.iter_mut().zip(dn) {
+                    *gk += dk * th;
                 }
             }
             *t = tv;
@@ -144,6 +146,130 @@ pub fn gershgorin_lambda_max(
         }
     }
     (0..n_nodes).map(|i| row[i] / capacity_min[i]).fold(0.0, f64::max)
+}
+
+/// The owned rows of the conduction matrix K_IJ = Σ_p v_p k ∇N_I(x_p)·∇N_J(x_p) (6.15) with one
+/// conductivity k, assembled: row `i` holds `(cols, vals)[offsets[i]..offsets[i + 1]]`, columns
+/// as local node indices in ascending global id, each value summed over the points of the
+/// row's influence domain in ascending point id. The sums do not depend on the rank count
+/// (a rank holds every point of its owned nodes' influence domains).
+#[derive(Debug, Clone, Default)]
+pub struct ConductionRows {
+    /// Row `i` is `offsets[i]..offsets[i + 1]`.
+    pub offsets: Vec<usize>,
+    /// Local node of each entry.
+    pub cols: Vec<u32>,
+    /// K_IJ.
+    pub vals: Vec<f64>,
+}
+
+impl ConductionRows {
+    /// The first `n_rows` rows (owned nodes) of K with conductivity `k` over the local points.
+    pub fn assemble(
+        sf: &ShapeFunctions,
+        infl: &Influence,
+        volume: &[f64],
+        k: f64,
+        node_gid: &[u64],
+        n_rows: usize,
+    ) -> Self {
+        let offsets = &sf.supports.offsets;
+        let rows: Vec<Vec<(u32, f64)>> = (0..n_rows)
+            .into_par_iter()
+            .with_min_len(64)
+            .map(|i| {
+                let mut cols: Vec<(u32, f64)> = Vec::new();
+                for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
+                    let e = e as usize;
+                    let p = offsets.partition_point(|&o| o <= e) - 1;
+                    let ga = sf.grad_n[e];
+                    let vk = volume[p] * k;
+                    for b in sf.range(p) {
+                        let gb = sf.grad_n[b];
+                        cols.push((
+                            sf.supports.nodes[b],
+                            vk * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2]),
+                        ));
+                    }
+                }
+                // Stable: within a column the values keep the influence order (ascending point id).
+                cols.sort_by_key(|c| node_gid[c.0 as usize]);
+                let mut out: Vec<(u32, f64)> = Vec::with_capacity(cols.len());
+                for (j, v) in cols {
+                    match out.last_mut() {
+                        Some(last) if last.0 == j => last.1 += v,
+                        _ => out.push((j, v)),
+                    }
+                }
+                out
+            })
+            .collect();
+        let mut r = Self { offsets: Vec::with_capacity(n_rows + 1), ..Default::default() };
+        r.offsets.push(0);
+        for row in rows {
+            for (j, v) in row {
+                r.cols.push(j);
+                r.vals.push(v);
+            }
+            r.offsets.push(r.cols.len());
+        }
+        r
+    }
+
+    /// Gershgorin's bound of the largest eigenvalue of C⁻¹(K + D), D the nodal diagonal
+    /// `diag` (Robin α dA_I, radiation), on these rows: λ_max ≤ max_I (Σ_J |K_IJ| + D_I) / C_I.
+    /// C⁻¹(K + D) is similar to the symmetric C^{−1/2}(K + D)C^{−1/2}, so λ is real and the
+    /// disc of row I bounds it. With zero row sums (Σ_J ∇N_J = 0) Σ_J |K_IJ| = 2 Σ_{J≠I} max(−K_IJ, 0)
+    /// — never above the sum of |per-point terms| of [`gershgorin_lambda_max`]. Rows whose
+    /// capacity is infinite (orphans) do not count.
+    pub fn gershgorin_lambda_max(&self, capacity: &[f64], diag: &[f64]) -> f64 {
+        (0..self.offsets.len() - 1)
+            .map(|i| {
+                let s: f64 = self.vals[self.offsets[i]..self.offsets[i + 1]].iter().map(|v| v.abs()).sum();
+                (s + diag[i]) / capacity[i]
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// Rayleigh quotient of C⁻¹(K + D) after `iterations` power iterations from a fixed
+    /// start (one rank: all rows local): a lower bound of λ_max that approaches it.
+    pub fn power_lambda_max(&self, capacity: &[f64], diag: &[f64], iterations: usize) -> f64 {
+        let n = self.offsets.len() - 1;
+        // A start with every mode in it: a deterministic scramble of the node index.
+        let mut x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.618_033_988_749_895).fract() - 0.5).collect();
+        let mut y = vec![0.0; n];
+        let mut lam = 0.0;
+        for _ in 0..iterations {
+            self.apply_scaled(capacity, diag, &x, &mut y);
+            // λ = (x, A x)_C / (x, x)_C with (u, v)_C = Σ C_I u_I v_I (A is C-symmetric).
+            let (mut num, mut den) = (0.0, 0.0);
+            for i in 0..n {
+                if capacity[i].is_finite() {
+                    num += capacity[i] * x[i] * y[i];
+                    den += capacity[i] * x[i] * x[i];
+                }
+            }
+            lam = num / den;
+            let norm = y.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !(norm > 0.0) {
+                break;
+            }
+            for (xi, yi) in x.iter_mut().zip(&y) {
+                *xi = yi / norm;
+            }
+        }
+        lam
+    }
+
+    /// y = C⁻¹(K + D) x on the rows (x over the local nodes, y over the rows).
+    pub fn apply_scaled(&self, capacity: &[f64], diag: &[f64], x: &[f64], y: &mut [f64]) {
+        y.par_iter_mut().enumerate().with_min_len(CHUNK).for_each(|(i, yi)| {
+            let r = self.offsets[i]..self.offsets[i + 1];
+            let s: f64 =
+                self.cols[r.clone()].iter().zip(&self.vals[r]).map(|(&j, &v)| v * x[j as usize]).sum();
+            *yi = (s + diag[i] * x[i]) / capacity[i];
+        });
+    }
 }
 
 /// (6.10): Δt ≤ C ρ c / k h², h = (mean v_p)^(1/3) — reported beside the Gershgorin bound.
@@ -244,5 +370,72 @@ mod tests {
         }
         // LME supports hold more than 7 nodes: some off-diagonals are positive.
         assert!(any_positive);
+    }
+
+    /// The stable-step estimates against the exact λ_max of C⁻¹(K + D) on a tiny cloud: the
+    /// dense eigenvalues of the similar symmetric C^{−1/2}(K + D)C^{−1/2} (nalgebra). Gershgorin
+    /// on the assembled rows bounds λ_max from above and is no looser than the sum of
+    /// |per-point terms|; power iteration approaches it from below.
+    #[test]
+    fn assembled_gershgorin_bounds_the_dense_lambda_max_and_is_sharper() {
+        let mesh = crate::geometry::mesh_box_structured([0.0; 3], [4e-6; 3], 1e-6).unwrap();
+        let body = crate::discretization::Body { name: "b".into(), mesh, density: 8000.0 };
+        let cloud = Cloud::from_bodies(&[body]).unwrap();
+        let sf = cloud.initial_shape_functions(&Default::default()).unwrap();
+        let nn = cloud.n_nodes();
+        let infl = Influence::build(&sf, &cloud.point_gid, nn);
+        let (k, c) = (20.0, 500.0);
+        let mut mass = vec![0.0; nn];
+        lump(&sf, &infl, &cloud.point_mass, &mut Vec::new(), &mut mass);
+        let cap: Vec<f64> = mass.iter().map(|m| m * c).collect();
+        // A Robin-like diagonal on a few nodes, so that D takes part.
+        let diag: Vec<f64> = (0..nn).map(|i| if i % 7 == 0 { 1e-7 } else { 0.0 }).collect();
+        let rows = ConductionRows::assemble(&sf, &infl, &cloud.point_volume, k, &cloud.node_gid, nn);
+        // Dense C^{-1/2}(K + D)C^{-1/2}, and K summed point by point as a check of the rows.
+        let mut a = nalgebra::DMatrix::<f64>::zeros(nn, nn);
+        for i in 0..nn {
+            for e in rows.offsets[i]..rows.offsets[i + 1] {
+                let j = rows.cols[e] as usize;
+                a[(i, j)] += rows.vals[e] / (cap[i] * cap[j]).sqrt();
+            }
+            a[(i, i)] += diag[i] / cap[i];
+        }
+        let mut kd = nalgebra::DMatrix::<f64>::zeros(nn, nn);
+        for p in 0..sf.n_points() {
+            for ea in sf.range(p) {
+                for eb in sf.range(p) {
+                    let (ga, gb) = (sf.grad_n[ea], sf.grad_n[eb]);
+                    kd[(sf.supports.nodes[ea] as usize, sf.supports.nodes[eb] as usize)] +=
+                        cloud.point_volume[p] * k * (ga[0] * gb[0] + ga[1] * gb[1] + ga[2] * gb[2]);
+                }
+            }
+        }
+        let kmax = kd.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for i in 0..nn {
+            let mut row_sum = 0.0;
+            for e in rows.offsets[i]..rows.offsets[i + 1] {
+                let j = rows.cols[e] as usize;
+                assert!((rows.vals[e] - kd[(i, j)]).abs() <= 1e-12 * kmax, "K[{i},{j}]");
+                row_sum += rows.vals[e];
+            }
+            // Zero row sums (Σ_J ∇N_J = 0, to the LME tolerance).
+            assert!(row_sum.abs() <= 1e-8 * kd[(i, i)], "row {i} sums to {row_sum:e}");
+        }
+        assert!((&a - a.transpose()).amax() <= 1e-12 * a.amax());
+        let exact = nalgebra::SymmetricEigen::new(a).eigenvalues.max();
+        let assembled = rows.gershgorin_lambda_max(&cap, &diag);
+        let per_point = gershgorin_lambda_max(&sf, &cloud.point_volume, k, &cap, &diag);
+        let power = rows.power_lambda_max(&cap, &diag, 500);
+        println!(
+            "λ_max: dense {exact:.6e}, power (500) {power:.6e}, Gershgorin assembled {assembled:.6e} ({:.3}×), per-point terms {per_point:.6e} ({:.3}×)",
+            assembled / exact,
+            per_point / exact
+        );
+        assert!(exact <= assembled * (1.0 + 1e-12), "assembled Gershgorin {assembled:e} < λ_max {exact:e}");
+        assert!(assembled <= per_point * (1.0 + 1e-12));
+        // Positive and negative per-point terms cancel within the assembled rows: sharper
+        // (0.950 of the per-point bound on this cube; 0.67 on the bench's 1.05e5-point box).
+        assert!(assembled < 0.96 * per_point, "{assembled:e} vs {per_point:e}");
+        assert!(power <= exact * (1.0 + 1e-10) && power >= 0.9 * exact, "power {power:e}, exact {exact:e}");
     }
 }

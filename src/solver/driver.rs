@@ -8,7 +8,7 @@ use crate::diagnostics::qoi::{gap_indicator, PoolPartial, QoiPartial, ThermalQoi
 use crate::diagnostics::stages::Stages;
 use crate::parallel::Decomposition;
 use crate::petsc::Petsc;
-use crate::physics::thermal::{fried_rheinboldt_dt, gershgorin_lambda_max, point_fields};
+use crate::physics::thermal::{fried_rheinboldt_dt, gershgorin_lambda_max, ConductionRows};
 use crate::scene::{OverLimit, Scene, Scheme};
 use crate::setup::Problem;
 use crate::solver::newton::LinearWorkspace;
@@ -167,8 +167,12 @@ pub struct ExtremeNode {
 /// Stability data of the explicit scheme.
 #[derive(Debug, Clone, Copy)]
 pub struct StabilityInfo {
-    /// Gershgorin bound 2/λ_max(C⁻¹K).
+    /// Gershgorin bound 2/λ_max(C⁻¹K) on the assembled rows of C⁻¹K
+    /// ([`ConductionRows::gershgorin_lambda_max`]).
     pub gershgorin_dt: f64,
+    /// The looser bound of sessions before 8: Gershgorin with the sum of |per-point terms|
+    /// ([`gershgorin_lambda_max`]), reported beside it.
+    pub point_terms_dt: f64,
     /// The bound explicit steps keep: the Gershgorin bound, or half of it with the
     /// flux-corrected conduction (whose local bounds hold for Δt ≤ C_I/(2 L_II), see
     /// [`crate::physics::limiter`]).
@@ -211,8 +215,6 @@ pub struct ThermalRun<'p> {
     laser_off_s: f64,
     scratch: Vec<f64>,
     source: crate::solver::sources::Sources,
-    theta_p: Vec<f64>,
-    grad_p: Vec<[f64; 3]>,
     point_z: Vec<f64>,
 }
 
@@ -234,7 +236,7 @@ impl<'p> ThermalRun<'p> {
         let no = dist.n_owned_nodes();
         let surface_flux =
             scene.laser.as_ref().is_some_and(|l| l.source == crate::scene::SourceModel::SurfaceFlux);
-        let system = ThermalSystem::new(
+        let mut system = ThermalSystem::new(
             problem.clone(),
             no,
             (scene.laser.is_some() && !surface_flux) || scene.heating.is_some(),
@@ -259,21 +261,35 @@ impl<'p> ThermalRun<'p> {
         for &(i, a) in &problem.boundary.radiation {
             robin_diag[i as usize] += 4.0 * a * theta_top.powi(3);
         }
-        // Rows of owned nodes only: a ghost node's row and capacity are partial.
-        let lam = gershgorin_lambda_max(
+        // Rows of owned nodes only: a ghost node's row and capacity are partial. Gershgorin on
+        // the assembled rows of C⁻¹K (the step bound), and on the sum of |per-point terms|
+        // (the bound of sessions before 8, reported beside it).
+        let rows = ConductionRows::assemble(
+            &problem.shape,
+            &problem.influence,
+            &problem.cloud.point_volume,
+            k_max,
+            &problem.cloud.node_gid,
+            no,
+        );
+        let lam = dist.max(rows.gershgorin_lambda_max(&cap[..no], &robin_diag));
+        let gershgorin_dt = if lam > 0.0 { 2.0 / lam } else { f64::INFINITY };
+        let lam_points = dist.max(gershgorin_lambda_max(
             &problem.shape,
             &problem.cloud.point_volume,
             k_max,
             &cap[..no],
             &robin_diag,
-        );
-        let lam = dist.max(lam);
-        let gershgorin_dt = if lam > 0.0 { 2.0 / lam } else { f64::INFINITY };
+        ));
+        let point_terms_dt = if lam_points > 0.0 { 2.0 / lam_points } else { f64::INFINITY };
         let np = problem.cloud.n_points();
         let ng = global.cloud.n_points();
         let mean_v = global.cloud.point_volume.iter().sum::<f64>() / ng.max(1) as f64;
         let fr = fried_rheinboldt_dt(m.density, m.heat_capacity(300.0), m.conductivity(300.0), mean_v, 1.0);
         let (step_dt, why) = if system.limited() {
+            // The limiter's bounds hold for Δt ≤ C_I/(2 q_I), q_I = Σ_{J≠I} max(−K_IJ, 0); with zero
+            // row sums Σ_J |K_IJ| = 2 q_I, so half the assembled Gershgorin bound,
+            // min_I C_I/(Σ_J |K_IJ| + D_I), keeps them.
             (0.5 * gershgorin_dt, "half the Gershgorin bound of C⁻¹K: the limited conduction's local bounds")
         } else {
             (gershgorin_dt, "Gershgorin of C⁻¹K")
@@ -318,6 +334,7 @@ impl<'p> ThermalRun<'p> {
             },
             stability: StabilityInfo {
                 gershgorin_dt,
+                point_terms_dt,
                 step_dt,
                 step_dt_reason: why,
                 fried_rheinboldt_dt: fr,
@@ -334,8 +351,6 @@ impl<'p> ThermalRun<'p> {
             laser_off_s: laser_off_time(scene),
             scratch: Vec::new(),
             source,
-            theta_p: vec![0.0; np],
-            grad_p: vec![[0.0; 3]; np],
             point_z,
         })
     }
@@ -544,7 +559,8 @@ impl<'p> ThermalRun<'p> {
             return Err(RunError::NotFinite { node, value, t: self.state.time });
         }
         self.state.energy.stored = self.system.stored_energy(&self.state.theta, &self.dist);
-        point_fields(&self.problem.shape, &self.state.theta, &mut self.theta_p, &mut self.grad_p);
+        // θ_p, ∇θ_p at θ^{n+1} for the QoIs; the next explicit step's rates start from them.
+        self.system.point_fields_at(&self.state.theta);
         let over = self.heating_over(self.state.time);
         self.update_qoi(over);
         Ok(())
@@ -553,9 +569,10 @@ impl<'p> ThermalRun<'p> {
     /// QoI partials of the owned nodes and points, reduced over the ranks.
     fn update_qoi(&mut self, heating_over: bool) {
         let (no, np) = (self.dist.n_owned_nodes(), self.dist.n_owned_points());
+        let (theta_p, _) = self.system.point_fields();
         let p = QoiPartial::of(
             &self.state.theta[..no],
-            &self.theta_p[..np],
+            &theta_p[..np],
             &self.point_z[..np],
             &self.problem.cloud.point_volume[..np],
             self.state.qoi.melting_temperature,
@@ -578,7 +595,7 @@ impl<'p> ThermalRun<'p> {
         if g.hi > q.max_temperature {
             q.hottest_node = Some(holder(g.hi));
         }
-        let (plo, phi) = self.theta_p[..np]
+        let (plo, phi) = theta_p[..np]
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &t| (lo.min(t), hi.max(t)));
         q.point_min_temperature = q.point_min_temperature.min(d.min(plo));
@@ -604,13 +621,9 @@ impl<'p> ThermalRun<'p> {
             (Some(v), Some(s)) => [v[0] / s, v[1] / s],
             _ => [1.0, 0.0],
         };
-        let p = PoolPartial::of(
-            &self.problem.cloud.point_position[..np],
-            &self.theta_p[..np],
-            &self.grad_p[..np],
-            tm,
-            dir,
-        );
+        let (theta_p, grad_p) = self.system.point_fields();
+        let p =
+            PoolPartial::of(&self.problem.cloud.point_position[..np], &theta_p[..np], &grad_p[..np], tm, dir);
         let d = &self.dist;
         let s_min = d.min(p.s_min);
         let gradient = d.min(if p.s_min == s_min { p.gradient } else { f64::INFINITY });
@@ -654,7 +667,7 @@ impl<'p> ThermalRun<'p> {
         let mine = c.node_gid[..no].binary_search(&gid).ok();
         let mut v = [0.0f64; 8];
         if let Some(i) = mine {
-            let (m, th) = (&self.problem.material, &self.theta_p);
+            let (m, th) = (&self.problem.material, self.system.point_fields().0);
             let r = crate::physics::thermal::conduction_row(
                 &self.problem.shape,
                 &self.problem.influence,
@@ -756,7 +769,7 @@ impl<'p> ThermalRun<'p> {
 
     /// Point temperatures of the last step.
     pub fn point_temperatures(&self) -> &[f64] {
-        &self.theta_p
+        self.system.point_fields().0
     }
 
     /// Orphan nodes (in no support), over all ranks.
@@ -961,7 +974,7 @@ impl ThermalRun<'_> {
         if let (Some(a), Some(saved)) = (&mut self.source.surface_audit, s.surface) {
             *a = saved;
         }
-        point_fields(&self.problem.shape, &self.state.theta, &mut self.theta_p, &mut self.grad_p);
+        self.system.point_fields_at(&self.state.theta);
         Ok(())
     }
 

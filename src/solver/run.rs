@@ -621,8 +621,9 @@ where
     let s = run.stability;
     if root {
         println!(
-            "  explicit dt   : Gershgorin bound 2/λmax(C⁻¹K) = {:.3e} s, (6.10) with C=1: {:.3e} s{}{}",
+            "  explicit dt   : Gershgorin bound 2/λmax(C⁻¹K) = {:.3e} s (assembled rows; {:.3e} s by the sum of |per-point terms|), (6.10) with C=1: {:.3e} s{}{}",
             s.gershgorin_dt,
+            s.point_terms_dt,
             s.fried_rheinboldt_dt,
             if s.step_dt < s.gershgorin_dt {
                 format!("; limited conduction keeps half: {:.3e} s", s.step_dt)

@@ -77,6 +77,12 @@ pub struct ThermalSystem {
     terms: Vec<Box<dyn ThermalTerm>>,
     theta_p: Vec<f64>,
     grad_p: Vec<[f64; 3]>,
+    /// The nodal θ `theta_p` and `grad_p` were last computed at (empty before the first), so
+    /// that a second request at the same θ — the run's QoIs after a step, then the next
+    /// step's rates — does not gather them again.
+    fields_of: Vec<f64>,
+    /// Per-node scratch (the stored-energy terms).
+    node_scratch: Vec<f64>,
     entries: Vec<f64>,
     rate: Vec<f64>,
     /// Largest `MatGetInfo` malloc count of an assembled tangent (0 with exact preallocation).
@@ -193,6 +199,8 @@ impl ThermalSystem {
             terms,
             theta_p: vec![0.0; np],
             grad_p: vec![[0.0; 3]; np],
+            fields_of: Vec::new(),
+            node_scratch: Vec::new(),
             entries: vec![0.0; sf.n.len()],
             rate: vec![0.0; n_nodes],
             assembly_mallocs: 0,
@@ -338,12 +346,17 @@ impl ThermalSystem {
     }
 
     /// Total stored enthalpy Σ_I m_I h(θ_I): owned nodes in local order, then over ranks.
-    pub fn stored_energy(&self, theta: &[f64], dist: &Decomposition) -> f64 {
-        let local: f64 = self.mass[..self.n_owned]
-            .iter()
-            .zip(theta)
-            .map(|(&m, &t)| m * self.disc.material.enthalpy(t))
-            .sum();
+    /// The terms m_I h(θ_I) are evaluated in parallel, then summed in order.
+    pub fn stored_energy(&mut self, theta: &[f64], dist: &Decomposition) -> f64 {
+        let no = self.n_owned;
+        let material = &self.disc.material;
+        self.node_scratch.resize(no, 0.0);
+        self.node_scratch
+            .par_iter_mut()
+            .zip(self.mass[..no].par_iter().zip(&theta[..no]))
+            .with_min_len(crate::physics::thermal::CHUNK)
+            .for_each(|(o, (&m, &t))| *o = m * material.enthalpy(t));
+        let local: f64 = self.node_scratch.iter().sum();
         dist.sum(local)
     }
 
@@ -360,10 +373,35 @@ impl ThermalSystem {
         self.terms.iter().map(|t| t.name()).collect()
     }
 
+    /// Point temperatures θ_p = Σ_I N_I θ_I and gradients ∇θ_p = Σ_I ∇N_I θ_I at `theta`: gathered
+    /// unless they were last gathered at the same θ (bit for bit), so they are the same
+    /// numbers either way.
+    fn update_point_fields(&mut self, theta: &[f64]) {
+        let same = self.fields_of.len() == theta.len()
+            && self.fields_of.iter().zip(theta).all(|(a, b)| a.to_bits() == b.to_bits());
+        if !same {
+            point_fields(&self.disc.shape, theta, &mut self.theta_p, &mut self.grad_p);
+            self.fields_of.clear();
+            self.fields_of.extend_from_slice(theta);
+        }
+    }
+
+    /// θ_p and ∇θ_p of the local points at `theta` (see [`Self::update_point_fields`]): the
+    /// fields the next explicit step's rates start from when θ is not changed in between.
+    pub fn point_fields_at(&mut self, theta: &[f64]) -> (&[f64], &[[f64; 3]]) {
+        self.update_point_fields(theta);
+        (&self.theta_p, &self.grad_p)
+    }
+
+    /// θ_p and ∇θ_p of the last [`Self::point_fields_at`] or rate evaluation.
+    pub fn point_fields(&self) -> (&[f64], &[[f64; 3]]) {
+        (&self.theta_p, &self.grad_p)
+    }
+
     /// Nodal rates R_I(θ) (6.9), the sum of the terms, into `self.rate`: per support entry
     /// the point terms in order, summed per node in ascending point id, then the nodal terms.
     fn rates(&mut self, theta: &[f64], power_p: &[f64]) {
-        point_fields(&self.disc.shape, theta, &mut self.theta_p, &mut self.grad_p);
+        self.update_point_fields(theta);
         let f = PointFields {
             sf: &self.disc.shape,
             volume: &self.disc.cloud.point_volume,
@@ -546,21 +584,24 @@ impl ThermalSystem {
         }
         let input = dt * input_w;
         let boundary_loss = dt * self.boundary_power(theta, dist);
-        for i in 0..self.n_owned {
-            let m = self.mass[i];
-            if self.is_fixed[i] || m <= 0.0 {
-                continue;
-            }
-            theta[i] = match form {
-                CapacityForm::Enthalpy => {
-                    let h = m * self.disc.material.enthalpy(theta[i]) + dt * self.rate[i];
-                    self.disc.material.temperature(h / m)
+        let (material, mass, is_fixed, rate) = (&self.disc.material, &self.mass, &self.is_fixed, &self.rate);
+        theta[..self.n_owned]
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(crate::physics::thermal::CHUNK)
+            .for_each(|(i, th)| {
+                let m = mass[i];
+                if is_fixed[i] || m <= 0.0 {
+                    return;
                 }
-                CapacityForm::Seed => {
-                    theta[i] + dt * self.rate[i] / (m * self.disc.material.apparent_capacity(theta[i]))
-                }
-            };
-        }
+                *th = match form {
+                    CapacityForm::Enthalpy => {
+                        let h = m * material.enthalpy(*th) + dt * rate[i];
+                        material.temperature(h / m)
+                    }
+                    CapacityForm::Seed => *th + dt * rate[i] / (m * material.apparent_capacity(*th)),
+                };
+            });
         dist.forward(theta)?;
         Ok(StepEnergy { input, boundary_loss })
     }
