@@ -9,7 +9,7 @@
 //! default "limited"): the limiter's cost per explicit step and per Newton iteration, as ratios.
 //!
 //! `cargo bench --bench thermal` (MELTPOINT_BENCH_CELLS=n sets n³·6 points; default 26 → 105 456;
-//! MELTPOINT_BENCH_IMPLICIT_STEPS sets the implicit steps per repetition, default 20).
+//! MELTPOINT_BENCH_IMPLICIT_STEPS sets the implicit steps per repetition, default 20; 0 skips them).
 
 use std::time::Instant;
 
@@ -58,10 +58,17 @@ dt_s = 1e-9
     let entries = p.shape.n.len();
     println!("thermal bench: {nn} nodes, {np} points, {:.2} support entries/point, setup {setup_s:.2} s, rayon threads {}",
         entries as f64 / np as f64, rayon::current_num_threads());
+    let triad = stream_triad();
+    println!(
+        "  STREAM triad a = b + s c (3 × {} MB, {} threads, best of {TRIAD_REPS}): {:.2} GB/s",
+        TRIAD_LEN * 8 / 1_000_000,
+        rayon::current_num_threads(),
+        triad / 1e9
+    );
     let mut per_form = Vec::new();
     for form in FORMS {
         let sc = parse(&text, &[format!("physics.conduction=\"{form}\"")]).expect("scene").scene;
-        let mut rates = Vec::new();
+        let (mut rates, mut updates_only) = (Vec::new(), Vec::new());
         for _ in 0..5 {
             let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
             let mut st = Stages::new();
@@ -70,38 +77,260 @@ dt_s = 1e-9
                 run.step(None, &mut st).expect("step");
             }
             rates.push(t.elapsed().as_secs_f64() / steps as f64);
+            updates_only.push(st.seconds("explicit_update") / steps as f64);
         }
+        let fastest = rates.iter().copied().fold(f64::INFINITY, f64::min);
         let per_step = median(rates);
         per_form.push(per_step);
         let updates = np as f64 / per_step;
         println!("  {form}: explicit step (median of 5 × {steps}): {:.3} ms, point-updates per second {updates:.3e}", per_step * 1e3);
+        println!("  {form}: fastest repetition {:.3} ms per step", fastest * 1e3);
+        println!(
+            "  {form}: of which the update (rates and nodal update, stage explicit_update) {:.3} ms; sources, audit and QoIs {:.3} ms",
+            median(updates_only.clone()) * 1e3,
+            (per_step - median(updates_only)) * 1e3
+        );
         if form == "galerkin" {
-            // Bytes touched per step, per point: for each support entry N (8), ∇N (24), the node
-            // index (4), the θ gather (8) and the entry write + nodal gather read (16); per
-            // point volume, k, θ_p and ∇θ_p (48); per node θ, H/m and the rate (24).
-            let bytes_step =
-                entries as f64 * (8.0 + 24.0 + 4.0 + 8.0 + 16.0) + np as f64 * 48.0 + nn as f64 * 24.0;
-            let bytes_per_point_resident =
-                p.shape.total_bytes_per_point() + 48.0 + 24.0 * nn as f64 / np as f64;
-            println!(
-                "  galerkin: bytes touched per point-update: {:.0} -> effective bandwidth {:.2} GB/s",
-                bytes_step / np as f64,
-                bytes_step / per_step / 1e9
-            );
-            println!(
-                "  resident bytes per point (shape functions + thermal state): {bytes_per_point_resident:.0}"
-            );
-            println!("  (this machine's STREAM triad: 21-23 GB/s)");
+            galerkin_figures(&p, per_step, triad);
         }
     }
     println!("  limiter cost per explicit step: limited / galerkin = {:.2}", per_form[1] / per_form[0]);
+    kernels(&p);
+    stable_step(&p);
     implicit();
+}
+
+/// Elements per triad array: 3 × 512 MB, three times this machine's 480 MB last-level cache.
+const TRIAD_LEN: usize = 1 << 26;
+/// Triad repetitions; the best is kept (STREAM's convention).
+const TRIAD_REPS: usize = 10;
+
+/// STREAM's triad a[i] = b[i] + s c[i] on the rayon pool (the bench's threads): bytes moved
+/// (24 per element, STREAM's count without write-allocate) per second, best of [`TRIAD_REPS`].
+fn stream_triad() -> f64 {
+    use rayon::prelude::*;
+    let (mut a, b, c) = (vec![0.0f64; TRIAD_LEN], vec![1.0f64; TRIAD_LEN], vec![2.0f64; TRIAD_LEN]);
+    let s = 3.0;
+    let mut best = f64::INFINITY;
+    for _ in 0..TRIAD_REPS {
+        let t = Instant::now();
+        a.par_chunks_mut(1 << 16).zip(b.par_chunks(1 << 16)).zip(c.par_chunks(1 << 16)).for_each(
+            |((a, b), c)| {
+                for ((a, b), c) in a.iter_mut().zip(b).zip(c) {
+                    *a = b + s * c;
+                }
+            },
+        );
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    assert!(a.iter().all(|&v| v == 7.0), "triad result");
+    24.0 * TRIAD_LEN as f64 / best
+}
+
+/// Bytes the Galerkin explicit step streams, counted from its arrays (each array read or
+/// written once per pass that walks it; the nodal θ gather and the per-chunk entry scratch
+/// are counted as memory traffic although they mostly hit cache): per support entry, per
+/// point and per node.
+fn step_bytes(entries: f64, np: f64, nn: f64) -> (f64, [f64; 3]) {
+    // Per entry: point fields N (8) + ∇N (24) + node index (4) + θ gather (8); conduction ∇N
+    // (24); the source N (8); entry write (8); nodal gather: influence index (4) + value (8).
+    let per_entry = 8.0 + 24.0 + 4.0 + 8.0 + 24.0 + 8.0 + 8.0 + 4.0 + 8.0;
+    // Per point: support offset (8); θ_p, ∇θ_p written (32); k(θ_p): θ_p read, k written
+    // (16); conduction: ∇θ_p, v_p, k_p (40); the source power (8); QoIs: θ_p, z_p, v_p (24),
+    // θ_p again for the point extremes (8), pool: position and θ_p (32).
+    let per_point = 8.0 + 32.0 + 16.0 + 40.0 + 8.0 + 24.0 + 8.0 + 32.0;
+    // Per node: the point-field key compared and copied (24); gather offset and rate (16);
+    // update: m, fixed flag, rate, θ read and written (33); stored energy: m, θ, scratch
+    // written and summed (32); QoIs: θ for the extremes and the count below θ0 (16).
+    let per_node = 24.0 + 16.0 + 33.0 + 32.0 + 16.0;
+    let total = entries * per_entry + np * per_point + nn * per_node;
+    (total, [per_entry, per_point, per_node])
+}
+
+/// The Galerkin step's figures against the triad: the issue's 412 B per update, and the bytes
+/// counted by [`step_bytes`].
+fn galerkin_figures(p: &meltpoint::setup::Problem, per_step: f64, triad: f64) {
+    let (np, nn, entries) = (p.cloud.n_points() as f64, p.cloud.n_nodes() as f64, p.shape.n.len() as f64);
+    let updates = np / per_step;
+    // The issue's count (session 4): per entry N, ∇N, index, θ, entry write + gather read (60);
+    // per point v, k, θ_p, ∇θ_p (48); per node θ, m, rate (24): 412 B on this cloud.
+    let issue_bytes = (entries * 60.0 + np * 48.0 + nn * 24.0) / np;
+    let (total, parts) = step_bytes(entries, np, nn);
+    println!(
+        "  galerkin: issue's count {issue_bytes:.0} B per point-update × updates/s = {:.2} GB/s = {:.0} % of the triad (goal ≥ 55 %)",
+        issue_bytes * updates / 1e9,
+        100.0 * issue_bytes * updates / triad
+    );
+    println!(
+        "  galerkin: bytes the step moves, counted from its arrays: {:.0} B per point-update ({:.0} B/entry, {:.0} B/point, {:.0} B/node) -> {:.2} GB/s = {:.0} % of the triad",
+        total / np,
+        parts[0],
+        parts[1],
+        parts[2],
+        total / per_step / 1e9,
+        100.0 * total / per_step / triad
+    );
+    let resident = p.shape.total_bytes_per_point() + 48.0 + 24.0 * nn / np;
+    println!("  resident bytes per point (shape functions + thermal state): {resident:.0}");
+}
+
+/// The passes of the Galerkin rates one by one (fastest of 30 repetitions each) on the bench
+/// cloud at θ = 300 K, with the pure kernels the step calls: where the step's time goes.
+fn kernels(p: &std::sync::Arc<meltpoint::setup::Problem>) {
+    use meltpoint::physics::terms::{Conduction, PointFields, PointSource, ThermalTerm};
+    use meltpoint::physics::thermal::{for_each_chunk_entries, point_fields};
+    let (sf, infl) = (&p.shape, &p.influence);
+    let (np, nn) = (p.cloud.n_points(), p.cloud.n_nodes());
+    let theta: Vec<f64> = (0..nn).map(|i| 300.0 + (i % 17) as f64).collect();
+    let (mut tp, mut gp) = (vec![0.0; np], vec![[0.0; 3]; np]);
+    let power = vec![1e-6; np];
+    let mut entries = vec![0.0; sf.n.len()];
+    let mut rate = vec![0.0; nn];
+    let mut cond = Conduction::new(p.material.clone(), np);
+    // The fastest of 30: on a shared machine the others are the neighbours' time.
+    let time = |f: &mut dyn FnMut()| -> f64 {
+        (0..30)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+            * 1e3
+    };
+    let t_fields = time(&mut || point_fields(sf, &theta, &mut tp, &mut gp));
+    let f = PointFields { sf, volume: &p.cloud.point_volume, theta_p: &tp, grad_p: &gp, power_p: &power };
+    let t_prepare = time(&mut || cond.prepare(&f));
+    let t_chunks = time(&mut || {
+        for_each_chunk_entries(sf, &mut entries, |points, o| {
+            o.iter_mut().for_each(|v| *v = 0.0);
+            cond.add_point_rates(points.clone(), &f, o);
+            PointSource.add_point_rates(points, &f, o);
+        })
+    });
+    let t_gather = time(&mut || infl.gather(&entries, &mut rate));
+    let dist = meltpoint::parallel::Decomposition::serial(p);
+    let mut sys = meltpoint::solver::thermal::ThermalSystem::new(p.clone(), nn, true, false, false);
+    let mut th = theta.clone();
+    let form = meltpoint::scene::CapacityForm::Enthalpy;
+    let t_step = time(&mut || {
+        sys.explicit_step(&mut th, 1e-12, &power, 0.1, form, &dist).expect("step");
+    });
+    let t_stored = time(&mut || {
+        sys.stored_energy(&th, &dist);
+    });
+    let t_qoi_fields = time(&mut || {
+        th[0] += 1e-9;
+        sys.point_fields_at(&th);
+    });
+    println!(
+        "  galerkin ThermalSystem::explicit_step {t_step:.3} ms (rates with the point fields gathered, update), stored energy {t_stored:.3} ms, point fields at a new θ {t_qoi_fields:.3} ms"
+    );
+    println!(
+        "  galerkin rates pass by pass (ms): point fields {t_fields:.3}, k(θ_p) {t_prepare:.3}, conduction + source entries {t_chunks:.3}, nodal gather {t_gather:.3}"
+    );
+}
+
+/// Steps of a stability probe; an unstable mode with amplification g shows after
+/// g^PROBE_STEPS > [`PROBE_GROWTH`], so the bisection resolves Δt λ to 2 (1 + 0.4 %).
+const PROBE_STEPS: usize = 300;
+/// Growth of the perturbation that counts as unstable.
+const PROBE_GROWTH: f64 = 10.0;
+
+/// The stable-step estimates against the largest step that stays stable, found by bisection:
+/// forward Euler (Galerkin, no source) from θ0 = 300 K plus a 1 mK perturbation with every
+/// mode in it, `PROBE_STEPS` steps; unstable when the perturbation grows `PROBE_GROWTH`-fold.
+/// The estimates use k and c + c_L at θ0 (the solver's use k_max and c_min over 0–5000 K,
+/// printed too).
+fn stable_step(p: &std::sync::Arc<meltpoint::setup::Problem>) {
+    use meltpoint::physics::thermal::{gershgorin_lambda_max, ConductionRows};
+    use meltpoint::scene::CapacityForm;
+    use meltpoint::solver::thermal::ThermalSystem;
+    let (theta0, eps) = (300.0, 1e-3);
+    let m = &p.material;
+    let nn = p.cloud.n_nodes();
+    let dist = meltpoint::parallel::Decomposition::serial(p);
+    let sys = ThermalSystem::new(p.clone(), nn, false, false, false);
+    let cap: Vec<f64> = sys
+        .mass
+        .iter()
+        .map(|&mi| if mi > 0.0 { mi * m.apparent_capacity(theta0) } else { f64::INFINITY })
+        .collect();
+    let mut diag = vec![0.0; nn];
+    for &(i, a) in &p.boundary.robin {
+        diag[i as usize] += a;
+    }
+    for &(i, a) in &p.boundary.radiation {
+        diag[i as usize] += 4.0 * a * theta0.powi(3);
+    }
+    let k = m.conductivity(theta0);
+    let t = Instant::now();
+    let rows =
+        ConductionRows::assemble(&p.shape, &p.influence, &p.cloud.point_volume, k, &p.cloud.node_gid, nn);
+    let assembled = 2.0 / rows.gershgorin_lambda_max(&cap, &diag);
+    let assemble_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let power = 2.0 / rows.power_lambda_max(&cap, &diag, 200);
+    let power_s = t.elapsed().as_secs_f64();
+    let per_point = 2.0 / gershgorin_lambda_max(&p.shape, &p.cloud.point_volume, k, &cap, &diag);
+    let grows = |dt: f64| -> bool {
+        let mut sys = ThermalSystem::new(p.clone(), nn, false, false, false);
+        let mut theta: Vec<f64> =
+            (0..nn).map(|i| theta0 + eps * ((i as f64 * 0.618_033_988_749_895).fract() - 0.5)).collect();
+        sys.apply_fixed(&mut theta);
+        for _ in 0..PROBE_STEPS {
+            sys.explicit_step(&mut theta, dt, &[], 0.0, CapacityForm::Enthalpy, &dist).expect("step");
+            let dev = theta.iter().map(|t| (t - theta0).abs()).fold(0.0, f64::max);
+            // A NaN deviation (overflow) counts as growth.
+            if dev.is_nan() || dev > PROBE_GROWTH * eps {
+                return true;
+            }
+        }
+        false
+    };
+    // Bracket [stable, unstable] from the assembled bound, then bisect to 0.2 %.
+    let (mut lo, mut hi) = (0.5 * assembled, assembled);
+    while !grows(hi) {
+        lo = hi;
+        hi *= 2.0;
+    }
+    while grows(lo) {
+        hi = lo;
+        lo *= 0.5;
+    }
+    while hi / lo > 1.002 {
+        let mid = (lo * hi).sqrt();
+        if grows(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    println!("stable step (Galerkin forward Euler, SS316L at {theta0} K, {PROBE_STEPS} steps from a {eps:e} K perturbation):");
+    println!("  largest stable dt by bisection: {lo:.4e} s (unstable at {hi:.4e} s)");
+    println!(
+        "  Gershgorin on the assembled rows of C⁻¹K: {assembled:.4e} s = {:.3} of it (assembled in {:.2} s)",
+        assembled / lo,
+        assemble_s
+    );
+    println!(
+        "  Gershgorin on the sum of |per-point terms| (before session 8): {per_point:.4e} s = {:.3} of it",
+        per_point / lo
+    );
+    println!(
+        "  2/λ by 200 power iterations on C⁻¹K: {power:.4e} s = {:.3} of it ({:.2} s)",
+        power / lo,
+        power_s
+    );
 }
 
 /// Implicit steps of the two-particles CI scene: median over 3 repetitions of `steps` steps.
 fn implicit() {
     let steps: usize =
         std::env::var("MELTPOINT_BENCH_IMPLICIT_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    if steps == 0 {
+        return;
+    }
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("jobs/scenes/two-particles-ci.toml");
     let text = std::fs::read_to_string(&path).expect("two-particles-ci.toml");
     let sc = parse(&text, &[]).expect("scene").scene;
