@@ -408,3 +408,45 @@ fn contact_conductance_of_separately_meshed_bodies_versus_alpha_ext_and_h() {
     // (measured 0.9999 at 8 µm and 1.0000 at 5 µm).
     assert!(ratios.iter().all(|r| (r - 1.0).abs() < 0.02), "limited / Galerkin contact flux: {ratios:?}");
 }
+
+/// The explicit step reuses the point fields gathered at the same θ (the run's QoIs after a
+/// step): with fields gathered at another θ beforehand, or at the step's own θ, the step gives
+/// bit for bit the θ of a system that gathers afresh, and a stale gather would show.
+#[test]
+fn explicit_step_with_reused_point_fields_is_bitwise_a_fresh_one() {
+    use meltpoint::scene::CapacityForm;
+    use meltpoint::solver::thermal::ThermalSystem;
+    let text = bar_scene(20e-6, 40e-6, 5e-6, true, 0.0, "", 1e-9, 1e-9);
+    let sc = parse(&text, &[]).unwrap().scene;
+    let p = std::sync::Arc::new(build(&sc, std::path::Path::new(".")).unwrap());
+    let dist = meltpoint::parallel::Decomposition::serial(&p);
+    let nn = p.cloud.n_nodes();
+    let theta0: Vec<f64> =
+        p.cloud.node_position.iter().map(|x| 300.0 + 1e7 * x[2] + 1e11 * x[0] * x[0]).collect();
+    let step = |sys: &mut ThermalSystem, theta: &mut Vec<f64>| {
+        for _ in 0..3 {
+            sys.explicit_step(theta, 1e-9, &[], 0.0, CapacityForm::Enthalpy, &dist).unwrap();
+        }
+    };
+    let mut fresh = theta0.clone();
+    step(&mut ThermalSystem::new(p.clone(), nn, false, false, false), &mut fresh);
+    // Fields gathered at another θ first: the step must not take them.
+    let mut sys = ThermalSystem::new(p.clone(), nn, false, false, false);
+    // Scaled, so that its gradients (not only its level) differ.
+    let other: Vec<f64> = theta0.iter().map(|t| 1.5 * t).collect();
+    let (tp, _) = sys.point_fields_at(&other);
+    assert!(tp.iter().all(|&t| t > 340.0), "fields at the other θ");
+    let mut stale = theta0.clone();
+    step(&mut sys, &mut stale);
+    // Fields gathered at the step's θ: taken as they are.
+    let mut sys = ThermalSystem::new(p.clone(), nn, false, false, false);
+    sys.point_fields_at(&theta0);
+    let mut reused = theta0.clone();
+    step(&mut sys, &mut reused);
+    let moved = fresh.iter().zip(&theta0).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(moved > 1e-3, "the steps change θ ({moved:e} K)");
+    for (what, th) in [("other θ first", &stale), ("same θ first", &reused)] {
+        let same = th.iter().zip(&fresh).all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "{what}: θ differs from the fresh system's");
+    }
+}
