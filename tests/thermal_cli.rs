@@ -358,3 +358,25 @@ fn probes_follow_the_erf_solution_in_a_thermal_run() {
         assert_eq!(q.to_bits(), th.to_bits(), "summary probe_{name} {q} against the last row {th}");
     }
 }
+
+/// The run header says when an implicit run is nonlinear only because of the limited
+/// conduction (peer-halfspace-ci: constant properties, a surface flux) and how to make it
+/// linear; with Galerkin conduction it reports the linear path and no hint.
+#[test]
+fn the_header_hints_at_the_linear_path() {
+    let short = ["--set", "time.end_s=4e-6"];
+    let (code, _, so, se) = run_scene("hint-limited", "jobs/scenes/peer-halfspace-ci.toml", &short);
+    assert_eq!(code, 0, "{se}");
+    assert!(so.contains("implicit      : nonlinear in θ"), "{so}");
+    assert!(
+        so.contains("hint          : constant properties")
+            && so.contains("physics.conduction = \"galerkin\""),
+        "{so}"
+    );
+    let g = ["--set", "time.end_s=4e-6", "--set", "physics.conduction=\"galerkin\""];
+    let (code, s, so, se) = run_scene("hint-galerkin", "jobs/scenes/peer-halfspace-ci.toml", &g);
+    assert_eq!(code, 0, "{se}");
+    assert!(so.contains("implicit      : linear in θ") && !so.contains("hint          :"), "{so}");
+    // Two steps, one tangent: the linear path was taken.
+    assert_eq!(s["counts"]["tangent_assemblies"].as_u64(), Some(1), "{}", s["counts"]);
+}

@@ -810,6 +810,11 @@ impl<'p> ThermalRun<'p> {
         self.system.is_linear()
     }
 
+    /// Whether the implicit system is nonlinear only through the limited conduction.
+    pub fn implicit_is_linear_but_limiter(&self) -> bool {
+        !self.system.is_linear() && self.system.is_linear_but_limiter()
+    }
+
     /// Largest malloc count of an assembled implicit tangent on this rank (`MatGetInfo`).
     pub fn assembly_mallocs(&self) -> u64 {
         self.system.assembly_mallocs

@@ -657,6 +657,12 @@ where
             }
         };
         println!("  implicit      : {how}");
+        if run.implicit_is_linear_but_limiter() {
+            // The peer benchmark: 5x the cost of the linear path for errors within 0.1 points.
+            println!(
+                "  hint          : constant properties and affine terms: only the limited conduction makes this nonlinear; physics.conduction = \"galerkin\" would assemble once and solve each step in one update (docs/accuracy.md, peer benchmark)"
+            );
+        }
     }
     if let (true, Some(line)) = (root, run.ray_description()) {
         println!("  rays          : {line}");

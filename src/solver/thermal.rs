@@ -100,6 +100,8 @@ pub struct ThermalSystem {
     pub pc_setups: u64,
     /// Whether the backward Euler system is linear in θ ([`Self::is_linear`]).
     linear: bool,
+    /// Linear but for the flux-corrected conduction (whose α follows θ).
+    linear_but_limiter: bool,
     /// Identity of this system (its Jacobians are not another system's).
     id: u64,
     /// Row-compressed pattern of the tangent's owned rows, built at the first implicit step.
@@ -172,6 +174,12 @@ impl ThermalSystem {
         self.linear
     }
 
+    /// Whether the system would be linear with Galerkin conduction: constant properties and
+    /// affine terms, nonlinear only through the limiter.
+    pub fn is_linear_but_limiter(&self) -> bool {
+        self.linear_but_limiter
+    }
+
     /// Build over a discretization (shape functions, influence domains, point volumes and
     /// masses, material, boundary sets); the first `n_owned` nodes are owned (all of them on
     /// one rank). `with_source`: the scene has a volumetric heat source (else no point source
@@ -209,7 +217,8 @@ impl ThermalSystem {
         if !boundary.radiation.is_empty() {
             terms.push(Box::new(Radiation::new(boundary.radiation.clone(), boundary.ambient)));
         }
-        let linear = !limited && disc.material.is_constant() && terms.iter().all(|t| t.is_linear());
+        let linear_but_limiter = disc.material.is_constant() && terms.iter().all(|t| t.is_linear());
+        let linear = !limited && linear_but_limiter;
         Self {
             disc: disc.clone(),
             mass,
@@ -229,6 +238,7 @@ impl ThermalSystem {
             tangent_assemblies: 0,
             pc_setups: 0,
             linear,
+            linear_but_limiter,
             id: NEXT_SYSTEM_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
             tangent: None,
             limited,
