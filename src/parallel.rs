@@ -66,6 +66,19 @@ pub struct Decomposition {
     /// Index in the global cloud of every local point.
     pub point_global: Vec<usize>,
     halo_time: std::cell::Cell<std::time::Duration>,
+    traffic: std::cell::Cell<Traffic>,
+}
+
+/// What this rank sent since set-up: halo messages and bytes (owner → ghost copies, and the
+/// ghost → owner sums of a reverse-add, which send as much again), and all-reduces.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Traffic {
+    /// Point-to-point halo messages sent (one per neighbour and exchange).
+    pub halo_messages: u64,
+    /// Bytes of those messages.
+    pub halo_bytes: u64,
+    /// All-reduces of scalars (sums, maxima, minima, counts).
+    pub reductions: u64,
 }
 
 impl Decomposition {
@@ -89,6 +102,7 @@ impl Decomposition {
             node_global: (0..nn).collect(),
             point_global: (0..np).collect(),
             halo_time: Default::default(),
+            traffic: Default::default(),
         }
     }
 
@@ -115,6 +129,26 @@ impl Decomposition {
         self.comm.is_some() && self.size > 1
     }
 
+    /// What this rank has sent so far ([`Traffic`]).
+    pub fn traffic(&self) -> Traffic {
+        self.traffic.get()
+    }
+
+    /// Counts one exchange of `width` f64 per node over the node plan, `passes` times.
+    fn count_halo(&self, width: usize, passes: u64) {
+        let (send, _) = self.node_plan.volume();
+        let mut t = self.traffic.get();
+        t.halo_messages += passes * self.node_plan.neighbours().len() as u64;
+        t.halo_bytes += passes * (send * width * std::mem::size_of::<f64>()) as u64;
+        self.traffic.set(t);
+    }
+
+    fn count_reduction(&self) {
+        let mut t = self.traffic.get();
+        t.reductions += 1;
+        self.traffic.set(t);
+    }
+
     /// Owner → ghost copy of a nodal field of width 1 (timed: see [`Self::take_halo_time`]).
     pub fn forward(&self, data: &mut [f64]) -> Result<(), DecompError> {
         match &self.comm {
@@ -122,6 +156,7 @@ impl Decomposition {
                 let t = std::time::Instant::now();
                 let r = meltpoint_decomposition::forward(c, &self.node_plan, data, 1);
                 self.halo_time.set(self.halo_time.get() + t.elapsed());
+                self.count_halo(1, 1);
                 r
             }
             _ => Ok(()),
@@ -136,6 +171,7 @@ impl Decomposition {
                 let t = std::time::Instant::now();
                 let r = meltpoint_decomposition::forward(c, &self.node_plan, data, width);
                 self.halo_time.set(self.halo_time.get() + t.elapsed());
+                self.count_halo(width, 1);
                 r
             }
             _ => Ok(()),
@@ -158,6 +194,7 @@ impl Decomposition {
                     meltpoint_decomposition::GhostsAfter::Refresh,
                 );
                 self.halo_time.set(self.halo_time.get() + t.elapsed());
+                self.count_halo(width, 2);
                 r
             }
             _ => Ok(()),
@@ -196,6 +233,7 @@ impl Decomposition {
             Some(c) if self.size > 1 => {
                 let mut g = 0.0;
                 c.all_reduce_into(&x, &mut g, op);
+                self.count_reduction();
                 g
             }
             _ => x,
@@ -233,6 +271,7 @@ impl Decomposition {
             Some(c) if self.size > 1 => {
                 let mut g = 0u64;
                 c.all_reduce_into(&x, &mut g, SystemOperation::sum());
+                self.count_reduction();
                 g
             }
             _ => x,
@@ -459,6 +498,7 @@ pub fn decompose_avoiding<C: Communicator>(
         node_global,
         point_global,
         halo_time: Default::default(),
+        traffic: Default::default(),
     };
     Ok((local, d))
 }

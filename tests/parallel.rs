@@ -523,3 +523,37 @@ fn implicit_restart_moves_between_two_and_three_ranks() {
     let every = "output.checkpoint_every_steps=20";
     restart_across("jobs/scenes/two-particles-ci.toml", "implicit", 2, 3, every);
 }
+
+/// The traffic counters of `counts.decomposition.ranks` (issue #18, item 6) against what the
+/// layout implies: on 2 ranks each rank has one neighbour, and an explicit step of
+/// cube-uniform-ci forwards θ once, so one more step adds exactly one message per rank and
+/// 8 bytes for every ghost node of the *other* rank (what this rank owns and sends); the
+/// scalar all-reduces per step are the same on both ranks. From the difference of a 40- and
+/// a 20-step run (set-up and summary cancel).
+#[test]
+fn traffic_counts_match_the_halo_layout() {
+    let s = "jobs/scenes/cube-uniform-ci.toml";
+    let short = run_on(2, s, "traffic-20", &["--set", "time.end_s=2e-7"]);
+    let long = run_on(2, s, "traffic-40", &["--set", "time.end_s=4e-7"]);
+    let (a, b) = (summary_of(&short), summary_of(&long));
+    let steps = b["steps"].as_u64().unwrap() - a["steps"].as_u64().unwrap();
+    assert_eq!(steps, 20, "{} {}", a["steps"], b["steps"]);
+    let ranks = |s: &serde_json::Value| s["counts"]["decomposition"]["ranks"].as_array().unwrap().clone();
+    let (ra, rb) = (ranks(&a), ranks(&b));
+    let per_step =
+        |k: &str, r: usize| (rb[r][k].as_u64().unwrap() - ra[r][k].as_u64().unwrap()) as f64 / steps as f64;
+    let mut reductions = Vec::new();
+    for r in 0..2 {
+        let other = ra[1 - r]["ghost_nodes"].as_u64().unwrap() as f64;
+        println!(
+            "rank {r}: {} messages, {} bytes, {} all-reduces per step (other rank's ghost nodes {other})",
+            per_step("halo_messages", r),
+            per_step("halo_bytes", r),
+            per_step("reductions", r)
+        );
+        assert_eq!(per_step("halo_messages", r), 1.0, "rank {r}");
+        assert_eq!(per_step("halo_bytes", r), 8.0 * other, "rank {r}");
+        reductions.push(per_step("reductions", r));
+    }
+    assert!(reductions[0] > 0.0 && reductions[0] == reductions[1], "{reductions:?}");
+}

@@ -922,7 +922,18 @@ where
     let rays_owned =
         run.rays_in_flight().map_or(0, |r| r.position.iter().filter(|x| d.owns_position(x)).count() as u64);
     let ray_work = (d.gather_u64(ray_steps), d.gather_u64(ray_targets as u64), d.gather_u64(rays_owned));
-    x.insert("decomposition".into(), decomposition_summary(&per_rank, &ray_work, run.decomposition()));
+    // Read before the gathers below add to it: this process's traffic of the run.
+    let tr = d.traffic();
+    let traffic = [d.gather_u64(tr.halo_messages), d.gather_u64(tr.halo_bytes), d.gather_u64(tr.reductions)];
+    let mut dec = decomposition_summary(&per_rank, &ray_work, run.decomposition());
+    if let Some(ranks) = dec.get_mut("ranks").and_then(|r| r.as_array_mut()) {
+        for (r, v) in ranks.iter_mut().enumerate() {
+            v["halo_messages"] = serde_json::json!(traffic[0][r]);
+            v["halo_bytes"] = serde_json::json!(traffic[1][r]);
+            v["reductions"] = serde_json::json!(traffic[2][r]);
+        }
+    }
+    x.insert("decomposition".into(), dec);
     if let Some(r) = ctx.restart {
         x.insert("restarted_from_step".into(), serde_json::json!(r.step));
     }
