@@ -238,6 +238,45 @@ fn constant_gradient_error_9_14_on_regular_and_irregular_bars() {
     assert!(lirr[2] < lirr[0], "limited irregular error does not fall with refinement: {lirr:?}");
 }
 
+/// Runs a held bar scene `text` (with placeholders `end_s = 1e-13`, `dt_s = 1e-13`) for 3
+/// diffusion times of its length at 0.9 of its explicit step bound (steady to < 1e-4);
+/// returns the problem and the final nodal temperatures.
+fn steady_bar(
+    text: &str,
+    set: &[String],
+    length: f64,
+) -> (std::sync::Arc<meltpoint::setup::Problem>, Vec<f64>) {
+    let sc = parse(text, set).unwrap().scene;
+    let p = std::sync::Arc::new(build(&sc, std::path::Path::new(".")).unwrap());
+    let bound = ThermalRun::new(&sc, p.clone()).unwrap().stability.step_dt;
+    let end = 3.0 * length.powi(2) / KAPPA;
+    let dt = end / (end / (0.9 * bound)).ceil();
+    let timed = text
+        .replace("end_s = 1e-13", &format!("end_s = {end:e}"))
+        .replace("dt_s = 1e-13", &format!("dt_s = {dt:e}"));
+    let sc = parse(&timed, set).unwrap().scene;
+    let mut r = ThermalRun::new(&sc, p.clone()).unwrap();
+    let mut st = Stages::new();
+    while r.state.step < r.total_steps() {
+        r.step(None, &mut st).unwrap();
+    }
+    (p, r.state.theta.clone())
+}
+
+/// Least-squares line θ = a + g z through `(z, θ)` pairs: `(a, g)`.
+fn line_fit(zt: impl Iterator<Item = (f64, f64)>) -> (f64, f64) {
+    let (mut n, mut sz, mut st, mut szz, mut szt) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (z, t) in zt {
+        n += 1.0;
+        sz += z;
+        st += t;
+        szz += z * z;
+        szt += z * t;
+    }
+    let g = (n * szt - sz * st) / (n * szz - sz * sz);
+    ((st - g * sz) / n, g)
+}
+
 /// Steady conduction through two separately meshed cubes stacked in z (the meshfree search
 /// couples them): the temperature jump at the interface and the bulk gradient give the
 /// effective contact conductance h_c = k·g / Δθ_c the discretization creates. `form` is
@@ -279,40 +318,15 @@ dt_s = 1e-13
         l2 = 2.0 * l
     );
     let set = [format!("physics.conduction=\"{form}\"")];
-    let sc = parse(&text, &set).unwrap().scene;
-    let p = std::sync::Arc::new(build(&sc, std::path::Path::new(".")).unwrap());
-    let bound = ThermalRun::new(&sc, p.clone()).unwrap().stability.step_dt;
-    // Run for 3 diffusion times of the whole bar at 0.9 of the bound: steady to < 1e-4.
-    let end = 3.0 * (2.0 * l).powi(2) / KAPPA;
-    let dt = end / (end / (0.9 * bound)).ceil();
-    let sc = parse(
-        &text
-            .replace("end_s = 1e-13", &format!("end_s = {end:e}"))
-            .replace("dt_s = 1e-13", &format!("dt_s = {dt:e}")),
-        &set,
-    )
-    .unwrap()
-    .scene;
-    let mut r = ThermalRun::new(&sc, p.clone()).unwrap();
-    let mut st = Stages::new();
-    while r.state.step < r.total_steps() {
-        r.step(None, &mut st).unwrap();
-    }
+    let (p, theta) = steady_bar(&text, &set, 2.0 * l);
     // Least-squares line θ = a + g z over each body's nodes away from the interface and faces.
     let fit = |body: u32| {
-        let (mut n, mut sz, mut st_, mut szz, mut szt) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for ((x, t), b) in p.cloud.node_position.iter().zip(&r.state.theta).zip(&p.cloud.node_body) {
-            let z = x[2] - body as f64 * l;
-            if *b == body && z > 0.15 * l && z < 0.85 * l {
-                n += 1.0;
-                sz += x[2];
-                st_ += t;
-                szz += x[2] * x[2];
-                szt += x[2] * t;
-            }
-        }
-        let g = (n * szt - sz * st_) / (n * szz - sz * sz);
-        ((st_ - g * sz) / n, g)
+        line_fit(p.cloud.node_position.iter().zip(&theta).zip(&p.cloud.node_body).filter_map(
+            |((x, &t), b)| {
+                let z = x[2] - body as f64 * l;
+                (*b == body && z > 0.15 * l && z < 0.85 * l).then_some((x[2], t))
+            },
+        ))
     };
     let (aa, ga) = fit(0);
     let (ab, gb) = fit(1);
@@ -361,35 +375,10 @@ dt_s = 1e-13
         l2 = 2.0 * l
     );
     let set = ["physics.conduction=\"galerkin\"".to_string()];
-    let sc = parse(&text, &set).unwrap().scene;
-    let p = std::sync::Arc::new(build(&sc, std::path::Path::new(".")).unwrap());
-    let bound = ThermalRun::new(&sc, p.clone()).unwrap().stability.step_dt;
-    let end = 3.0 * (2.0 * l).powi(2) / KAPPA;
-    let dt = end / (end / (0.9 * bound)).ceil();
-    let sc = parse(
-        &text
-            .replace("end_s = 1e-13", &format!("end_s = {end:e}"))
-            .replace("dt_s = 1e-13", &format!("dt_s = {dt:e}")),
-        &set,
-    )
-    .unwrap()
-    .scene;
-    let mut r = ThermalRun::new(&sc, p.clone()).unwrap();
-    let mut st = Stages::new();
-    while r.state.step < r.total_steps() {
-        r.step(None, &mut st).unwrap();
-    }
-    let (mut n, mut sz, mut st_, mut szz, mut szt) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for (x, t) in p.cloud.node_position.iter().zip(&r.state.theta) {
-        if x[2] > 0.15 * 2.0 * l && x[2] < 0.85 * 2.0 * l {
-            n += 1.0;
-            sz += x[2];
-            st_ += t;
-            szz += x[2] * x[2];
-            szt += x[2] * t;
-        }
-    }
-    (n * szt - sz * st_) / (n * szz - sz * sz)
+    let (p, theta) = steady_bar(&text, &set, 2.0 * l);
+    let middle = |z: f64| z > 0.15 * 2.0 * l && z < 0.85 * 2.0 * l;
+    line_fit(p.cloud.node_position.iter().zip(&theta).filter(|(x, _)| middle(x[2])).map(|(x, &t)| (x[2], t)))
+        .1
 }
 
 /// Issue #14, item 3: what a user gets where separately meshed bodies touch. No contact

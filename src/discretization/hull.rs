@@ -7,6 +7,8 @@
 //! points first, O(n·F) per support) and test the point against every face. This gives the
 //! volume criterion (6.37) with the hull volume as `v_sup` at the same time.
 
+use crate::geometry::vec3::{cross, dot, norm};
+
 /// Reusable buffers of [`hull_volume_and_depth`]; no allocation once warmed up.
 #[derive(Debug, Default, Clone)]
 pub struct HullScratch {
@@ -36,18 +38,6 @@ pub struct HullInfo {
 #[inline]
 fn sub(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-#[inline]
-fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-#[inline]
-fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-#[inline]
-fn norm(a: &[f64; 3]) -> f64 {
-    dot(a, a).sqrt()
 }
 
 fn make_face(y: &[[f64; 3]], v: [u32; 3], interior: &[f64; 3]) -> Option<Face> {

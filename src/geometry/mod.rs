@@ -13,6 +13,7 @@ mod settle;
 mod spheres_csv;
 mod structured;
 mod tetgen;
+pub(crate) mod vec3;
 
 pub use icosphere::icosphere;
 pub use mesh::{tet_signed_volume, TetMesh};

@@ -68,6 +68,7 @@
 //!
 //! [`surface_geometry`] is the one-rank call ([`OneRank`]): the same code with no exchanges.
 
+use crate::geometry::vec3::{cross, dot, norm};
 use rayon::prelude::*;
 
 use crate::discretization::{CellList, ShapeFunctions, Supports};
@@ -430,18 +431,6 @@ fn check_finite(what: &'static str, v: &[f64]) -> Result<()> {
 // ------------------------------------------------------------------------------------------------
 // Small vector helpers
 
-#[inline]
-fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-#[inline]
-fn norm(a: &[f64; 3]) -> f64 {
-    dot(a, a).sqrt()
-}
-#[inline]
-fn cross(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
 #[inline]
 fn unit(a: &[f64; 3]) -> [f64; 3] {
     let l = norm(a);

@@ -3,6 +3,7 @@
 //! laser spot (5.6)–(5.7). No loops over rays or points beyond one ray's neighbourhood.
 
 use crate::geometry::random::uniform;
+pub(crate) use crate::geometry::vec3::{dot, norm};
 
 /// Random stream of ray placement: stream `RAY_STREAM + level`, index `2·i` and `2·i + 1` for
 /// the two coordinates of ray `i` of the level. The high bits (`"RAYS"`) keep it apart from
@@ -14,16 +15,8 @@ pub(crate) fn sub(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 #[inline]
-pub(crate) fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-#[inline]
 pub(crate) fn axpy(x: &[f64; 3], s: f64, d: &[f64; 3]) -> [f64; 3] {
     [x[0] + s * d[0], x[1] + s * d[1], x[2] + s * d[2]]
-}
-#[inline]
-pub(crate) fn norm(a: &[f64; 3]) -> f64 {
-    dot(a, a).sqrt()
 }
 #[inline]
 pub(crate) fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
