@@ -67,7 +67,11 @@ pub struct Problem {
 pub fn material(scene: &Scene, scene_dir: &Path) -> Result<Thermal, SetupError> {
     let m = &scene.material;
     if let Some(c) = &m.constant {
-        return Ok(Thermal::constant(c.density_kg_m3, c.conductivity_W_mK, c.heat_capacity_J_kgK));
+        let t = Thermal::constant(c.density_kg_m3, c.conductivity_W_mK, c.heat_capacity_J_kgK);
+        return Ok(match c.melting_temperature_K {
+            Some(tm) => t.with_melting_temperature(tm),
+            None => t,
+        });
     }
     match material_data(scene, scene_dir)? {
         Some(data) => Ok(Thermal::from_data(&data)?),

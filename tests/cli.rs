@@ -225,6 +225,27 @@ fn non_finite_numbers_exit_2() {
     }
 }
 
+/// The pool threshold of a constant material (`material.constant.melting_temperature_K`) is
+/// a temperature: NaN and values ≤ 0 are refused at the key.
+#[test]
+fn constant_material_melting_temperature_is_checked() {
+    let scene = root().join("jobs/scenes/peer-halfspace-ci.toml");
+    for (set, want) in [
+        (
+            "material.constant.melting_temperature_K=nan",
+            "error: material.constant.melting_temperature_K: must be a finite",
+        ),
+        (
+            "material.constant.melting_temperature_K=-5",
+            "error: material.constant.melting_temperature_K: must be > 0 K",
+        ),
+    ] {
+        let (code, err) = cli_on("check", &scene, &[set], "cli-constant-melt");
+        assert_eq!(code, 2, "{set}: {err}");
+        assert_one_error_line(&err, want);
+    }
+}
+
 /// An edge length larger than every body (1 m on 40 µm particles) used to mesh each body
 /// with its corners and run; it is bad input, at the key the value came from.
 #[test]

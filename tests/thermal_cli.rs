@@ -274,11 +274,14 @@ fn melt_pool_qois_on_a_scanned_plate() {
             continue;
         }
         with_pool += 1;
+        // melt_depth_m is the deepest molten point; the pool's depth locates the isotherm
+        // below it, by at most one point spacing ((6 v_p)^{1/3} ≤ the 16 µm edge).
         assert!(
-            r[id] > 0.0 && r[id] <= q("melt_depth_m") * (1.0 + 1e-12),
-            "depth {} at t = {}",
+            r[id] > 0.0 && r[id] <= q("melt_depth_m") + 16e-6,
+            "depth {} at t = {} against the deepest molten point {}",
             r[id],
-            r[it]
+            r[it],
+            q("melt_depth_m")
         );
         assert!(r[il] <= q("max_pool_length_m") && r[iw] <= q("max_pool_width_m"));
         assert!(r[ig] > 0.0, "G {} at t = {}", r[ig], r[it]);

@@ -193,9 +193,19 @@ pub struct MeltPool {
 }
 
 /// One rank's part of [`MeltPool`]: with s = x·d and w = x·d⊥ (d the horizontal scan
-/// direction), the extremes of s, w and z over the molten points, and at the trailing point
-/// (smallest s; among ties the smallest G, so the choice is the same on any rank count) its
-/// G and ∇θ·d. Reduce with min/max over the ranks, then [`Self::trailing_from`].
+/// direction), the extremes of s, w and z over the pool, and at the trailing point (smallest
+/// s; among ties the smallest G, so the choice is the same on any rank count) its G and ∇θ·d.
+/// Reduce with min/max over the ranks, then [`Self::pool`].
+///
+/// The pool is the set of molten points (θ_p ≥ T_m) together with the isotherm θ = T_m
+/// located below the point spacing: every point within one spacing of it by the linear model
+/// (|θ_p − T_m| ≤ |∇θ_p| ℓ_p, molten or not) is projected onto it by one Newton step,
+/// x* = x_p + (T_m − θ_p) ∇θ_p / |∇θ_p|², and the extremes are taken over the molten
+/// points and these projections; the trailing G and ∇θ·d are those of the point whose
+/// projection (or position) is the trailing extreme. Without the projection the extents
+/// are short by up to a spacing and G, R are taken inside the pool: on the peer problem
+/// (docs/accuracy.md, "Melt-pool QoIs against the exact pool") R erred by 15–47 % at
+/// 10–5 µm edges.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoolPartial {
     /// Smallest s (+∞ when nothing is molten).
@@ -212,12 +222,30 @@ pub struct PoolPartial {
     pub gradient: f64,
     /// ∇θ·d at the trailing point.
     pub along: f64,
+    /// Position of the trailing point (its isotherm projection, or the molten point).
+    pub trail: [f64; 3],
+    /// Whether a point is molten (the projections alone are no pool; reduce with `any`).
+    pub molten: bool,
+}
+
+/// The point spacing ℓ_p = (6 v_p)^{1/3} of a point of volume v_p: the edge of the cube that
+/// six such tetrahedra fill (a Kuhn cell), the reach of the isotherm projection of
+/// [`PoolPartial::of`].
+pub fn point_spacing(volume: f64) -> f64 {
+    (6.0 * volume).cbrt()
 }
 
 impl PoolPartial {
-    /// The part of the points given (positions, θ_p, ∇θ_p) at melting temperature `tm`, for
-    /// the horizontal unit direction `dir`.
-    pub fn of(positions: &[[f64; 3]], theta_p: &[f64], grad_p: &[[f64; 3]], tm: f64, dir: [f64; 2]) -> Self {
+    /// The part of the points given (positions, θ_p, ∇θ_p, volumes v_p) at melting
+    /// temperature `tm`, for the horizontal unit direction `dir`.
+    pub fn of(
+        positions: &[[f64; 3]],
+        theta_p: &[f64],
+        grad_p: &[[f64; 3]],
+        volume: &[f64],
+        tm: f64,
+        dir: [f64; 2],
+    ) -> Self {
         let mut p = Self {
             s_min: f64::INFINITY,
             s_max: f64::NEG_INFINITY,
@@ -226,30 +254,130 @@ impl PoolPartial {
             z_min: f64::INFINITY,
             gradient: f64::INFINITY,
             along: f64::NAN,
+            trail: [f64::INFINITY; 3],
+            molten: false,
         };
-        for ((x, &th), g) in positions.iter().zip(theta_p).zip(grad_p) {
-            if !(th >= tm) {
-                continue;
-            }
+        let take = |p: &mut Self, x: &[f64; 3], g: &[f64; 3], gn: f64| {
             let s = x[0] * dir[0] + x[1] * dir[1];
             let w = -x[0] * dir[1] + x[1] * dir[0];
-            let gn = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
             if s < p.s_min || (s == p.s_min && gn < p.gradient) {
                 p.s_min = s;
                 p.gradient = gn;
                 p.along = g[0] * dir[0] + g[1] * dir[1];
+                p.trail = *x;
             }
             p.s_max = p.s_max.max(s);
             p.w_min = p.w_min.min(w);
             p.w_max = p.w_max.max(w);
             p.z_min = p.z_min.min(z_of(x));
+        };
+        for (((x, &th), g), &v) in positions.iter().zip(theta_p).zip(grad_p).zip(volume) {
+            let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+            let gn = g2.sqrt();
+            if th >= tm {
+                p.molten = true;
+                take(&mut p, x, g, gn);
+            }
+            let off = tm - th;
+            if g2 > 0.0 && off.abs() <= gn * point_spacing(v) {
+                let t = off / g2;
+                let xs = [x[0] + t * g[0], x[1] + t * g[1], x[2] + t * g[2]];
+                take(&mut p, &xs, g, gn);
+            }
         }
         p
     }
 
+    /// One rank's sums for the gradient at the trailing point (the reduced [`Self::trail`]):
+    /// over the points whose isotherm projection x*_p (as in [`Self::of`]) lies within one
+    /// spacing ℓ_p of the anchor, with the hat weight w_p = 1 − |x*_p − anchor| / ℓ_p, the
+    /// moments [Σw, Σw ζ, Σw ζ², Σw ∇θ, Σw ζ ∇θ, Σw top] (10 numbers) of ζ = z*_p − top_z,
+    /// `top` = 1 where the anchor is on the top plane.
+    ///
+    /// A single point's gradient is off by O(ℓ/L) in size and tilted by the LME gradient's
+    /// scatter; a weighted mean cancels the lateral parts, which vanish at the isotherm's
+    /// trailing extreme (its normal there is the scan direction). When the trailing point
+    /// lies within one spacing of the part's top (a pool open to the top face) the anchor is
+    /// moved up onto the top plane, and [`Self::with_trailing_mean`] fits ∇θ linearly in ζ
+    /// and takes it at ζ = 0: the points sit up to a spacing below the top, where ∂θ/∂z of
+    /// the pool is large (on the peer problem 0.55 of ∂θ/∂s at 1.25 µm depth), while at the
+    /// top the trailing point is where the pool ends. Continuous in the data, so round-off
+    /// differences between rank counts stay round-off.
+    pub fn trailing_sums(
+        positions: &[[f64; 3]],
+        theta_p: &[f64],
+        grad_p: &[[f64; 3]],
+        volume: &[f64],
+        tm: f64,
+        trail: [f64; 3],
+        top_z: f64,
+    ) -> [f64; 10] {
+        let mut sums = [0.0; 10];
+        // Within one spacing of the top: anchor on the top plane (decided per point by the
+        // same rule on every rank, so the sums do not depend on the rank count).
+        for (((x, &th), g), &v) in positions.iter().zip(theta_p).zip(grad_p).zip(volume) {
+            let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+            let ell = point_spacing(v);
+            let off = tm - th;
+            if !(g2 > 0.0 && off.abs() <= g2.sqrt() * ell) {
+                continue;
+            }
+            let on_top = top_z - trail[2] <= ell;
+            let anchor_z = if on_top { top_z } else { trail[2] };
+            let t = off / g2;
+            let xs = [x[0] + t * g[0], x[1] + t * g[1], x[2] + t * g[2]];
+            let d = [xs[0] - trail[0], xs[1] - trail[1], xs[2] - anchor_z];
+            let w = 1.0 - (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() / ell;
+            if w > 0.0 {
+                let zeta = xs[2] - top_z;
+                sums[0] += w;
+                sums[1] += w * zeta;
+                sums[2] += w * zeta * zeta;
+                for k in 0..3 {
+                    sums[3 + k] += w * g[k];
+                    sums[6 + k] += w * zeta * g[k];
+                }
+                if on_top {
+                    sums[9] += w;
+                }
+            }
+        }
+        sums
+    }
+
+    /// Replace the trailing point's G and ∇θ·d by those of the reduced
+    /// [`Self::trailing_sums`]: the weighted mean of ∇θ, or — for a trailing point within
+    /// one spacing of the top (most of the weight anchored there) — the weighted linear fit
+    /// in ζ taken at the top (the mean when the points do not spread in ζ). Unchanged when
+    /// the sums are empty.
+    pub fn with_trailing_mean(mut self, sums: [f64; 10], dir: [f64; 2]) -> Self {
+        let (sw, sz, szz) = (sums[0], sums[1], sums[2]);
+        if !(sw > 0.0) {
+            return self;
+        }
+        let mean = [sums[3] / sw, sums[4] / sw, sums[5] / sw];
+        let var = szz / sw - (sz / sw) * (sz / sw);
+        let spread = szz / sw;
+        let g = if sums[9] > 0.5 * sw && var > 1e-6 * spread {
+            // g(ζ) = a + b ζ by weighted least squares; g(0) = a = mean − b ζ̄.
+            let zbar = sz / sw;
+            let mut a = [0.0; 3];
+            for k in 0..3 {
+                let b = (sums[6 + k] / sw - zbar * mean[k]) / var;
+                a[k] = mean[k] - b * zbar;
+            }
+            a
+        } else {
+            mean
+        };
+        self.gradient = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+        self.along = g[0] * dir[0] + g[1] * dir[1];
+        self
+    }
+
     /// Whether no point is molten.
     pub fn is_empty(&self) -> bool {
-        !(self.s_min <= self.s_max)
+        !(self.molten && self.s_min <= self.s_max)
     }
 
     /// The pool of the reduced partial: `top_z` the part's initial top, `speed` the spot's
@@ -335,8 +463,12 @@ mod tests {
 
     /// An ellipsoidal pool θ = T_m (1 + (1 − q)/2), q = (ξ/a)² + (y/b)² + (z/c)², ξ = x − x0,
     /// sampled on a cell-centred grid of spacing h below z = 0, scanned along +x at speed v:
-    /// length 2a, width 2b, depth c to within the grid; at the trailing point (ξ ≈ −a)
-    /// ∇θ = T_m (−ξ/a², −y/b², −z/c²), so G = T_m/a, R = v and G·R = v T_m/a to O(h/a).
+    /// length 2a, width 2b, depth c to a fraction of the grid (the isotherm projection: one
+    /// Newton step on a quadratic field errs by O(h²/a); measured 0.02–0.09 h); at the
+    /// trailing point (ξ ≈ −a) ∇θ = T_m (−ξ/a², −y/b², −z/c²), so G = T_m/a, R = v and
+    /// G·R = v T_m/a to O(h/a) (the gradient fitted around the trailing point and taken at
+    /// the top: G 0.9 % and R 0.12 % here, 0.3 % and 0.002 % on the narrower axis b; a single
+    /// point's G was 4 % and 7 % off).
     #[test]
     fn an_ellipsoidal_pool_is_measured_to_the_grid() {
         let (tm, h, x0, a, b, c, v) = (1700.0, 0.5e-6, 50e-6, 20e-6, 10e-6, 8e-6, 0.8);
@@ -353,23 +485,35 @@ mod tests {
                 }
             }
         }
-        let part = PoolPartial::of(&x, &th, &g, tm, [1.0, 0.0]);
+        // Each point stands for a cell h³; the projection reaches one spacing (6 v)^{1/3}.
+        let vol = vec![h * h * h; x.len()];
+        let mean = |dir: [f64; 2]| {
+            let p = PoolPartial::of(&x, &th, &g, &vol, tm, dir);
+            let sums = PoolPartial::trailing_sums(&x, &th, &g, &vol, tm, p.trail, 0.0);
+            p.with_trailing_mean(sums, dir)
+        };
+        let part = mean([1.0, 0.0]);
         let pool = part.pool(0.0, Some(v)).expect("a pool");
-        assert!((pool.length - 2.0 * a).abs() <= 2.0 * h, "length {:e}", pool.length);
-        assert!((pool.width - 2.0 * b).abs() <= 2.0 * h, "width {:e}", pool.width);
-        assert!((pool.depth - c).abs() <= h, "depth {:e}", pool.depth);
+        println!(
+            "ellipsoid, h = {h:e}: length {:e} (2a {:e}), width {:e} (2b {:e}), depth {:e} (c {:e}), G {:e} (T_m/a {:e}), R {:?}",
+            pool.length, 2.0 * a, pool.width, 2.0 * b, pool.depth, c, pool.gradient, tm / a, pool.rate
+        );
+        assert!((pool.length - 2.0 * a).abs() <= 0.25 * h, "length {:e}", pool.length);
+        assert!((pool.width - 2.0 * b).abs() <= 0.25 * h, "width {:e}", pool.width);
+        assert!((pool.depth - c).abs() <= 0.25 * h, "depth {:e}", pool.depth);
         let rel = |u: f64, w: f64| (u / w - 1.0).abs();
-        assert!(rel(pool.gradient, tm / a) < 0.05, "G {:e} against {:e}", pool.gradient, tm / a);
-        assert!(rel(pool.rate.unwrap(), v) < 0.01, "R {:?}", pool.rate);
-        assert!(rel(pool.cooling_rate.unwrap(), v * tm / a) < 0.05, "G·R {:?}", pool.cooling_rate);
+        assert!(rel(pool.gradient, tm / a) < 0.02, "G {:e} against {:e}", pool.gradient, tm / a);
+        assert!(rel(pool.rate.unwrap(), v) < 0.005, "R {:?}", pool.rate);
+        assert!(rel(pool.cooling_rate.unwrap(), v * tm / a) < 0.02, "G·R {:?}", pool.cooling_rate);
         // Scanned along −y instead: length and width swap, the trailing point is at y ≈ +b.
-        let turned = PoolPartial::of(&x, &th, &g, tm, [0.0, -1.0]).pool(0.0, Some(v)).unwrap();
-        assert!((turned.length - 2.0 * b).abs() <= 2.0 * h && (turned.width - 2.0 * a).abs() <= 2.0 * h);
-        assert!(rel(turned.gradient, tm / b) < 0.05, "G {:e}", turned.gradient);
+        let turned = mean([0.0, -1.0]).pool(0.0, Some(v)).unwrap();
+        println!("turned: G {:e} (T_m/b {:e}), R {:?}", turned.gradient, tm / b, turned.rate);
+        assert!((turned.length - 2.0 * b).abs() <= 0.25 * h && (turned.width - 2.0 * a).abs() <= 0.25 * h);
+        assert!(rel(turned.gradient, tm / b) < 0.02, "G {:e}", turned.gradient);
         // Without a moving spot there is no R; without molten points no pool.
         let still = part.pool(0.0, None).unwrap();
         assert_eq!((still.rate, still.cooling_rate), (None, None));
-        assert_eq!(PoolPartial::of(&x, &th, &g, 1e9, [1.0, 0.0]).pool(0.0, Some(v)), None);
+        assert_eq!(PoolPartial::of(&x, &th, &g, &vol, 1e9, [1.0, 0.0]).pool(0.0, Some(v)), None);
     }
 
     /// The trailers of a ThermalQoi: the longest and widest pools seen survive a step without

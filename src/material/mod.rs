@@ -228,6 +228,13 @@ impl Thermal {
         Self::assemble(density, k, c.clone(), c, None, None)
     }
 
+    /// The same with a melting temperature that carries no latent heat: it only marks the
+    /// phase (solid below, liquid from T_m) and the melt pool; every property stays constant.
+    pub fn with_melting_temperature(mut self, tm: f64) -> Self {
+        self.melting = Some((tm, tm));
+        self
+    }
+
     fn assemble(
         density: f64,
         conductivity: Piecewise,

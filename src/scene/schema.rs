@@ -219,6 +219,12 @@ pub struct ConstantMaterial {
     pub conductivity_W_mK: f64,
     /// Specific heat capacity c.
     pub heat_capacity_J_kgK: f64,
+    /// A melting temperature without latent heat: the threshold of the melt-pool QoIs and of
+    /// the phase field only (the properties stay constant, so the system stays linear). For
+    /// verification against closed-form fields, e.g. the peer benchmark's exact pool
+    /// (jobs/peer/pool.py).
+    #[serde(default)]
+    pub melting_temperature_K: Option<f64>,
 }
 
 /// Laser heat source (chapter 5).

@@ -362,6 +362,9 @@ impl Material {
             positive("material.constant.density_kg_m3", c.density_kg_m3, "kg/m^3")?;
             positive("material.constant.conductivity_W_mK", c.conductivity_W_mK, "W/(m K)")?;
             positive("material.constant.heat_capacity_J_kgK", c.heat_capacity_J_kgK, "J/(kg K)")?;
+            if let Some(tm) = c.melting_temperature_K {
+                positive("material.constant.melting_temperature_K", tm, "K")?;
+            }
         }
         positive("material.initial_temperature_K", self.initial_temperature_K, "K")
     }

@@ -666,13 +666,21 @@ impl<'p> ThermalRun<'p> {
             _ => [1.0, 0.0],
         };
         let (theta_p, grad_p) = self.system.point_fields();
-        let p =
-            PoolPartial::of(&self.problem.cloud.point_position[..np], &theta_p[..np], &grad_p[..np], tm, dir);
+        let cloud = &self.problem.cloud;
+        let p = PoolPartial::of(
+            &cloud.point_position[..np],
+            &theta_p[..np],
+            &grad_p[..np],
+            &cloud.point_volume[..np],
+            tm,
+            dir,
+        );
         let d = &self.dist;
         let s_min = d.min(p.s_min);
         let gradient = d.min(if p.s_min == s_min { p.gradient } else { f64::INFINITY });
         let holds = p.s_min == s_min && p.gradient == gradient;
         let along = d.min(if holds && p.along.is_finite() { p.along } else { f64::INFINITY });
+        let trail = p.trail.map(|c| d.min(if holds { c } else { f64::INFINITY }));
         let g = PoolPartial {
             s_min,
             s_max: d.max(p.s_max),
@@ -681,7 +689,23 @@ impl<'p> ThermalRun<'p> {
             z_min: d.min(p.z_min),
             gradient,
             along: if along.is_finite() { along } else { f64::NAN },
+            trail,
+            molten: d.any(p.molten),
         };
+        if g.is_empty() {
+            return None;
+        }
+        let sums = PoolPartial::trailing_sums(
+            &cloud.point_position[..np],
+            &theta_p[..np],
+            &grad_p[..np],
+            &cloud.point_volume[..np],
+            tm,
+            trail,
+            self.state.qoi.top_z,
+        )
+        .map(|x| d.sum(x));
+        let g = g.with_trailing_mean(sums, dir);
         g.pool(self.state.qoi.top_z, speed)
     }
 
