@@ -405,3 +405,61 @@ fn fig7_2_ci_local_absorption_diverges_non_local_converges() {
         assert!(t_abs[i] < t_loc[i], "mesh {i}: {} vs {}", t_abs[i], t_loc[i]);
     }
 }
+
+/// The speed–accuracy map of the peer problem at CI size (jobs/studies/peer-map-ci.toml,
+/// written by jobs/peer/map.py from the exact solution): every probe's error is against its
+/// exact value, the pooled figure is sqrt(mean error²) / the exact peak rise, the surface flux
+/// beats the layer form and refining the edge helps at every setting, and the cheapest case
+/// per target is the least wall time among the cases that meet it.
+#[test]
+fn peer_map_ci_study_finds_the_cheapest_settings() {
+    let out = scratch("study-peer-map");
+    let so = run_study("peer-map-ci", &out, Duration::from_secs(600));
+    assert!(so.contains("Cheapest case per accuracy target"), "{so}");
+    let j = study_json(&out);
+    let scale = j["accuracy"]["scale"].as_f64().unwrap();
+    let exact = j["exact"].as_object().unwrap().clone();
+    assert_eq!(exact.len(), 9, "nine probes with exact values");
+    let (h, rows) = csv_rows(&out.join("study.csv"));
+    let mut by_setting = std::collections::BTreeMap::new();
+    for r in &rows {
+        assert_eq!(r[col(&h, "status")], "ok", "{r:?}");
+        // The pooled figure from the probe errors, and each error from the exact value.
+        let mut sq = 0.0;
+        for (q, e) in &exact {
+            let v = num(&h, r, q);
+            let err = num(&h, r, &format!("{q}.error"));
+            assert!((err - (v - e.as_f64().unwrap()).abs()).abs() <= 1e-9 * v, "{q}");
+            sq += err * err;
+        }
+        let pooled = num(&h, r, "accuracy.error");
+        assert!((pooled - (sq / 9.0).sqrt() / scale).abs() <= 1e-12, "pooled {pooled}");
+        let key = (r[col(&h, "time.dt_s")].clone(), r[col(&h, "laser.source")].clone());
+        let edge = num(&h, r, "geometry.edge_length_m");
+        by_setting.entry(key).or_insert_with(Vec::new).push((edge, pooled, num(&h, r, "wall_s")));
+    }
+    for ((dt, source), v) in &by_setting {
+        let (coarse, fine) = (v.iter().find(|x| x.0 > 9e-6).unwrap(), v.iter().find(|x| x.0 < 9e-6).unwrap());
+        assert!(fine.1 < coarse.1, "dt {dt} {source}: {} at the finer edge against {}", fine.1, coarse.1);
+    }
+    for (dt, _) in by_setting.keys() {
+        let e = |s: &str| by_setting[&(dt.clone(), s.to_owned())].iter().map(|x| x.1).fold(0.0, f64::max);
+        assert!(e("surface-flux") < e("gaussian"), "dt {dt}: the surface flux should beat the layer");
+    }
+    // The cheapest case per target, recomputed from the rows.
+    for c in j["cheapest"].as_array().unwrap() {
+        let target = c["target"].as_f64().unwrap();
+        let best = rows
+            .iter()
+            .filter(|r| num(&h, r, "accuracy.error") <= target)
+            .min_by(|a, b| num(&h, a, "wall_s").total_cmp(&num(&h, b, "wall_s")));
+        match best {
+            Some(r) => {
+                assert_eq!(c["case"].as_u64().unwrap().to_string(), r[col(&h, "case")], "target {target}")
+            }
+            None => assert!(c["case"].is_null(), "target {target}"),
+        }
+    }
+    assert!(!j["cheapest"][0]["case"].is_null(), "5 % is reached at CI size: {}", j["cheapest"]);
+    assert_png(&out.join("plots/accuracy-vs-wall.png"));
+}

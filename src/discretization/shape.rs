@@ -566,7 +566,11 @@ impl Cloud {
 /// nearest support node) and β = γ_LME / h², as at the points. The union puts x inside the
 /// hull of its support where one point's support (a Kuhn cell's few nodes) need not. Returns
 /// the (node index, N_I(x)) pairs, Σ N_I = 1, in ascending node index; a single (node, 1) when
-/// x is a node; `None` when the cloud is empty or LME has no solution at x (outside the hull).
+/// x is a node (to 1e-9 of the nearest point's node distance: a probe written as
+/// 1.4000000000000001e-4 is the node at 1.4e-4); `None` when the cloud is empty or LME has no
+/// solution at x (outside the hull). On the hull's boundary (a probe on a face of the body)
+/// LME's λ diverges; x is then moved towards the nearest point by PROBE_INWARD of its
+/// distance, an error of that fraction of a spacing times |∇θ|.
 pub fn probe_weights(
     node_position: &[[f64; 3]],
     point_position: &[[f64; 3]],
@@ -582,24 +586,33 @@ pub fn probe_weights(
     let mut sup: Vec<u32> = near.iter().flat_map(|&q| supports.of(q).iter().copied()).collect();
     sup.sort_unstable();
     sup.dedup();
-    if let Some(&i) = sup.iter().find(|&&i| d2(&node_position[i as usize], x) == 0.0) {
-        return Some(vec![(i, 1.0)]);
-    }
     let xp = &point_position[p];
     let r = supports
         .of(p)
         .iter()
         .map(|&i| d2(&node_position[i as usize], xp).sqrt())
         .fold(f64::INFINITY, f64::min);
+    let snap = (1e-9 * r) * (1e-9 * r);
+    if let Some(&i) = sup.iter().find(|&&i| d2(&node_position[i as usize], x) <= snap) {
+        return Some(vec![(i, 1.0)]);
+    }
     let coords: Vec<[f64; 3]> = sup.iter().map(|&i| node_position[i as usize]).collect();
     let h = 2.0 * r;
     let lme = LmeParams { gamma: gamma_lme, ..Default::default() };
     let beta = lme.gamma / (h * h);
     let (mut n, mut grad) = (vec![0.0; sup.len()], vec![[0.0; 3]; sup.len()]);
     let mut lam = [0.0; 3];
-    lme_shape_functions(x, &coords, beta, h, &mut lam, &mut n, &mut grad, &lme).ok()?;
+    if lme_shape_functions(x, &coords, beta, h, &mut lam, &mut n, &mut grad, &lme).is_err() {
+        let inward: [f64; 3] = std::array::from_fn(|k| x[k] + PROBE_INWARD * (xp[k] - x[k]));
+        lam = [0.0; 3];
+        lme_shape_functions(&inward, &coords, beta, h, &mut lam, &mut n, &mut grad, &lme).ok()?;
+    }
     Some(sup.into_iter().zip(n).collect())
 }
+
+/// How far a probe on the hull's boundary is moved towards its nearest point, as a fraction
+/// of the distance ([`probe_weights`]).
+pub const PROBE_INWARD: f64 = 1e-6;
 
 /// How many nearest material points lend their supports to a probe ([`probe_weights`]).
 pub const PROBE_NEIGHBOURS: usize = 8;

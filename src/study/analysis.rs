@@ -78,6 +78,23 @@ pub enum ReferenceKind {
     Richardson,
     /// The finest case of the group (when Richardson gave no value or several knobs refine).
     FinestCase,
+    /// The study's `exact` value.
+    Exact,
+}
+
+/// The cheapest case that meets one accuracy target of `[accuracy]`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Cheapest {
+    /// The target.
+    pub target: f64,
+    /// The case (1-based), `None` when no case meets it.
+    pub case: Option<usize>,
+    /// Its wall time [s].
+    pub wall_s: Option<f64>,
+    /// Its accuracy figure.
+    pub error: Option<f64>,
+    /// Its knob values (`key=value`).
+    pub knobs: Vec<String>,
 }
 
 /// Richardson along one refinement knob for one QoI and one group of the other knobs.
@@ -123,6 +140,11 @@ pub struct Analysis {
     pub reference: Vec<Vec<Option<(f64, ReferenceKind)>>>,
     /// `error[case][qoi]` = |q − reference|.
     pub error: Vec<Vec<Option<f64>>>,
+    /// `accuracy[case]`: sqrt(mean of error² over `[accuracy].qoi`) / scale (`None` without
+    /// `[accuracy]` or when an error is missing).
+    pub accuracy: Vec<Option<f64>>,
+    /// The cheapest case per target of `[accuracy]`.
+    pub cheapest: Vec<Cheapest>,
 }
 
 /// The group key of a case with respect to knob `skip`: the other knobs' `key=value`.
@@ -190,13 +212,16 @@ pub fn analyse(study: &Study, cases: &[Case], results: &[CaseResult]) -> Analysi
     // first, in zip mode), else the finest case of the group over all refinement knobs.
     let mut reference = vec![vec![None; nq]; cases.len()];
     let mut error = vec![vec![None; nq]; cases.len()];
-    if !refine.is_empty() {
+    if !refine.is_empty() || study.exact.iter().any(Option::is_some) {
         let single = refine.len() == 1 || study.mode == Mode::Zip;
         for (ci, c) in cases.iter().enumerate() {
             let g_all = group_of(study, c, &refine);
             for (qi, q) in study.qoi.iter().enumerate() {
-                let mut r = None;
-                if single {
+                let mut r = study.exact[qi].map(|v| (v, ReferenceKind::Exact));
+                if r.is_none() && refine.is_empty() {
+                    continue;
+                }
+                if r.is_none() && single {
                     let k = &study.knobs[refine[0]].key;
                     let g = group_of(study, c, &refine[..1]);
                     r = richardson
@@ -232,7 +257,48 @@ pub fn analyse(study: &Study, cases: &[Case], results: &[CaseResult]) -> Analysi
             }
         }
     }
-    Analysis { values, richardson, reference, error }
+    let (accuracy, cheapest) = accuracy_of(study, cases, results, &error);
+    Analysis { values, richardson, reference, error, accuracy, cheapest }
+}
+
+/// The pooled error of every case and the cheapest case per target (least wall time among
+/// the successful cases that meet it; ties to the earlier case).
+fn accuracy_of(
+    study: &Study,
+    cases: &[Case],
+    results: &[CaseResult],
+    error: &[Vec<Option<f64>>],
+) -> (Vec<Option<f64>>, Vec<Cheapest>) {
+    let Some(acc) = &study.accuracy else { return (vec![None; cases.len()], Vec::new()) };
+    let pooled: Vec<Option<f64>> = error
+        .iter()
+        .map(|e| {
+            let sq: Option<f64> = acc.qoi.iter().map(|&qi| e[qi].map(|x| x * x)).sum();
+            sq.map(|s| (s / acc.qoi.len() as f64).sqrt() / acc.scale)
+        })
+        .collect();
+    let wall = |ci: usize| results[ci].summary.as_ref().and_then(|s| resolve(s, "wall_s"));
+    let cheapest = acc
+        .targets
+        .iter()
+        .map(|&target| {
+            let best = (0..cases.len())
+                .filter(|&ci| results[ci].is_ok() && pooled[ci].is_some_and(|e| e <= target))
+                .filter_map(|ci| Some((ci, wall(ci)?)))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match best {
+                Some((ci, w)) => Cheapest {
+                    target,
+                    case: Some(cases[ci].index),
+                    wall_s: Some(w),
+                    error: pooled[ci],
+                    knobs: cases[ci].overrides(&study.knobs),
+                },
+                None => Cheapest { target, case: None, wall_s: None, error: None, knobs: Vec::new() },
+            }
+        })
+        .collect();
+    (pooled, cheapest)
 }
 
 #[cfg(test)]
@@ -318,5 +384,72 @@ mod tests {
         assert_eq!(an.reference[0][0].unwrap(), (3.0, ReferenceKind::FinestCase));
         assert_eq!(an.error[3][0], Some(0.0));
         assert!((an.error[0][0].unwrap() - 2.0).abs() < 1e-12);
+    }
+
+    /// Exact references and the accuracy figure: two probes with known exact values, errors
+    /// that fall with the edge and grow with the time step, wall times that grow as the edge
+    /// shrinks; the cheapest case per target is the one derived by hand below.
+    #[test]
+    fn exact_references_pick_the_cheapest_case_per_target() {
+        let st = study(
+            "base = \"../scenes/cube-uniform-ci.toml\"\nqoi = [\"a\", \"b\", \"max_temperature_K\"]\n\
+             exact = { a = 1000.0, b = 500.0 }\n\
+             [accuracy]\nscale = 100.0\ntargets = [0.05, 0.02, 0.005]\n\
+             [[knob]]\nkey = \"geometry.edge_length_m\"\nvalues = [1e-5, 5e-6]\n\
+             [[knob]]\nkey = \"time.dt_s\"\nvalues = [2e-6, 1e-6]\n",
+        );
+        assert_eq!(st.exact, vec![Some(1000.0), Some(500.0), None]);
+        assert_eq!(st.accuracy.as_ref().unwrap().qoi, vec![0, 1]);
+        let cases = crate::study::spec::cases(&st);
+        // a errs by 4e5·h + 1e6·dt, b by twice that; the rms over (a, b) is
+        // sqrt((e² + 4e²)/2) = e·sqrt(2.5), over the scale 100.
+        let results: Vec<CaseResult> = cases
+            .iter()
+            .map(|c| {
+                let (h, dt) = (as_f64(&c.values[0]).unwrap(), as_f64(&c.values[1]).unwrap());
+                let e = 4e5 * h + 1e6 * dt;
+                let wall = 1e-5 / h * 2e-6 / dt; // 1, 2, 2, 4 s
+                result(serde_json::json!({"wall_s": wall, "qoi": {"a": 1000.0 + e, "b": 500.0 - 2.0 * e, "max_temperature_K": 1.0}}))
+            })
+            .collect();
+        let an = analyse(&st, &cases, &results);
+        assert_eq!(an.reference[0][0], Some((1000.0, ReferenceKind::Exact)));
+        assert_eq!(an.reference[0][2], None, "no exact value and no refinement knob: no error");
+        let e = |h: f64, dt: f64| (4e5 * h + 1e6 * dt) * 2.5f64.sqrt() / 100.0;
+        // cases: (1e-5, 2e-6) 0.0949, (1e-5, 1e-6) 0.0791, (5e-6, 2e-6) 0.0711, (5e-6, 1e-6) 0.0474
+        for (ci, (h, dt)) in [(1e-5, 2e-6), (1e-5, 1e-6), (5e-6, 2e-6), (5e-6, 1e-6)].into_iter().enumerate()
+        {
+            assert!((an.accuracy[ci].unwrap() - e(h, dt)).abs() < 1e-12, "case {ci}");
+        }
+        // 5 %: only case 4 (4 s) meets it; 2 % and 0.5 %: none.
+        assert_eq!(an.cheapest[0].case, Some(4));
+        assert_eq!(an.cheapest[0].wall_s, Some(4.0));
+        assert_eq!(an.cheapest[0].knobs, vec!["geometry.edge_length_m=5e-6", "time.dt_s=1e-6"]);
+        assert_eq!((an.cheapest[1].case, an.cheapest[2].case), (None, None));
+        // With a ten times looser scale every case meets 5 % and 2 %: the cheapest is case 1
+        // (1 s); 0.5 % only case 4 (0.474 %).
+        let mut loose = st.clone();
+        loose.accuracy.as_mut().unwrap().scale = 1000.0;
+        let an = analyse(&loose, &cases, &results);
+        let picked: Vec<Option<usize>> = an.cheapest.iter().map(|c| c.case).collect();
+        assert_eq!(picked, vec![Some(1), Some(1), Some(4)]);
+    }
+
+    #[test]
+    fn exact_values_are_checked() {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("jobs/studies/x.toml");
+        let head = "base = \"../scenes/cube-uniform-ci.toml\"\nqoi = [\"a\"]\n";
+        let knob = "[[knob]]\nkey = \"time.dt_s\"\nvalues = [1e-6]\n";
+        // The knob last: top-level keys after a [[knob]] header would belong to it.
+        let err = |extra: &str| {
+            crate::study::spec::parse(&format!("{head}{extra}{knob}"), &p).unwrap_err().to_string()
+        };
+        assert!(err("exact = { b = 1.0 }\n").contains("exact.b"), "{}", err("exact = { b = 1.0 }\n"));
+        assert!(err("exact = { a = nan }\n").contains("exact.a: must be a finite"));
+        assert!(err("[accuracy]\nscale = 1.0\ntargets = [0.01]\n").contains("accuracy.qoi"));
+        assert!(err("exact = { a = 1.0 }\n[accuracy]\nscale = 0.0\ntargets = [0.01]\n")
+            .contains("accuracy.scale"));
+        assert!(err("exact = { a = 1.0 }\n[accuracy]\nscale = 1.0\ntargets = [-1.0]\n")
+            .contains("accuracy.targets.0"));
     }
 }

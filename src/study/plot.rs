@@ -480,6 +480,48 @@ pub fn write_all(
         draw(&path, &chart)?;
         written.push(path);
     }
+    // The pooled accuracy figure against cost, with the Pareto front and the targets.
+    if let Some(acc) = &study.accuracy {
+        let pts: Vec<(f64, f64, usize)> = cases
+            .iter()
+            .enumerate()
+            .filter(|(ci, _)| ok[*ci])
+            .filter_map(|(ci, c)| {
+                let wall =
+                    results[ci].summary.as_ref().and_then(|s| s.get("wall_s")).and_then(|w| w.as_f64())?;
+                Some((wall, an.accuracy[ci]?, c.index))
+            })
+            .filter(|p| p.1 > 0.0 && p.0 > 0.0)
+            .collect();
+        if !pts.is_empty() {
+            let xy: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
+            let front = pareto_front(&xy);
+            let chart = Chart {
+                title: format!("{}: pooled error vs wall time", study.title),
+                x_label: "wall time [s]".into(),
+                y_label: format!("rms error / {:e} [-]", acc.scale),
+                log_x: true,
+                log_y: true,
+                categories: None,
+                series: vec![Series {
+                    label: "cases (number beside)".into(),
+                    points: xy,
+                    notes: pts.iter().map(|p| format!("  {}", p.2)).collect(),
+                    line: false,
+                }],
+                hlines: acc
+                    .targets
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &t)| HLine { label: format!("target {t}"), y: t, color: i + 1 })
+                    .collect(),
+                front: Some(("Pareto front".into(), front)),
+            };
+            let path = dir.join("accuracy-vs-wall.png");
+            draw(&path, &chart)?;
+            written.push(path);
+        }
+    }
     Ok(written)
 }
 
@@ -487,7 +529,9 @@ pub fn write_all(
 fn error_label(q: &str, an: &Analysis, qi: usize) -> String {
     let kinds: Vec<ReferenceKind> = an.reference.iter().filter_map(|r| r[qi].map(|x| x.1)).collect();
     let (stem, unit) = unit_of(q);
-    let reference = if kinds.iter().all(|k| *k == ReferenceKind::Richardson) {
+    let reference = if kinds.iter().all(|k| *k == ReferenceKind::Exact) {
+        "exact"
+    } else if kinds.iter().all(|k| *k == ReferenceKind::Richardson) {
         "q* (Richardson)"
     } else if kinds.iter().all(|k| *k == ReferenceKind::FinestCase) {
         "finest case"

@@ -27,9 +27,9 @@ fn summary_num(r: &CaseResult, path: &str) -> Option<f64> {
     r.summary.as_ref().and_then(|s| resolve(s, path))
 }
 
-/// Whether the study has error columns (some knob refines).
+/// Whether the study has error columns (some knob refines, or exact values are given).
 fn has_errors(study: &Study) -> bool {
-    study.knobs.iter().any(|k| k.refinement)
+    study.knobs.iter().any(|k| k.refinement) || study.exact.iter().any(Option::is_some)
 }
 
 /// The header of study.csv.
@@ -41,6 +41,9 @@ pub fn csv_header(study: &Study) -> Vec<String> {
         if has_errors(study) {
             h.push(format!("{q}.error"));
         }
+    }
+    if study.accuracy.is_some() {
+        h.push("accuracy.error".to_owned());
     }
     h.extend(
         ["wall_s", "elapsed_s", "peak_rss_bytes", "steps", "nodes", "points", "message"].map(String::from),
@@ -67,6 +70,9 @@ pub fn write_csv(
             if has_errors(study) {
                 row.push(num(an.error[ci][qi]));
             }
+        }
+        if study.accuracy.is_some() {
+            row.push(num(an.accuracy[ci]));
         }
         row.push(num(summary_num(r, "wall_s")));
         row.push(format!("{:.3}", r.elapsed_s));
@@ -141,6 +147,7 @@ pub fn write_json(
                 "overrides": plan.overrides(c),
                 "command": plan.command_line(c),
                 "qoi": qoi,
+                "accuracy_error": an.accuracy[ci],
                 "wall_s": summary_num(r, "wall_s"),
                 "elapsed_s": r.elapsed_s,
                 "peak_rss_bytes": summary_num(r, "peak_rss_bytes"),
@@ -164,13 +171,34 @@ pub fn write_json(
         "knobs": knobs,
         "cases": case_rows,
         "richardson": an.richardson,
+        "exact": study.qoi.iter().zip(&study.exact).filter_map(|(q, e)| Some((q.clone(), json!((*e)?)))).collect::<serde_json::Map<String, Value>>(),
+        "accuracy": study.accuracy.as_ref().map(|a| json!({
+            "qoi": a.qoi.iter().map(|&i| study.qoi[i].clone()).collect::<Vec<_>>(),
+            "scale": a.scale,
+            "targets": a.targets,
+        })),
+        "cheapest": an.cheapest,
     });
     let text = serde_json::to_string_pretty(&doc).map_err(|e| StudyError::io(path, e.into()))?;
     std::fs::write(path, text + "\n").map_err(|e| StudyError::io(path, e))
 }
 
-/// Print the Richardson estimates.
+/// Print the Richardson estimates and the cheapest case per accuracy target.
 pub fn print_summary(an: &Analysis) {
+    if !an.cheapest.is_empty() {
+        println!("Cheapest case per accuracy target (pooled error over [accuracy].qoi / scale):");
+        for c in &an.cheapest {
+            match (c.case, c.wall_s, c.error) {
+                (Some(i), Some(w), Some(e)) => println!(
+                    "  {:>6.2} %: case {i}, {w:.2} s, error {:.3} % — {}",
+                    100.0 * c.target,
+                    100.0 * e,
+                    c.knobs.join(" ")
+                ),
+                _ => println!("  {:>6.2} %: no case reaches it", 100.0 * c.target),
+            }
+        }
+    }
     if an.richardson.is_empty() {
         return;
     }

@@ -36,6 +36,40 @@ pub struct StudyFile {
     pub timeout_s: f64,
     /// The knobs swept.
     pub knob: Vec<KnobFile>,
+    /// Exact values of some QoIs (`exact = { probe_a_temperature_K = 1234.5 }`, keys as in
+    /// `qoi`): each case's error of such a QoI is |q − exact| instead of the Richardson or
+    /// finest-case reference.
+    #[serde(default)]
+    pub exact: std::collections::BTreeMap<String, f64>,
+    /// One accuracy figure per case and the cheapest case for each target (`[accuracy]`).
+    #[serde(default)]
+    pub accuracy: Option<AccuracyFile>,
+}
+
+/// `[accuracy]`: e = sqrt(mean over `qoi` of error²) / `scale` per case, and for each of
+/// `targets` the case of least wall time with e ≤ target — the cheapest settings for that
+/// accuracy (issue #15 item 5: 5 %, 2 %, 1 % on the peer problem).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AccuracyFile {
+    /// The QoIs whose errors are pooled (default: every QoI with an `exact` value).
+    #[serde(default)]
+    pub qoi: Option<Vec<String>>,
+    /// The error unit (e.g. the exact peak rise, for a relative rms).
+    pub scale: f64,
+    /// Relative accuracy targets, e.g. `[0.05, 0.02, 0.01]`.
+    pub targets: Vec<f64>,
+}
+
+/// A validated `[accuracy]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Accuracy {
+    /// Indices into the study's QoIs.
+    pub qoi: Vec<usize>,
+    /// The error unit.
+    pub scale: f64,
+    /// Targets, as given.
+    pub targets: Vec<f64>,
 }
 
 fn one() -> u32 {
@@ -165,6 +199,10 @@ pub struct Study {
     pub timeout_s: f64,
     /// Knobs.
     pub knobs: Vec<Knob>,
+    /// `exact[qoi]`: the exact value of each QoI, if the study gives one.
+    pub exact: Vec<Option<f64>>,
+    /// The accuracy figure and its targets, if asked for.
+    pub accuracy: Option<Accuracy>,
 }
 
 /// One case: the knob values (one per knob, in knob order).
@@ -289,6 +327,62 @@ fn validate(f: StudyFile, text: &str, path: &Path) -> Result<Study, StudyError> 
             ));
         }
     }
+    for (k, v) in &f.exact {
+        if !f.qoi.contains(k) {
+            return Err(StudyError::input(
+                format!("exact.{k}"),
+                format!("`{k}` is not one of the study's qoi ({})", f.qoi.join(", ")),
+            ));
+        }
+        if !v.is_finite() {
+            return Err(StudyError::input(format!("exact.{k}"), format!("must be a finite number, got {v}")));
+        }
+    }
+    let exact: Vec<Option<f64>> = f.qoi.iter().map(|q| f.exact.get(q).copied()).collect();
+    let accuracy = match f.accuracy {
+        None => None,
+        Some(a) => {
+            let names =
+                a.qoi.unwrap_or_else(|| f.qoi.iter().filter(|q| f.exact.contains_key(*q)).cloned().collect());
+            if names.is_empty() {
+                return Err(StudyError::input(
+                    "accuracy.qoi",
+                    "no QoI to pool: give `exact` values or `accuracy.qoi`",
+                ));
+            }
+            let mut idx = Vec::with_capacity(names.len());
+            for (i, n) in names.iter().enumerate() {
+                match f.qoi.iter().position(|q| q == n) {
+                    Some(j) => idx.push(j),
+                    None => {
+                        return Err(StudyError::input(
+                            format!("accuracy.qoi.{i}"),
+                            format!("`{n}` is not one of the study's qoi"),
+                        ))
+                    }
+                }
+            }
+            if !(a.scale > 0.0 && a.scale.is_finite()) {
+                return Err(StudyError::input(
+                    "accuracy.scale",
+                    format!("must be a positive number, got {}", a.scale),
+                ));
+            }
+            if a.targets.is_empty() {
+                return Err(StudyError::input(
+                    "accuracy.targets",
+                    "give at least one target, e.g. [0.05, 0.02, 0.01]",
+                ));
+            }
+            if let Some(i) = a.targets.iter().position(|t| !(*t > 0.0 && t.is_finite())) {
+                return Err(StudyError::input(
+                    format!("accuracy.targets.{i}"),
+                    format!("must be a positive number, got {}", a.targets[i]),
+                ));
+            }
+            Some(Accuracy { qoi: idx, scale: a.scale, targets: a.targets })
+        }
+    };
     let title = f.title.unwrap_or_else(|| {
         path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "study".into())
     });
@@ -303,6 +397,8 @@ fn validate(f: StudyFile, text: &str, path: &Path) -> Result<Study, StudyError> 
         mode: f.mode,
         timeout_s: f.timeout_s,
         knobs,
+        exact,
+        accuracy,
     })
 }
 
