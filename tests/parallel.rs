@@ -86,6 +86,16 @@ fn one_two_three_with(scene: &str, tag: &str, extra: &[&str]) -> [(f64, f64, f64
         assert_eq!(owned, s["counts"]["points"].as_u64().unwrap(), "every point owned once");
         assert_eq!(owned_nodes, s["counts"]["nodes"].as_u64().unwrap(), "every node owned once");
         assert!(ranks.iter().all(|r| r["owned_points"].as_u64().unwrap() > 0), "{tag}: an empty part");
+        // Peak memory per rank, and the largest as the run's.
+        let rss: Vec<u64> = s["peak_rss_bytes_per_rank"]
+            .as_array()
+            .expect("per-rank memory")
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
+        assert_eq!(rss.len(), n, "{tag}: one peak per rank");
+        assert!(rss.iter().all(|&b| b > 0), "{tag}: {rss:?}");
+        assert_eq!(rss.iter().copied().max(), s["peak_rss_bytes"].as_u64(), "{tag}");
         let imb = s["counts"]["decomposition"]["point_imbalance"].as_f64().unwrap();
         assert!(imb < 0.25, "{tag} on {n} ranks: point imbalance {imb}");
         check_ray_work(&r1, dir, tag);

@@ -84,6 +84,9 @@ pub struct Summary {
     pub mode: String,
     /// Peak resident memory of the largest rank [bytes] (VmHWM).
     pub peak_rss_bytes: u64,
+    /// Peak resident memory of every rank [bytes], in rank order (issue #18: memory per rank
+    /// should fall as (N/P + halo); while the set-up is replicated it does not).
+    pub peak_rss_bytes_per_rank: Vec<u64>,
 }
 
 /// This process's peak resident set size (VmHWM of /proc/self/status) in bytes; 0 if unknown.

@@ -315,12 +315,10 @@ where
     };
 
     let rows = stages.reduce(world);
-    let mut peak = 0u64;
-    world.all_reduce_into(
-        &crate::diagnostics::summary::peak_rss_bytes(),
-        &mut peak,
-        mpi::collective::SystemOperation::max(),
-    );
+    let mine = crate::diagnostics::summary::peak_rss_bytes();
+    let mut per_rank = vec![0u64; world.size() as usize];
+    world.all_gather_into(&mine, &mut per_rank[..]);
+    let peak = per_rank.iter().copied().max().unwrap_or(0);
     let wall_s = t0.elapsed().as_secs_f64();
     let unused = petsc.report_unused_options()?;
     qoi.insert("petsc_unused_options".to_owned(), unused as f64);
@@ -350,6 +348,7 @@ where
             energy,
             mode: mode.clone(),
             peak_rss_bytes: peak,
+            peak_rss_bytes_per_rank: per_rank,
         };
         summary.write(out).map_err(|e| Failure::Output(format!("{}: {e}", out.display())))?;
         println!("{}", format_table(&rows, wall_s, world.size()));
