@@ -791,6 +791,10 @@ pub struct Time {
     /// Scheme.
     #[serde(default)]
     pub scheme: Scheme,
+    /// Implicit time integrator: the seed's backward Euler, or variable-step BDF2
+    /// ([`crate::solver::thermal::Bdf2`]); implicit thermal runs only.
+    #[serde(default)]
+    pub integrator: Integrator,
     /// Explicit steps above the stability bound: substep or refuse.
     #[serde(default)]
     pub over_limit: OverLimit,
@@ -813,6 +817,17 @@ pub enum Scheme {
     Explicit,
     /// Backward Euler / Newton on PETSc.
     Implicit,
+}
+
+/// Time integrator of the implicit thermal step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Integrator {
+    /// Backward Euler (the seed's implicit step), first order.
+    #[default]
+    BackwardEuler,
+    /// Variable-step BDF2 in enthalpy form, second order; its first step is backward Euler.
+    Bdf2,
 }
 
 /// What an explicit step above the stability bound does.

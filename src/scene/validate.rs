@@ -93,6 +93,22 @@ impl Scene {
                 format!("{} s is longer than time.end_s = {} s", t.dt_s, t.end_s),
             ));
         }
+        if t.integrator == Integrator::Bdf2 {
+            if t.scheme != Scheme::Implicit {
+                return Err(SceneError::new(
+                    "time.integrator",
+                    "\"bdf2\" is an implicit integrator: it needs time.scheme = \"implicit\" (explicit \
+                     steps are forward Euler (6.9))",
+                ));
+            }
+            if self.physics.mechanics.is_mechanical() {
+                return Err(SceneError::new(
+                    "time.integrator",
+                    "\"bdf2\" is built for thermal runs only: thermo-mechanical runs step backward \
+                     Euler (set physics.mechanics = \"off\" or time.integrator = \"backward-euler\")",
+                ));
+            }
+        }
         if t.max_substeps == 0 {
             return Err(SceneError::new("time.max_substeps", "must allow at least 1 substep, got 0"));
         }

@@ -27,6 +27,9 @@
 //! | `qoi/cooling_time_s` | f64 `[1]` | first time every node is within `diagnostics.cooled_within_K` of the ambient (NaN = not reached; optional: files without it restart it unreached) |
 //! | `counters/limiter` | u64 `[2]` | limited conduction: tightening passes, steps that ran out of them (optional: files without it restart them from zero) |
 //! | `qoi/pool_extents_m` | f64 `[2]` | longest and widest melt pool seen (optional: files without it restart them from zero) |
+//! | `nodes/previous_temperature` | f64 `[n]` | θ^{n−1} of a two-step integrator (`time.integrator = "bdf2"`), aligned with `nodes/gid`; θ^n when `state/previous_dt_s` is 0 (optional: files without it restart without a previous step) |
+//! | `state/previous_dt_s` | f64 `[1]` | Δt_{n−1} of a two-step integrator, 0 = none (the next step is backward Euler) |
+//! | `energy/scheme_memory_J` | f64 `[1]` | BDF2: energy the two-step formula holds back against ∫(P − L) dt (optional: files without it restart it from zero) |
 //!
 //! The root attribute `scene_dir` is the directory relative scene paths are resolved against,
 //! `state_version` is [`STATE_VERSION`]. The writer chunk tables of `nodes/*` and `points/*`
@@ -115,6 +118,11 @@ fn unflat3(v: &[f64]) -> Vec<[f64; 3]> {
 const POOL_EXTENTS: &str = "qoi/pool_extents_m";
 const LIMITER_COUNTERS: &str = "counters/limiter";
 const COOLING_TIME: &str = "qoi/cooling_time_s";
+/// θ^{n−1}, Δt_{n−1} and the scheme's energy memory of a two-step integrator (optional: files
+/// without them restart with no previous step).
+const PREVIOUS_THETA: &str = "nodes/previous_temperature";
+const PREVIOUS_DT: &str = "state/previous_dt_s";
+const SCHEME_MEMORY: &str = "energy/scheme_memory_J";
 
 /// The replicated f64 scalars of a state, by column name.
 fn f64_scalars(s: &ThermalState, dt: f64) -> [(&'static str, f64); 17] {
@@ -190,6 +198,10 @@ pub fn write_state(
     let c = &s.counters;
     f.write_column(LIMITER_COUNTERS, 1, &only_u(&[c.limiter_passes, c.limiter_unmet_steps]))?;
     f.write_column(COOLING_TIME, 1, &only(&[s.qoi.cooling_time.unwrap_or(f64::NAN)]))?;
+    let previous = if s.history.dt_s > 0.0 { &s.history.theta } else { &s.theta };
+    f.write_column(PREVIOUS_THETA, 1, previous)?;
+    f.write_column(PREVIOUS_DT, 1, &only(&[s.history.dt_s]))?;
+    f.write_column(SCHEME_MEMORY, 1, &only(&[s.energy.scheme_memory]))?;
     if let Some(a) = &s.surface {
         f.write_column("surface/audit", 1, &only(&[a.discrete_j, a.continuum_j, a.max_relative_error]))?;
         f.write_column("surface/deposits", 1, &only_u(&[a.deposits]))?;
@@ -311,6 +323,7 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         emitted: 0.0,
         rays: None,
         surface: None,
+        history: Default::default(),
     };
     for (name, _) in f64_scalars(&template, 0.0) {
         x.insert(name, exact(f.read_all::<f64>(name)?, 1, name)?[0]);
@@ -347,6 +360,21 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         exact(f.read_all::<u64>(LIMITER_COUNTERS)?, 2, LIMITER_COUNTERS)?
     } else {
         vec![0, 0]
+    };
+    let previous_dt =
+        if f.exists(PREVIOUS_DT)? { exact(f.read_all::<f64>(PREVIOUS_DT)?, 1, PREVIOUS_DT)?[0] } else { 0.0 };
+    let history = if previous_dt > 0.0 && f.exists(PREVIOUS_THETA)? {
+        crate::solver::driver::StepHistory {
+            theta: exact(f.read_all::<f64>(PREVIOUS_THETA)?, n, PREVIOUS_THETA)?,
+            dt_s: previous_dt,
+        }
+    } else {
+        Default::default()
+    };
+    let scheme_memory = if f.exists(SCHEME_MEMORY)? {
+        exact(f.read_all::<f64>(SCHEME_MEMORY)?, 1, SCHEME_MEMORY)?[0]
+    } else {
+        0.0
     };
     let rays = if u["state/rays_on"] != 0 {
         let s = exact(f.read_all::<f64>("rays/scalars")?, 10, "rays/scalars")?;
@@ -411,6 +439,7 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
             boundary_loss: x["energy/boundary_loss_J"],
             stored_start: x["energy/stored_start_J"],
             stored: x["energy/stored_J"],
+            scheme_memory,
         },
         qoi,
         counters: Counters {
@@ -424,6 +453,7 @@ pub fn read_state(f: &mut ParFile) -> Result<(ThermalState, f64, [u64; 4]), Chec
         emitted: x["state/emitted_J"],
         rays,
         surface,
+        history,
     };
     Ok((state, x["state/dt_s"], [fp[0], fp[1], fp[2], fp[3]]))
 }

@@ -9,7 +9,7 @@ use crate::diagnostics::stages::Stages;
 use crate::parallel::Decomposition;
 use crate::petsc::Petsc;
 use crate::physics::thermal::{fried_rheinboldt_dt, gershgorin_lambda_max, ConductionRows};
-use crate::scene::{OverLimit, Scene, Scheme};
+use crate::scene::{Integrator, OverLimit, Scene, Scheme};
 use crate::setup::Problem;
 use crate::solver::newton::LinearWorkspace;
 use crate::solver::thermal::{StepOutcome, SystemError, ThermalSystem};
@@ -86,6 +86,10 @@ pub struct EnergyTotals {
     pub stored_start: f64,
     /// Stored enthalpy now.
     pub stored: f64,
+    /// BDF2: Σ of the steps' [`crate::solver::thermal::StepEnergy::scheme_memory`], the
+    /// energy the two-step formula holds back against ∫(P − L) dt (0 for backward Euler).
+    #[serde(default)]
+    pub scheme_memory: f64,
 }
 
 impl EnergyTotals {
@@ -99,7 +103,7 @@ impl EnergyTotals {
         let turnover = self.input.abs().max(dh.abs()).max(self.boundary_loss.abs());
         let level = self.stored_start.abs().max(self.stored.abs());
         let scale = if turnover >= 1e-12 * level { turnover } else { level };
-        (dh - self.input + self.boundary_loss).abs() / scale.max(f64::MIN_POSITIVE)
+        (dh - self.input + self.boundary_loss - self.scheme_memory).abs() / scale.max(f64::MIN_POSITIVE)
     }
 }
 
@@ -152,6 +156,19 @@ pub struct RunState {
     pub qoi: ThermalQoi,
     /// Work counters.
     pub counters: Counters,
+    /// The step before, for a two-step integrator (`time.integrator = "bdf2"`).
+    #[serde(default)]
+    pub history: StepHistory,
+}
+
+/// The previous step of a two-step integrator: θ^{n−1} of the local nodes and Δt_{n−1}
+/// (0 before the first step, which is then backward Euler).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StepHistory {
+    /// θ^{n−1} of the local nodes (owned, then ghosts) [K]; empty while `dt_s` = 0.
+    pub theta: Vec<f64>,
+    /// Δt_{n−1} [s], 0 = no previous step.
+    pub dt_s: f64,
 }
 
 /// The coldest or hottest node of a run, as it is now (issue #14's diagnostics).
@@ -364,6 +381,7 @@ impl<'p> ThermalRun<'p> {
                 energy: EnergyTotals { stored_start: stored, stored, ..Default::default() },
                 qoi,
                 counters: Counters::default(),
+                history: StepHistory::default(),
             },
             stability: StabilityInfo {
                 gershgorin_dt,
@@ -522,7 +540,12 @@ impl<'p> ThermalRun<'p> {
                     let input_w = self.sources(t0 + done, t0 + done + h_now)?;
                     let power = std::mem::take(&mut self.power);
                     let clock = std::time::Instant::now();
+                    let bdf2 = self.scene.time.integrator == Integrator::Bdf2;
+                    // θ^n, which becomes θ^{n−1} when the step converges.
+                    let theta_n = if bdf2 { self.state.theta.clone() } else { Vec::new() };
                     let r = {
+                        let hist = &self.state.history;
+                        let previous = (bdf2 && hist.dt_s > 0.0).then_some((&hist.theta[..], hist.dt_s));
                         self.system.implicit_step(
                             &mut ws,
                             &self.dist,
@@ -531,6 +554,7 @@ impl<'p> ThermalRun<'p> {
                             &power,
                             input_w,
                             &self.scene.solver.newton,
+                            previous,
                         )
                     };
                     self.power = power;
@@ -567,6 +591,10 @@ impl<'p> ThermalRun<'p> {
                             self.state.counters.line_search_backtracks += backtracks as u64;
                             self.state.energy.input += e.input;
                             self.state.energy.boundary_loss += e.boundary_loss;
+                            self.state.energy.scheme_memory += e.scheme_memory;
+                            if bdf2 {
+                                self.state.history = StepHistory { theta: theta_n, dt_s: h_now };
+                            }
                             self.source.commit();
                             done += h_now;
                         }
@@ -783,6 +811,7 @@ impl<'p> ThermalRun<'p> {
         self.system.apply_fixed(&mut self.state.theta);
         self.state.energy.stored_start = self.system.stored_energy(&self.state.theta, &self.dist);
         self.state.energy.stored = self.state.energy.stored_start;
+        self.state.history = StepHistory::default();
     }
 
     /// Finish: the gap indicator when the scene defines its box.
@@ -917,6 +946,9 @@ pub struct ThermalState {
     pub rays: Option<crate::rays::RayCheckpoint>,
     /// The lit surface's power audit, when the scene has one.
     pub surface: Option<crate::solver::sources::SurfaceAudit>,
+    /// θ^{n−1} aligned with `node_gid` and Δt_{n−1} of a two-step integrator (`theta` empty
+    /// and `dt_s` = 0 without one).
+    pub history: StepHistory,
 }
 
 impl ThermalRun<'_> {
@@ -941,6 +973,14 @@ impl ThermalRun<'_> {
             emitted: self.source.emitted,
             rays: self.source.rays.as_ref().map(|r| r.tracer.checkpoint()),
             surface: self.source.surface_audit,
+            history: StepHistory {
+                theta: if self.state.history.dt_s > 0.0 {
+                    self.state.history.theta[..no].to_vec()
+                } else {
+                    Vec::new()
+                },
+                dt_s: self.state.history.dt_s,
+            },
         }
     }
 
@@ -994,15 +1034,22 @@ impl ThermalRun<'_> {
         if let Some(why) = self.cloud_mismatch(&s) {
             return Err(RunError::Source(format!("the checkpoint's cloud does not fit the scene: {why}")));
         }
-        let mut by_gid: Vec<(u64, f64)> = s.node_gid.iter().copied().zip(s.theta.iter().copied()).collect();
-        by_gid.sort_unstable_by_key(|e| e.0);
-        let mut theta = Vec::with_capacity(self.state.theta.len());
-        for &g in &self.dist.nodes.global_ids {
-            match by_gid.binary_search_by_key(&g, |e| e.0) {
-                Ok(i) => theta.push(by_gid[i].1),
-                Err(_) => return Err(RunError::Source(format!("checkpoint has no temperature of node {g}"))),
+        let theta = self.by_local_gid(&s.node_gid, &s.theta, "temperature")?;
+        let history = if s.history.dt_s > 0.0 {
+            if s.history.theta.len() != s.node_gid.len() {
+                return Err(RunError::Source(format!(
+                    "checkpoint holds {} previous nodal temperatures for {} node ids",
+                    s.history.theta.len(),
+                    s.node_gid.len()
+                )));
             }
-        }
+            StepHistory {
+                theta: self.by_local_gid(&s.node_gid, &s.history.theta, "previous temperature")?,
+                dt_s: s.history.dt_s,
+            }
+        } else {
+            StepHistory::default()
+        };
         match (&mut self.source.rays, s.rays) {
             (Some(r), Some(ckpt)) => {
                 let (Some(l), Some(p)) =
@@ -1043,6 +1090,7 @@ impl ThermalRun<'_> {
             }
         }
         self.state.theta = theta;
+        self.state.history = history;
         self.state.time = s.time;
         self.state.step = s.step;
         self.state.energy = s.energy;
@@ -1060,6 +1108,21 @@ impl ThermalRun<'_> {
         }
         self.system.point_fields_at(&self.state.theta);
         Ok(())
+    }
+
+    /// The values `v` of the nodes `gid` (every node of a checkpoint) for this rank's local
+    /// nodes, in local order.
+    fn by_local_gid(&self, gid: &[u64], v: &[f64], what: &str) -> Result<Vec<f64>, RunError> {
+        let mut by_gid: Vec<(u64, f64)> = gid.iter().copied().zip(v.iter().copied()).collect();
+        by_gid.sort_unstable_by_key(|e| e.0);
+        let mut out = Vec::with_capacity(self.state.theta.len());
+        for &g in &self.dist.nodes.global_ids {
+            match by_gid.binary_search_by_key(&g, |e| e.0) {
+                Ok(i) => out.push(by_gid[i].1),
+                Err(_) => return Err(RunError::Source(format!("checkpoint has no {what} of node {g}"))),
+            }
+        }
+        Ok(out)
     }
 
     /// This rank's part of the problem (the whole problem on one rank).

@@ -250,6 +250,7 @@ impl TmRun {
                 qoi: crate::diagnostics::qoi::ThermalQoi::new(top_z, mat_melt)
                     .with_cooling(scene.boundary.ambient_K, scene.diagnostics.cooled_within_K),
                 counters: Default::default(),
+                history: Default::default(),
             },
             mech,
             mass: Vec::new(),
@@ -958,6 +959,7 @@ impl TmRun {
             emitted: self.source.emitted,
             rays: None,
             surface: self.source.surface_audit,
+            history: Default::default(),
         };
         let mech = crate::solver::checkpoint::MechanicsState {
             displacement: self.mech.u.clone(),

@@ -875,6 +875,13 @@ where
         relative_error: e.relative_error(),
         extra: Default::default(),
     };
+    if sc.time.integrator == crate::scene::Integrator::Bdf2 {
+        // The audit closes with the two-step formula's memory; without it, what is left is the
+        // O(Δt) lag of BDF2's stored energy behind ∫(P − L) dt.
+        let without = crate::solver::driver::EnergyTotals { scheme_memory: 0.0, ..e };
+        energy.extra.insert("scheme_memory_J".into(), e.scheme_memory);
+        energy.extra.insert("relative_error_without_memory".into(), without.relative_error());
+    }
     if let Some(a) = run.surface_audit() {
         // The discrete power on the laser-facing surface against the continuum integral of the
         // profile over the part of the beam that hits it.
@@ -948,6 +955,9 @@ where
             e.boundary_loss,
             e.relative_error()
         );
+        if sc.time.integrator == crate::scene::Integrator::Bdf2 {
+            println!("energy: BDF2 scheme memory {:.6e} J (in the audit above)", e.scheme_memory);
+        }
     }
     Ok((run.state.step, run.state.time))
 }

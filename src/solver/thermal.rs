@@ -39,6 +39,44 @@ pub struct StepEnergy {
     pub input: f64,
     /// Energy leaving through Robin surfaces and fixed-temperature nodes.
     pub boundary_loss: f64,
+    /// BDF2 only (0 for backward Euler): ΔH − input + loss of the step, the energy the
+    /// two-step formula moves between steps ([`Bdf2`]); computed from θ^n, θ^{n−1} and the
+    /// step's powers, not from θ^{n+1}, so the audit still checks the solve.
+    pub scheme_memory: f64,
+}
+
+/// Coefficients of one variable-step BDF2 step in enthalpy form,
+/// dH/dt(t_{n+1}) ≈ (a₀ H^{n+1} − a₁ H^n + a₂ H^{n−1}) / Δt_n, with ω = Δt_n / Δt_{n−1}:
+/// a₀ = (1 + 2ω)/(1 + ω), a₁ = 1 + ω, a₂ = ω²/(1 + ω).
+///
+/// Derivation: the quadratic p through (t_{n−1}, H^{n−1}), (t_n, H^n), (t_{n+1}, H^{n+1}),
+/// with τ = Δt_n, σ = Δt_{n−1}, has (Lagrange basis, differentiated at t_{n+1})
+/// p'(t_{n+1}) = H^{n+1} (1/τ + 1/(τ+σ)) − H^n (τ+σ)/(τσ) + H^{n−1} τ/(σ(τ+σ)).
+/// Times τ: a₀ = 1 + τ/(τ+σ) = 1 + ω/(1+ω) = (1+2ω)/(1+ω); a₁ = (τ+σ)/σ = 1 + ω;
+/// a₂ = τ²/(σ(τ+σ)) = ω²/(1+ω). Checks: a₀ − a₁ + a₂ = 0 (a constant has no rate), and on
+/// H = t: a₀ (t_n + τ) − a₁ t_n + a₂ (t_n − σ) = a₀ τ − a₂ σ = τ (a₀ − ω/(1+ω)) = τ, the exact
+/// rate; the error is O(τ²) (the formula is exact on quadratics). ω = 1 gives 3/2, 2, 1/2.
+/// The step solves the seed's balance (6.9) with this rate instead of backward Euler's
+/// (H^{n+1} − H^n)/Δt: m_I (a₀ h(θ_I) − a₁ h(θ_I^n) + a₂ h(θ_I^{n−1})) − Δt_n R_I(θ) = 0, which,
+/// divided by a₀, is backward Euler's system m_I (h(θ_I) − h*_I) − (Δt_n/a₀) R_I(θ) with
+/// h* = (a₁ h^n − a₂ h^{n−1})/a₀: the same residual and tangent with Δt_n/a₀ for Δt and h*
+/// for h(θ^n) ([`ThermalSystem::implicit_step`]). Zero-stable for ω < 1 + √2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bdf2 {
+    /// a₀.
+    pub a0: f64,
+    /// a₁.
+    pub a1: f64,
+    /// a₂.
+    pub a2: f64,
+}
+
+impl Bdf2 {
+    /// The coefficients for Δt_n = `dt` after Δt_{n−1} = `dt_prev`.
+    pub fn new(dt: f64, dt_prev: f64) -> Self {
+        let w = dt / dt_prev;
+        Self { a0: (1.0 + 2.0 * w) / (1.0 + w), a1: 1.0 + w, a2: w * w / (1.0 + w) }
+    }
 }
 
 /// How an implicit step ended.
@@ -637,10 +675,12 @@ impl ThermalSystem {
                 };
             });
         dist.forward(theta)?;
-        Ok(StepEnergy { input, boundary_loss })
+        Ok(StepEnergy { input, boundary_loss, scheme_memory: 0.0 })
     }
 
     /// One backward Euler step solved by Newton: F_I(θ) = m_I (h(θ_I) − h(θ_I^n)) − Δt R_I(θ),
+    /// or with `previous` = (θ^{n−1}, Δt_{n−1}) one BDF2 step ([`Bdf2`]): the same system with
+    /// Δt/a₀ for Δt and h* = (a₁ h(θ^n) − a₂ h(θ^{n−1}))/a₀ for h(θ^n);
     /// tangent m_I (c + c_L)(θ_I) δ_IL − Δt ∂R_I/∂θ_L with ∂R/∂θ including the dk/dθ term;
     /// linear solves by KSP (options prefix `thermal_`) on an MPIAIJ matrix whose owned rows
     /// each rank assembles completely from its local points (no off-rank entries). `theta`
@@ -656,9 +696,27 @@ impl ThermalSystem {
         power_p: &[f64],
         input_w: f64,
         newton: &Newton,
+        previous: Option<(&[f64], f64)>,
     ) -> Result<(StepOutcome, StepEnergy), SystemError> {
         let no = self.n_owned;
-        let h_old: Vec<f64> = theta.iter().map(|&t| self.disc.material.enthalpy(t)).collect();
+        let material = &self.disc.material;
+        let mut h_old: Vec<f64> = theta.iter().map(|&t| material.enthalpy(t)).collect();
+        // BDF2: Δt/a₀ and h*; the local part of Σ m (h* − h^n), the two-step formula's memory.
+        let (dt_bdf, memory_local) = match previous {
+            None => (dt, 0.0),
+            Some((theta_prev, dt_prev)) => {
+                let c = Bdf2::new(dt, dt_prev);
+                let mut memory = 0.0;
+                for (i, (h, &tp)) in h_old.iter_mut().zip(theta_prev).enumerate() {
+                    let star = (c.a1 * *h - c.a2 * material.enthalpy(tp)) / c.a0;
+                    if self.assembles_row(i) {
+                        memory += self.mass[i] * (star - *h);
+                    }
+                    *h = star;
+                }
+                (dt / c.a0, memory)
+            }
+        };
         let mut th = theta.to_vec();
         self.apply_fixed(&mut th);
         let input = dt * input_w;
@@ -672,7 +730,7 @@ impl ThermalSystem {
                 sys: self,
                 dist,
                 h_old: &h_old,
-                dt,
+                dt: dt_bdf,
                 power_p,
                 rows: &rows,
                 theta: Vec::new(),
@@ -701,7 +759,7 @@ impl ThermalSystem {
                 // The limiter was frozen at an iterate: does its α keep the bounds at the
                 // solution? If not, tighten it there and solve again from the solution.
                 let tol = newton.limiter_tolerance_K;
-                let excess = step.sys.tighten_limiter(&th, dist, dt, tol)?;
+                let excess = step.sys.tighten_limiter(&th, dist, dt_bdf, tol)?;
                 if excess <= tol || pass >= newton.limiter_passes {
                     let stats = &mut step.sys.limiter;
                     stats.passes += pass as u64;
@@ -725,7 +783,15 @@ impl ThermalSystem {
                 // The residual of the last iterate was evaluated at `th` (or, for a linear
                 // system without fixed nodes, taken as F + J δθ): self.rate is R(θ^{n+1}) at
                 // the fixed nodes, the only rates boundary_power reads.
-                let boundary_loss = dt * self.boundary_power(&th, dist);
+                let loss_w = self.boundary_power(&th, dist);
+                let boundary_loss = dt * loss_w;
+                // Σ_free rows: Σ m (h^{n+1} − h*) = (Δt/a₀)(P − L), so ΔH − Δt (P − L) =
+                // Σ m (h* − h^n) + (Δt/a₀ − Δt)(P − L).
+                let scheme_memory = if previous.is_some() {
+                    dist.sum(memory_local) + (dt_bdf - dt) * (input_w - loss_w)
+                } else {
+                    0.0
+                };
                 theta.copy_from_slice(&th);
                 Ok((
                     StepOutcome::Converged {
@@ -735,7 +801,7 @@ impl ThermalSystem {
                         backtracks: r.backtracks,
                         history: r.history,
                     },
-                    StepEnergy { input, boundary_loss },
+                    StepEnergy { input, boundary_loss, scheme_memory },
                 ))
             }
             NewtonOutcome::Diverged { reason, .. } => {
