@@ -118,6 +118,13 @@ def main():
                     help="meltpoint source forms: layer (the scene's gaussian layer source), layer-on-body (the same with "
                          "laser.layer_power = on-body), surface (the (5.4) surface flux), surface-galerkin (the same "
                          "with physics.conduction = galerkin: a linear system)")
+    ap.add_argument("--fenicsx-dt-factors", default="1",
+                    help="comma-separated factors of dt FEniCSx runs every edge at, e.g. 1,0.5,0.25 (backward Euler is "
+                         "fixed for FEniCSx: a smaller dt is how it lowers its time error)")
+    ap.add_argument("--meltpoint-dt-factors", default="1",
+                    help="comma-separated factors of dt meltpoint runs every edge and form at, e.g. 1,2")
+    ap.add_argument("--meltpoint-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a scene override for every meltpoint run (repeatable), e.g. discretization.gamma_lme=2")
     ap.add_argument("--no-dt-check", dest="dt_check", action="store_false",
                     help="skip the FEniCSx run at its finest edge with dt/2 (which measures the time-step error)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per configuration; the fastest counts")
@@ -140,6 +147,10 @@ def main():
                  # run (solver.newton.linear_steps = "reuse"), as FEniCSx assembles once.
                  "surface-galerkin": ["--set", "laser.source=surface-flux", "--set",
                                       "laser.profile=gaussian-untruncated", "--set", "physics.conduction=galerkin"]}
+    # The same with the second-order implicit integrator (time.integrator = "bdf2").
+    form_sets["surface-galerkin-bdf2"] = form_sets["surface-galerkin"] + ["--set", "time.integrator=bdf2"]
+    fx_factors = [float(x) for x in a.fenicsx_dt_factors.split(",") if x]
+    mp_factors = [float(x) for x in a.meltpoint_dt_factors.split(",") if x]
     for fm in forms:
         if fm not in form_sets:
             sys.exit(f"bench-peer: --meltpoint-forms: unknown form `{fm}` (known: {', '.join(form_sets)})")
@@ -216,10 +227,13 @@ def main():
     if fx_edges:
         wu = run(["mpirun", "-n", "1"] + fx + ["--edge", str(max(fx_edges)), "--t-end", str(prob.dt), "--out", str(out / "fenicsx-warmup.json")] + (["--dt", str(a.dt)] if a.dt else []), out / "fenicsx-warmup.log")
         print(f"  fenicsx warm-up (form compilation, not counted): {wu:.1f} s")
-    fx_runs = [(n, h, prob.dt) for n in ranks for h in fx_edges]
-    if a.dt_check and fx_edges:
+    fx_runs = [(n, h, prob.dt * f) for f in fx_factors for n in ranks for h in fx_edges]
+    if a.dt_check and fx_edges and (1, min(fx_edges), prob.dt / 2) not in fx_runs:
         fx_runs.append((1, min(fx_edges), prob.dt / 2))
-    mp_runs = [(n, h, fm) for fm in forms for n in ranks for h in mp_edges]
+    mp_runs = [(n, h, fm, prob.dt * f) for f in mp_factors for fm in forms for n in ranks for h in mp_edges]
+
+    def mp_tag(n, h, fm, dt):
+        return f"meltpoint-{fm}-n{n}-h{h:.4g}" + ("" if dt == prob.dt else f"-dt{dt:.3g}")
     walls = {}
     # Repetitions interleave the configurations, so that load from elsewhere on the machine hits
     # them alike; each configuration's wall time is its fastest repetition.
@@ -228,12 +242,12 @@ def main():
             tag = f"fenicsx-n{n}-h{h:.4g}" + ("" if dt == prob.dt else f"-dt{dt:.3g}")
             cmd = ["mpirun", "-n", str(n)] + fx + ["--edge", repr(h), "--dt", repr(dt), "--out", str(out / f"{tag}.json")]
             walls.setdefault(tag, []).append(run(cmd, out / f"{tag}.log"))
-        for n, h, fm in mp_runs:
-            tag = f"meltpoint-{fm}-n{n}-h{h:.4g}"
+        for n, h, fm, dt in mp_runs:
+            tag = mp_tag(n, h, fm, dt)
             d = out / tag
             if d.exists():
                 shutil.rmtree(d)
-            cmd = ["mpirun", "-n", str(n), a.bin, "run", a.scene, "--out", str(d), "--set", f"geometry.edge_length_m={h!r}", "--set", f"time.dt_s={prob.dt!r}"] + form_sets[fm]
+            cmd = ["mpirun", "-n", str(n), a.bin, "run", a.scene, "--out", str(d), "--set", f"geometry.edge_length_m={h!r}", "--set", f"time.dt_s={dt!r}"] + form_sets[fm] + [x for kv in a.meltpoint_set for x in ("--set", kv)]
             walls.setdefault(tag, []).append(run(cmd, out / f"{tag}.log"))
         print(f"  repetition {rep + 1}/{a.repeat} (load average {os.getloadavg()[0]:.1f}): " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in walls.items()))
     for n, h, dt in fx_runs:
@@ -243,8 +257,8 @@ def main():
         record("fenicsx", n, h, min(walls[tag]), vals, r["peak_K"], ["eval"] * len(vals), r["dofs"], r["energy_J"],
                {"in_process_s": r["seconds"]["total_in_process"], "solve_s": r["seconds"]["solve"],
                 "ksp_its_per_step": float(np.mean(r["ksp_iterations"])), "walls_s": " ".join(f"{w:.3f}" for w in walls[tag])}, dt=dt)
-    for n, h, fm in mp_runs:
-        tag = f"meltpoint-{fm}-n{n}-h{h:.4g}"
+    for n, h, fm, dt in mp_runs:
+        tag = mp_tag(n, h, fm, dt)
         d = out / tag
         s = json.loads((d / "summary.json").read_text())
         vals, peak, _, how, nn = meltpoint_values(d, prob, probes, h)
@@ -253,7 +267,7 @@ def main():
                 "ksp_its_per_step": s["counts"]["ksp_iterations"] / s["steps"], "points": s["counts"]["points"],
                 "surface_power_max_rel_error": s["qoi"].get("surface_power_max_relative_error", ""),
                 "energy_audit": s["energy"]["relative_error"],
-                "walls_s": " ".join(f"{w:.3f}" for w in walls[tag])}, form=fm)
+                "walls_s": " ".join(f"{w:.3f}" for w in walls[tag])}, form=fm, dt=dt)
 
     # --- table, CSV, plot ---------------------------------------------------------------------
     keys = ["code", "form", "ranks", "edge_m", "dofs", "points", "steps", "dt_s", "wall_s", "in_process_s", "solve_s", "ksp_its_per_step",
@@ -286,6 +300,21 @@ def main():
           " surface; layer: (5.5) deposited uniformly over a layer d = the edge length, as meltpoint's layer source does."
           " meltpoint forms: layer = `gaussian` (5.5) in a layer d = h; surface = `surface-flux` with the (5.4) profile.")
 
+    # Time to accuracy: each code's (and form's) fastest run at or below 5, 2 and 1 % rms (5.4).
+    print("\nTime to accuracy (fastest whole run with rms (5.4) at or below the target; — = not reached):")
+    groups = sorted({(r["code"], r["form"]) for r in rows})
+    print(f"{'code':10}{'form':>24}" + "".join(f"{f'<= {g:g} %':>30}" for g in (5, 2, 1)))
+    for code, fm in groups:
+        cells = []
+        for goal in (5.0, 2.0, 1.0):
+            ok = [r for r in rows if r["code"] == code and r["form"] == fm and r["rms_pct_5.4"] <= goal]
+            if ok:
+                b = min(ok, key=lambda r: r["wall_s"])
+                cells.append(f"{b['wall_s']:.2f} s ({b['edge_m'] * 1e6:.3g} µm, dt {b['dt_s']:.2g})")
+            else:
+                cells.append("—")
+        print(f"{code:10}{fm:>24}" + "".join(f"{c:>30}" for c in cells))
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -296,24 +325,30 @@ def main():
     series = [("fenicsx", "", "5.4", "FEniCSx P1 vs exact (5.4)", "C0", "o", "-"),
               ("meltpoint", "surface", "5.4", "meltpoint surface flux (5.4) vs exact (5.4)", "C2", "D", "-"),
               ("meltpoint", "surface-galerkin", "5.4", "meltpoint surface flux, Galerkin (linear steps), vs exact (5.4)", "C4", "v", "-"),
+              ("meltpoint", "surface-galerkin-bdf2", "5.4", "meltpoint surface flux, Galerkin, BDF2, vs exact (5.4)", "C5", "P", "-"),
               ("meltpoint", "layer", "5.4", "meltpoint layer (5.5), d = h, vs exact (5.4), the problem posed", "C3", "s", "-"),
               ("meltpoint", "layer", "5.5", "meltpoint layer vs exact (5.5) on the surface", "C3", "s", "--"),
               ("meltpoint", "layer", "5.5_layer", "meltpoint layer vs exact (5.5) in its layer d = h", "C1", "^", ":")]
     for ax, kind in zip(axes, ("rms", "max")):
         for code, fm, refk, label, col, mk, ls in series:
+            dts = sorted({r["dt_s"] for r in rows if r["code"] == code and r["form"] == fm}, reverse=True)
             for n in ranks:
-                sel = [r for r in rows if r["code"] == code and r["form"] == fm and r["ranks"] == n and r["dt_s"] == prob.dt and f"{kind}_pct_{refk}" in r]
-                if not sel:
+              for k, dt in enumerate(dts):
+                sel = [r for r in rows if r["code"] == code and r["form"] == fm and r["ranks"] == n and r["dt_s"] == dt and f"{kind}_pct_{refk}" in r]
+                # The dt-check row alone (FEniCSx's finest edge at dt/2) is a star below.
+                if not sel or (code == "fenicsx" and len(sel) == 1 and dt != prob.dt and len(fx_edges) > 1):
                     continue
                 sel.sort(key=lambda r: r["wall_s"])
                 xs = [r["wall_s"] for r in sel]
                 ys = [r[f"{kind}_pct_{refk}"] for r in sel]
-                ax.plot(xs, ys, ls=ls, marker=mk, color=col, alpha=1.0 if n == 1 else 0.5,
-                        label=label + ("" if n == 1 else f", {n} ranks"))
+                frac = "" if dt == prob.dt else f", dt × {dt / prob.dt:.3g}"
+                ax.plot(xs, ys, ls=(ls if k == 0 else (":" if k == 1 else "-.")), marker=mk, color=col, alpha=(1.0 if n == 1 else 0.5) * (1.0 if k == 0 else 0.7),
+                        label=label + frac + ("" if n == 1 else f", {n} ranks"))
                 if refk in ("5.4",) and n == ranks[0] and fm != "layer":
                     for r, x, y in zip(sel, xs, ys):
                         ax.annotate(f"{r['edge_m'] * 1e6:.3g} µm", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7, color=col)
-        extra = [r for r in rows if r["dt_s"] != prob.dt]
+        extra = [r for r in rows if r["code"] == "fenicsx" and r["dt_s"] != prob.dt
+                 and sum(1 for q in rows if q["code"] == "fenicsx" and q["dt_s"] == r["dt_s"]) == 1 and len(fx_edges) > 1]
         for r in extra:
             ax.plot([r["wall_s"]], [r[f"{kind}_pct_5.4"]], marker="*", color="C0", ms=10, ls="none",
                     label=f"FEniCSx {r['edge_m'] * 1e6:.3g} µm, dt/2" if kind == "rms" else None)

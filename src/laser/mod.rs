@@ -71,6 +71,8 @@ pub struct Deposit {
     pub step_power_w: f64,
     /// Spot center at the midpoint of the lit piece (x1, x2) [m].
     pub spot_xy: [f64; 2],
+    /// Spot center at the end of the lit piece [m].
+    pub spot_end_xy: [f64; 2],
     /// The lit piece `[from, to)` [s].
     pub lit_s: [f64; 2],
 }
@@ -117,6 +119,7 @@ impl Laser {
                     energy_j: e,
                     step_power_w: e / dt,
                     spot_xy: l.spot_xy,
+                    spot_end_xy: l.end_xy,
                     lit_s: [l.t0, l.t1],
                 })
             })

@@ -83,6 +83,9 @@ pub struct LitInterval {
     pub t1: f64,
     /// Spot center at the midpoint of the lit piece (x1, x2) [m].
     pub spot_xy: [f64; 2],
+    /// Spot center at the end of the lit piece [m] (where a step whose rate is taken at its
+    /// end, BDF2's, puts the source).
+    pub end_xy: [f64; 2],
 }
 
 impl ScanPath {
@@ -176,7 +179,7 @@ impl ScanPath {
         if let Some(xy) = self.fixed {
             let a = t0.max(self.start_s);
             if a < t1 {
-                out.push(LitInterval { t0: a, t1, spot_xy: xy });
+                out.push(LitInterval { t0: a, t1, spot_xy: xy, end_xy: xy });
             }
             return out;
         }
@@ -184,7 +187,7 @@ impl ScanPath {
             let a = t0.max(s.t_on);
             let b = t1.min(s.t_off);
             if a < b {
-                out.push(LitInterval { t0: a, t1: b, spot_xy: lerp(s, 0.5 * (a + b)) });
+                out.push(LitInterval { t0: a, t1: b, spot_xy: lerp(s, 0.5 * (a + b)), end_xy: lerp(s, b) });
             }
         }
         out

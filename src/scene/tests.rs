@@ -253,6 +253,7 @@ fn the_mechanics_table_is_checked_key_by_key() {
         ("mechanics.fixed.0.face=\"w+\"", "mechanics.fixed.0.face", "not one of"),
         ("mechanics.fixed.0.components=\"xw\"", "mechanics.fixed.0.components", "combination of x, y, z"),
         ("time.scheme=\"explicit\"", "time.scheme", "implicit"),
+        ("time.integrator=\"bdf2\"", "time.integrator", "thermal runs only"),
         ("laser.source=\"rays\";laser.rays.r_abs_m=5e-6", "laser.source", "not built yet"),
         ("physics.conduction=\"limited\"", "physics.conduction", "not built for thermo-elastic"),
         ("physics.mechanics=\"off\"", "mechanics", "needs physics.mechanics"),
@@ -508,6 +509,14 @@ fn newton_keys_are_range_checked() {
         let s = parse(GOOD, &[format!("solver.newton.reuse_preconditioner={v}")]).unwrap().scene;
         assert_eq!(s.solver.newton.reuse_preconditioner, want, "{v}");
     }
+    assert_eq!(s.time.integrator, Integrator::BackwardEuler);
+    let implicit = ["time.scheme=\"implicit\"".to_owned(), "time.integrator=\"bdf2\"".to_owned()];
+    assert_eq!(parse(GOOD, &implicit).unwrap().scene.time.integrator, Integrator::Bdf2);
+    let e = parse(GOOD, &["time.integrator=\"bdf2\"".into()]).expect_err("bdf2 explicit");
+    assert_eq!(e.path, "time.integrator", "{e}");
+    assert!(e.to_string().contains("time.scheme = \"implicit\""), "{e}");
+    let e = parse(GOOD, &["time.integrator=\"crank-nicolson\"".into()]).expect_err("unknown integrator");
+    assert!(e.to_string().contains("time.integrator"), "{e}");
     let s = parse(GOOD, &["solver.newton.linear_steps=\"reassemble\"".into()]).unwrap().scene;
     assert_eq!(s.solver.newton.linear_steps, LinearSteps::Reassemble);
     for (set, path) in [

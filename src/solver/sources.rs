@@ -127,6 +127,23 @@ pub struct Sources {
     pub emitted: f64,
     /// Ray steps (one ray advanced over one thermal step) done by this rank.
     pub ray_steps_here: u64,
+    /// Put the spot of a laser deposit at the end of its lit piece instead of its midpoint:
+    /// BDF2 (`time.integrator = "bdf2"`) takes the rate at t_{n+1}, and a source at the step's
+    /// midpoint lags by Δt/2, an O(Δt) error that would undo its second order. Backward Euler
+    /// keeps the midpoint (the energy-exact average, the seed's choice). The step's energy is the
+    /// same either way (∫P dt over the step).
+    spot_at_step_end: bool,
+}
+
+impl Sources {
+    /// Where a deposit's spot is: its lit piece's end (BDF2) or midpoint.
+    fn spot(&self, d: &crate::laser::Deposit) -> [f64; 2] {
+        if self.spot_at_step_end {
+            d.spot_end_xy
+        } else {
+            d.spot_xy
+        }
+    }
 }
 
 /// Uniform heating `(power, until)` averaged over [t0, t1], with the volume to share it by
@@ -352,6 +369,7 @@ impl Sources {
             cooling: scene.heating.as_ref().and_then(|h| h.cooling_W).unwrap_or(0.0),
             emitted: 0.0,
             ray_steps_here: 0,
+            spot_at_step_end: scene.time.integrator == crate::scene::Integrator::Bdf2,
         })
     }
 
@@ -492,7 +510,7 @@ impl Sources {
         (self.pending_emitted, self.pending_audit) = (0.0, SurfaceAudit::default());
         for d in self.lasers.iter().flat_map(|l| l.deposits(t0, t1)) {
             self.pending_emitted += d.energy_j;
-            match lit.nodal_powers(d.step_power_w, d.spot_xy, out) {
+            match lit.nodal_powers(d.step_power_w, self.spot(&d), out) {
                 Ok(s) => self.pending_audit.add(dt, s.delivered_w, s.continuum_w),
                 Err(e) => return Some(Err(e.to_string())),
             }
@@ -542,7 +560,7 @@ impl Sources {
                 let sum = point_powers(
                     &laser.source,
                     d.step_power_w,
-                    d.spot_xy,
+                    self.spot(&d),
                     positions,
                     &self.depths,
                     volumes,
@@ -554,7 +572,7 @@ impl Sources {
                     // `layer_power = "on-body"`: ζ P ∫ I_rad over the beam on the body.
                     let target = laser.source.absorptance()
                         * d.step_power_w
-                        * lit.lit_fraction(d.spot_xy).map_err(|e| e.to_string())?;
+                        * lit.lit_fraction(self.spot(&d)).map_err(|e| e.to_string())?;
                     self.pending_audit.add(t1 - t0, sum.deposited_w, target);
                     let f = if sum.deposited_w > 0.0 { target / sum.deposited_w } else { 0.0 };
                     scratch.iter_mut().for_each(|s| *s *= f);
