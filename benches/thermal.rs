@@ -30,6 +30,16 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
+    // MELTPOINT_BENCH_PART = "explicit" (the explicit rows only) or "implicit-linear" (the last
+    // table only); unset: everything.
+    let part = std::env::var("MELTPOINT_BENCH_PART").unwrap_or_default();
+    if part == "implicit-linear" {
+        meltpoint_io::select_mpi_io_component();
+        let universe = mpi::initialize().expect("MPI");
+        let petsc = meltpoint::petsc::Petsc::init(&universe.world(), &[]).expect("PETSc");
+        implicit_linear(&petsc);
+        return;
+    }
     let n: usize = std::env::var("MELTPOINT_BENCH_CELLS").ok().and_then(|s| s.parse().ok()).unwrap_or(26);
     let h = 2e-6;
     let l = n as f64 * h;
@@ -98,6 +108,9 @@ dt_s = 1e-9
         }
     }
     println!("  limiter cost per explicit step: limited / galerkin = {:.2}", per_form[1] / per_form[0]);
+    if part == "explicit" {
+        return;
+    }
     kernels(&p);
     stable_step(&p);
     implicit();
@@ -422,10 +435,12 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("jobs/scenes/peer-halfspace-ci.toml");
     let text = std::fs::read_to_string(&path).expect("peer-halfspace-ci.toml");
     let edge = std::env::var("MELTPOINT_BENCH_PEER_EDGE").unwrap_or_else(|_| "1e-5".into());
+    let qoi_every = std::env::var("MELTPOINT_BENCH_QOI_EVERY").unwrap_or_else(|_| "10".into());
     let base = [
         "laser.source=\"surface-flux\"".to_owned(),
         "laser.profile=\"gaussian-untruncated\"".to_owned(),
         format!("geometry.edge_length_m={edge}"),
+        format!("output.qoi_every_steps={qoi_every}"),
     ];
     let cases = [
         LinearCase { name: "galerkin, GMRES + ILU(0)", set: GALERKIN, options: GMRES_ILU },
@@ -454,14 +469,16 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
     let p = std::sync::Arc::new(build(&sc0, path.parent().expect("scene dir")).expect("build"));
     let steps = (sc0.time.end_s / sc0.time.dt_s).round() as usize;
     println!(
-        "implicit linear bench: peer-halfspace-ci, surface flux (5.4), {} nodes, edge {edge} m, {steps} steps of {:e} s (first step apart), median of 3",
+        "implicit linear bench: peer-halfspace-ci, surface flux (5.4), {} nodes, edge {edge} m, {steps} steps of {:e} s (first step apart), QoIs every {qoi_every} steps (MELTPOINT_BENCH_QOI_EVERY), median of 3",
         p.cloud.n_nodes(),
         sc0.time.dt_s
     );
     println!("  | case | step [ms] | KSP solve [ms] | step / solve | KSP its/step | Newton/step | tangents | PC set-ups | first step [ms] |");
     let mut best: Option<(f64, &str)> = None;
     let mut steps_of = Vec::new();
-    for case in &cases {
+    // MELTPOINT_BENCH_LINEAR_CASES=n: the first n rows only.
+    let n_cases = std::env::var("MELTPOINT_BENCH_LINEAR_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(cases.len());
+    for case in cases.iter().take(n_cases) {
         for (k, v) in case.options {
             petsc.set_option(k, Some(v)).expect("PETSc option");
         }
@@ -469,21 +486,26 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
         set.extend(case.set.iter().map(|s| s.to_string()));
         let sc = parse(&text, &set).expect("scene").scene;
         let (mut step_ms, mut solve_ms, mut first_ms) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut sources_ms, mut assembly_ms, mut diag_ms) = (Vec::new(), Vec::new(), Vec::new());
         let (mut its, mut newton, mut work) = (0.0, 0.0, Default::default());
         for _ in 0..3 {
             let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
             let mut st = Stages::new();
             let t = Instant::now();
-            run.step(Some(petsc), &mut st).expect("implicit step");
+            run.step_at_cadence(Some(petsc), &mut st).expect("implicit step");
             first_ms.push(t.elapsed().as_secs_f64() * 1e3);
             let (k0, c0) = (st.seconds("ksp"), run.state.counters);
+            let (s0, a0, d0) = (st.seconds("sources"), st.seconds("assembly"), st.seconds("diagnostics"));
             let t = Instant::now();
             for _ in 1..steps {
-                run.step(Some(petsc), &mut st).expect("implicit step");
+                run.step_at_cadence(Some(petsc), &mut st).expect("implicit step");
             }
             let n = (steps - 1) as f64;
             step_ms.push(t.elapsed().as_secs_f64() * 1e3 / n);
             solve_ms.push((st.seconds("ksp") - k0) * 1e3 / n);
+            sources_ms.push((st.seconds("sources") - s0) * 1e3 / n);
+            assembly_ms.push((st.seconds("assembly") - a0) * 1e3 / n);
+            diag_ms.push((st.seconds("diagnostics") - d0) * 1e3 / n);
             its = (run.state.counters.ksp_iterations - c0.ksp_iterations) as f64 / n;
             newton = (run.state.counters.newton_iterations - c0.newton_iterations) as f64 / n;
             work = run.linear_work;
@@ -496,6 +518,12 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
             work.tangent_assemblies,
             work.pc_setups,
             median(first_ms)
+        );
+        println!(
+            "    besides the solve, per step: sources {:.3} ms, assembly (residuals, tangent, Newton's vectors) {:.3} ms, diagnostics (stored energy, QoIs) {:.3} ms",
+            median(sources_ms),
+            median(assembly_ms),
+            median(diag_ms)
         );
         if case.set == GALERKIN && best.is_none_or(|(b, _)| solve < b) {
             best = Some((solve, case.name));

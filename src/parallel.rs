@@ -81,7 +81,114 @@ pub struct Traffic {
     pub reductions: u64,
 }
 
+/// Scalars of one step reduced over the ranks together (issue #18 item 6): every sum in one
+/// `MPI_Allreduce` of a small array, every maximum and minimum in one more (a minimum as the
+/// negated maximum of the negated values, −max(−a, −b) = min(a, b) exactly and with the same
+/// choice between equal values; a maximum carries a NaN flag in the same array, so a NaN on
+/// any rank gives NaN on every rank as [`Decomposition::max`] does). Add values, call
+/// [`Decomposition::reduce_packed`], read them back by the handles the adders returned.
+#[derive(Debug, Clone, Default)]
+pub struct Packed {
+    sums: Vec<f64>,
+    maxima: Vec<f64>,
+    reduced: bool,
+}
+
+/// Handle of a packed sum.
+#[derive(Debug, Clone, Copy)]
+pub struct SumSlot(usize);
+/// Handle of a packed maximum (value, then its NaN flag).
+#[derive(Debug, Clone, Copy)]
+pub struct MaxSlot(usize);
+/// Handle of a packed minimum (stored negated).
+#[derive(Debug, Clone, Copy)]
+pub struct MinSlot(usize);
+
+impl Packed {
+    /// An empty set.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds `x` to the sums.
+    pub fn sum(&mut self, x: f64) -> SumSlot {
+        self.sums.push(x);
+        SumSlot(self.sums.len() - 1)
+    }
+
+    /// Adds `x` to the maxima (NaN-propagating).
+    pub fn max(&mut self, x: f64) -> MaxSlot {
+        self.maxima.push(x);
+        self.maxima.push(if x.is_nan() { 1.0 } else { 0.0 });
+        MaxSlot(self.maxima.len() - 2)
+    }
+
+    /// Adds `x` to the minima.
+    pub fn min(&mut self, x: f64) -> MinSlot {
+        self.maxima.push(-x);
+        MinSlot(self.maxima.len() - 1)
+    }
+
+    /// Adds a flag that is true on every rank when it is true on some rank.
+    pub fn any(&mut self, b: bool) -> MaxSlot {
+        self.max(if b { 1.0 } else { 0.0 })
+    }
+
+    /// Whether nothing was added.
+    pub fn is_empty(&self) -> bool {
+        self.sums.is_empty() && self.maxima.is_empty()
+    }
+
+    /// A reduced sum.
+    pub fn get_sum(&self, s: SumSlot) -> f64 {
+        debug_assert!(self.reduced);
+        self.sums[s.0]
+    }
+
+    /// A reduced maximum (NaN when it was NaN on some rank).
+    pub fn get_max(&self, s: MaxSlot) -> f64 {
+        debug_assert!(self.reduced);
+        if self.maxima[s.0 + 1] > 0.0 {
+            f64::NAN
+        } else {
+            self.maxima[s.0]
+        }
+    }
+
+    /// A reduced minimum.
+    pub fn get_min(&self, s: MinSlot) -> f64 {
+        debug_assert!(self.reduced);
+        -self.maxima[s.0]
+    }
+
+    /// A reduced flag.
+    pub fn get_any(&self, s: MaxSlot) -> bool {
+        self.get_max(s) > 0.0
+    }
+}
+
 impl Decomposition {
+    /// Reduces `p` over the ranks: one all-reduce for its sums and one for its maxima and
+    /// minima (none for a kind with no values). Collective; every rank must add the same
+    /// values in the same order.
+    pub fn reduce_packed(&self, p: &mut Packed) {
+        if let Some(c) = self.comm.as_ref().filter(|_| self.size > 1) {
+            if !p.sums.is_empty() {
+                let mut g = vec![0.0; p.sums.len()];
+                c.all_reduce_into(&p.sums[..], &mut g[..], SystemOperation::sum());
+                p.sums = g;
+                self.count_reduction();
+            }
+            if !p.maxima.is_empty() {
+                let mut g = vec![0.0; p.maxima.len()];
+                c.all_reduce_into(&p.maxima[..], &mut g[..], SystemOperation::max());
+                p.maxima = g;
+                self.count_reduction();
+            }
+        }
+        p.reduced = true;
+    }
+
     /// The one-rank layout of `problem` with no communicator: no MPI calls at all.
     pub fn serial(problem: &Problem) -> Self {
         let (nn, np) = (problem.cloud.n_nodes(), problem.cloud.n_points());
@@ -245,14 +352,13 @@ impl Decomposition {
         self.reduce(x, SystemOperation::sum())
     }
 
-    /// Max over ranks (NaN-propagating: a NaN anywhere gives NaN everywhere).
+    /// Max over ranks (NaN-propagating: a NaN anywhere gives NaN everywhere): one all-reduce
+    /// of the value and its NaN flag ([`Packed::max`]).
     pub fn max(&self, x: f64) -> f64 {
-        let nan = self.reduce(if x.is_nan() { 1.0 } else { 0.0 }, SystemOperation::max());
-        if nan > 0.0 {
-            f64::NAN
-        } else {
-            self.reduce(x, SystemOperation::max())
-        }
+        let mut p = Packed::new();
+        let m = p.max(x);
+        self.reduce_packed(&mut p);
+        p.get_max(m)
     }
 
     /// Min over ranks.

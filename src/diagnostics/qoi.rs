@@ -120,11 +120,17 @@ impl ThermalQoi {
 
     /// Take the pool of the step just ended (`None`: nothing molten).
     pub fn set_pool(&mut self, pool: Option<MeltPool>) {
-        if let Some(p) = &pool {
+        self.track_pool(pool.as_ref());
+        self.pool = pool;
+    }
+
+    /// Take only the extents of the pool of the step just ended into the longest and widest
+    /// seen (a step that is not observed: `pool` keeps the last observed pool).
+    pub fn track_pool(&mut self, pool: Option<&MeltPool>) {
+        if let Some(p) = pool {
             self.max_pool_length = self.max_pool_length.max(p.length);
             self.max_pool_width = self.max_pool_width.max(p.width);
         }
-        self.pool = pool;
     }
 
     /// The QoIs for `summary.json` (unit as key suffix); absent ones are left out.

@@ -20,6 +20,7 @@ pub const STAGES: &[&str] = &[
     "explicit_update",
     "rays",
     "surface",
+    "diagnostics",
     "halo_exchange",
     "io",
     "stack_test",

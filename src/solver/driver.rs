@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use crate::diagnostics::qoi::{gap_indicator, PoolPartial, QoiPartial, ThermalQoi};
 use crate::diagnostics::stages::Stages;
-use crate::parallel::Decomposition;
+use crate::parallel::{Decomposition, MaxSlot, MinSlot, Packed, SumSlot};
 use crate::petsc::Petsc;
 use crate::physics::thermal::{fried_rheinboldt_dt, gershgorin_lambda_max, ConductionRows};
 use crate::scene::{OverLimit, Scene, Scheme};
@@ -73,6 +73,13 @@ pub enum RunError {
         /// Time.
         t: f64,
     },
+}
+
+/// A packed minimum or maximum of the pool's extents.
+#[derive(Debug, Clone, Copy)]
+enum PackedSlot {
+    Min(MinSlot),
+    Max(MaxSlot),
 }
 
 /// Energy totals of a run [J].
@@ -231,6 +238,11 @@ pub struct ThermalRun<'p> {
     scratch: Vec<f64>,
     source: crate::solver::sources::Sources,
     point_z: Vec<f64>,
+    /// (Δt, this rank's boundary power) of the explicit substeps of the step being taken,
+    /// summed over the ranks after it ([`Self::track`]).
+    pending_loss: Vec<(f64, f64)>,
+    /// Whether the stored energy and the melt pool are those of the current θ.
+    observed: bool,
 }
 
 impl<'p> ThermalRun<'p> {
@@ -386,6 +398,8 @@ impl<'p> ThermalRun<'p> {
             scratch: Vec::new(),
             source,
             point_z,
+            pending_loss: Vec::new(),
+            observed: true,
         })
     }
 
@@ -467,9 +481,29 @@ impl<'p> ThermalRun<'p> {
         &self.dist
     }
 
-    /// One time step of length `dt` (explicit substeps or implicit with automatic halving).
-    /// `petsc` is needed by implicit scenes only. Collective over the decomposition's ranks.
+    /// One time step of length `dt` (explicit substeps or implicit with automatic halving),
+    /// with every QoI and the stored energy brought up to date ([`Self::observe`]). `petsc` is
+    /// needed by implicit scenes only. Collective over the decomposition's ranks.
     pub fn step(&mut self, petsc: Option<&'p Petsc>, stages: &mut Stages) -> Result<(), RunError> {
+        self.advance(petsc, stages, true)
+    }
+
+    /// One time step as [`Self::step`], observed only at the output cadence: the running
+    /// extremes and integrals (energy input and loss, nodal and point extremes and their
+    /// holders, molten volume, melt depth, longest and widest pool, nodes below the initial
+    /// temperature, the consolidation, equilibrium and cooling times) are taken every step,
+    /// exactly; the stored energy and the current melt pool ([`Self::observe`]) only every
+    /// `output.qoi_every_steps` steps and at the last, or when asked. Collective.
+    pub fn step_at_cadence(&mut self, petsc: Option<&'p Petsc>, stages: &mut Stages) -> Result<(), RunError> {
+        self.advance(petsc, stages, false)
+    }
+
+    /// Whether the step just taken is a QoI step (`output.qoi_every_steps`, or the last).
+    fn qoi_step(&self) -> bool {
+        self.state.step % self.scene.output.qoi_every_steps.max(1) == 0 || self.state.step >= self.total_steps()
+    }
+
+    fn advance(&mut self, petsc: Option<&'p Petsc>, stages: &mut Stages, always: bool) -> Result<(), RunError> {
         let (dt_s, rest) = (self.scene.time.dt_s, self.scene.time.end_s - self.state.time);
         let mut dt = dt_s.min(rest).max(0.0);
         if dt <= 0.0 {
@@ -493,8 +527,8 @@ impl<'p> ThermalRun<'p> {
                     let input_w = self.sources(a, b)?;
                     stages.add("sources", t.elapsed());
                     let form = self.scene.physics.capacity;
-                    let e = stages.time("explicit_update", || {
-                        self.system.explicit_step(
+                    let (input, power) = stages.time("explicit_update", || {
+                        self.system.explicit_step_local(
                             &mut self.state.theta,
                             h,
                             &self.power,
@@ -503,8 +537,10 @@ impl<'p> ThermalRun<'p> {
                             &self.dist,
                         )
                     })?;
-                    self.state.energy.input += e.input;
-                    self.state.energy.boundary_loss += e.boundary_loss;
+                    self.state.energy.input += input;
+                    // This rank's boundary power, summed over the ranks with the step's other
+                    // scalars ([`Self::track`]).
+                    self.pending_loss.push((h, power));
                     self.source.commit();
                     stages.carve("explicit_update", "halo_exchange", self.dist.take_halo_time());
                 }
@@ -519,7 +555,9 @@ impl<'p> ThermalRun<'p> {
                 let mut halvings = 0u32;
                 while done < dt * (1.0 - 1e-12) {
                     let h_now = h.min(dt - done);
+                    let t = std::time::Instant::now();
                     let input_w = self.sources(t0 + done, t0 + done + h_now)?;
+                    stages.add("sources", t.elapsed());
                     let power = std::mem::take(&mut self.power);
                     let clock = std::time::Instant::now();
                     let r = {
@@ -593,69 +631,133 @@ impl<'p> ThermalRun<'p> {
         }
         self.state.time = if snapped { (t0 + dt).min(self.scene.time.end_s) } else { t0 + dt };
         self.state.step += 1;
-        let no = self.dist.n_owned_nodes();
-        let bad = self.state.theta[..no].iter().enumerate().find(|(_, v)| !v.is_finite());
-        if self.dist.any(bad.is_some()) {
+        self.observed = false;
+        let clock = std::time::Instant::now();
+        let observe = always || self.qoi_step();
+        let r = self.track(observe);
+        stages.add("diagnostics", clock.elapsed());
+        r
+    }
+
+    /// The trackers of the step just taken, and with `observe` its observation
+    /// ([`Self::observe`]): the owned nodes' and points' partials of every scalar packed into
+    /// one all-reduce of sums and one of maxima/minima, then, when a new extreme is set or the
+    /// step is observed, one more of the values that depend on those (the extreme's holder,
+    /// the stored energy, the trailing point's G), and the trailing point's ∇θ·d. Collective.
+    fn track(&mut self, observe: bool) -> Result<(), RunError> {
+        let (no, np) = (self.dist.n_owned_nodes(), self.dist.n_owned_points());
+        // θ_p, ∇θ_p at θ^{n+1} for the QoIs; the next explicit step's rates start from them.
+        self.system.point_fields_at(&self.state.theta);
+        let heating_over = self.heating_over(self.state.time);
+        let theta = &self.state.theta[..no];
+        let mut r = Packed::new();
+        let loss: Vec<(f64, SumSlot)> =
+            std::mem::take(&mut self.pending_loss).into_iter().map(|(h, p)| (h, r.sum(p))).collect();
+        let bad = theta.iter().enumerate().find(|(_, v)| !v.is_finite());
+        let any_bad = r.any(bad.is_some());
+        let (theta_p, _) = self.system.point_fields();
+        let p = QoiPartial::of(
+            theta,
+            &theta_p[..np],
+            &self.point_z[..np],
+            &self.problem.cloud.point_volume[..np],
+            self.state.qoi.melting_temperature,
+        );
+        let (lo, hi, volume, z_min) = (r.min(p.lo), r.max(p.hi), r.sum(p.volume), r.min(p.z_min));
+        let (plo, phi) = theta_p[..np]
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &t| (lo.min(t), hi.max(t)));
+        let (plo, phi) = (r.min(plo), r.max(phi));
+        let floor = self.scene.material.initial_temperature_K - 1.0;
+        let below = r.sum(theta.iter().filter(|&&t| t < floor).count() as f64);
+        let pool = self.pool_partial().map(|(p, dir, speed)| {
+            let slots = Self::pack_extents(&mut r, &p);
+            (p, dir, speed, slots)
+        });
+        self.dist.reduce_packed(&mut r);
+        for (h, s) in loss {
+            self.state.energy.boundary_loss += h * r.get_sum(s);
+        }
+        if r.get_any(any_bad) {
             let (node, value) = match bad {
                 Some((i, v)) => (self.dist.nodes.global_ids[i] as usize, *v),
                 None => (usize::MAX, f64::NAN),
             };
             return Err(RunError::NotFinite { node, value, t: self.state.time });
         }
-        self.state.energy.stored = self.system.stored_energy(&self.state.theta, &self.dist);
-        // θ_p, ∇θ_p at θ^{n+1} for the QoIs; the next explicit step's rates start from them.
-        self.system.point_fields_at(&self.state.theta);
-        let over = self.heating_over(self.state.time);
-        self.update_qoi(over);
+        let g = QoiPartial { lo: r.get_min(lo), hi: r.get_max(hi), volume: r.get_sum(volume), z_min: r.get_min(z_min) };
+        // The values that depend on the reduced ones, in one more packed all-reduce: which node
+        // set a new extreme (the smallest global id holding it; gids are exact in f64), and
+        // when observed the stored energy and the trailing point's G.
+        let q = &self.state.qoi;
+        let gids = &self.problem.cloud.node_gid[..no];
+        let holder = |v: f64| theta.iter().zip(gids).find(|(t, _)| **t == v).map_or(f64::INFINITY, |(_, &g)| g as f64);
+        let mut r2 = Packed::new();
+        let coldest = (g.lo < q.min_temperature).then(|| r2.min(holder(g.lo)));
+        let hottest = (g.hi > q.max_temperature).then(|| r2.min(holder(g.hi)));
+        let stored = observe.then(|| r2.sum(self.system.stored_energy_local(&self.state.theta)));
+        let pool = pool.map(|(p, dir, speed, slots)| {
+            let e = Self::pool_extents(&r, &slots);
+            // The trailing point (smallest s; among ties the smallest G), when observed.
+            let gradient = (observe && !e.is_empty())
+                .then(|| r2.min(if p.s_min == e.s_min { p.gradient } else { f64::INFINITY }));
+            (p, e, dir, speed, gradient)
+        });
+        if !r2.is_empty() {
+            self.dist.reduce_packed(&mut r2);
+        }
+        let q = &mut self.state.qoi;
+        if let Some(c) = coldest {
+            q.coldest_node = Some(r2.get_min(c) as u64);
+        }
+        if let Some(h) = hottest {
+            q.hottest_node = Some(r2.get_min(h) as u64);
+        }
+        q.point_min_temperature = q.point_min_temperature.min(r.get_min(plo));
+        q.point_max_temperature = q.point_max_temperature.max(r.get_max(phi));
+        self.nodes_below_initial = r.get_sum(below) as u64;
+        q.max_nodes_below_initial = q.max_nodes_below_initial.max(self.nodes_below_initial);
+        q.apply(self.state.time, &g, heating_over);
+        if let Some(s) = stored {
+            self.state.energy.stored = r2.get_sum(s);
+        }
+        if let Some((p, e, dir, speed, gradient)) = pool {
+            let top_z = self.state.qoi.top_z;
+            match gradient {
+                Some(gs) => {
+                    let pool = self.finish_pool(&p, e, r2.get_min(gs), dir, speed);
+                    self.state.qoi.set_pool(pool);
+                }
+                // Observed with nothing molten: no pool now.
+                None if observe => self.state.qoi.set_pool(None),
+                // Not observed: the extents alone, for the longest and widest pool seen.
+                None => self.state.qoi.track_pool(e.pool(top_z, speed).as_ref()),
+            }
+        }
+        self.observed = observe;
         Ok(())
     }
 
-    /// QoI partials of the owned nodes and points, reduced over the ranks.
-    fn update_qoi(&mut self, heating_over: bool) {
-        let (no, np) = (self.dist.n_owned_nodes(), self.dist.n_owned_points());
-        let (theta_p, _) = self.system.point_fields();
-        let p = QoiPartial::of(
-            &self.state.theta[..no],
-            &theta_p[..np],
-            &self.point_z[..np],
-            &self.problem.cloud.point_volume[..np],
-            self.state.qoi.melting_temperature,
-        );
-        let d = &self.dist;
-        let g =
-            QoiPartial { lo: d.min(p.lo), hi: d.max(p.hi), volume: d.sum(p.volume), z_min: d.min(p.z_min) };
-        // Which node set a new extreme: the smallest global id holding it (gids are exact
-        // in f64).
-        let gids = &self.problem.cloud.node_gid[..no];
-        let holder = |v: f64| {
-            let mine =
-                self.state.theta[..no].iter().zip(gids).find(|(t, _)| **t == v).map(|(_, &g)| g as f64);
-            d.min(mine.unwrap_or(f64::INFINITY)) as u64
-        };
-        let q = &mut self.state.qoi;
-        if g.lo < q.min_temperature {
-            q.coldest_node = Some(holder(g.lo));
+    /// Brings the stored energy and the current melt pool up to date at the state's θ (a QoI
+    /// row, a checkpoint or the summary at a step [`Self::step_at_cadence`] did not observe);
+    /// nothing when the last step was observed. Collective.
+    pub fn observe(&mut self) {
+        if self.observed {
+            return;
         }
-        if g.hi > q.max_temperature {
-            q.hottest_node = Some(holder(g.hi));
-        }
-        let (plo, phi) = theta_p[..np]
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &t| (lo.min(t), hi.max(t)));
-        q.point_min_temperature = q.point_min_temperature.min(d.min(plo));
-        q.point_max_temperature = q.point_max_temperature.max(d.max(phi));
-        let floor = self.scene.material.initial_temperature_K - 1.0;
-        let below = self.state.theta[..no].iter().filter(|&&t| t < floor).count() as u64;
-        self.nodes_below_initial = d.sum_u64(below);
-        q.max_nodes_below_initial = q.max_nodes_below_initial.max(self.nodes_below_initial);
-        q.apply(self.state.time, &g, heating_over);
+        let mut r = Packed::new();
+        let stored = r.sum(self.system.stored_energy_local(&self.state.theta));
+        self.dist.reduce_packed(&mut r);
+        self.state.energy.stored = r.get_sum(stored);
         let pool = self.melt_pool();
         self.state.qoi.set_pool(pool);
+        self.observed = true;
     }
 
-    /// The melt pool now ([`crate::diagnostics::qoi::MeltPool`]), measured along the scan
-    /// direction of the step just taken (+x while the spot does not move). Collective.
-    fn melt_pool(&self) -> Option<crate::diagnostics::qoi::MeltPool> {
+    /// This rank's part of the melt pool now, measured along the horizontal scan direction `dir`
+    /// of the step just taken (+x while the spot does not move), and the spot's speed; `None`
+    /// without a melting temperature.
+    fn pool_partial(&self) -> Option<(PoolPartial, [f64; 2], Option<f64>)> {
         let tm = self.state.qoi.melting_temperature?;
         let np = self.dist.n_owned_points();
         let t_mid = self.state.time - 0.5 * self.scene.time.dt_s.min(self.state.time);
@@ -675,38 +777,96 @@ impl<'p> ThermalRun<'p> {
             tm,
             dir,
         );
-        let d = &self.dist;
-        let s_min = d.min(p.s_min);
-        let gradient = d.min(if p.s_min == s_min { p.gradient } else { f64::INFINITY });
-        let holds = p.s_min == s_min && p.gradient == gradient;
-        let along = d.min(if holds && p.along.is_finite() { p.along } else { f64::INFINITY });
-        let trail = p.trail.map(|c| d.min(if holds { c } else { f64::INFINITY }));
-        let g = PoolPartial {
-            s_min,
-            s_max: d.max(p.s_max),
-            w_min: d.min(p.w_min),
-            w_max: d.max(p.w_max),
-            z_min: d.min(p.z_min),
-            gradient,
-            along: if along.is_finite() { along } else { f64::NAN },
-            trail,
-            molten: d.any(p.molten),
+        Some((p, dir, speed))
+    }
+
+    /// The extents of this rank's pool partial `p` into `r` (one packed all-reduce with the
+    /// step's other scalars); read back with [`Self::pool_extents`].
+    fn pack_extents(r: &mut Packed, p: &PoolPartial) -> [PackedSlot; 6] {
+        [
+            PackedSlot::Min(r.min(p.s_min)),
+            PackedSlot::Max(r.max(p.s_max)),
+            PackedSlot::Min(r.min(p.w_min)),
+            PackedSlot::Max(r.max(p.w_max)),
+            PackedSlot::Min(r.min(p.z_min)),
+            PackedSlot::Max(r.any(p.molten)),
+        ]
+    }
+
+    /// The reduced extents of [`Self::pack_extents`] (G, ∇θ·d and the trailing point not yet).
+    fn pool_extents(r: &Packed, s: &[PackedSlot; 6]) -> PoolPartial {
+        let v = |k: usize| match s[k] {
+            PackedSlot::Min(m) => r.get_min(m),
+            PackedSlot::Max(m) => r.get_max(m),
         };
-        if g.is_empty() {
-            return None;
+        PoolPartial {
+            s_min: v(0),
+            s_max: v(1),
+            w_min: v(2),
+            w_max: v(3),
+            z_min: v(4),
+            gradient: f64::INFINITY,
+            along: f64::NAN,
+            trail: [f64::INFINITY; 3],
+            molten: v(5) > 0.0,
         }
-        let sums = PoolPartial::trailing_sums(
+    }
+
+    /// The melt pool of the reduced extents `e` with the reduced trailing G `gradient`
+    /// (`p` this rank's partial): the trailing point's ∇θ·d and position in one packed
+    /// all-reduce, the trailing-gradient sums ([`PoolPartial::trailing_sums`]) in another.
+    /// Collective; `e` not empty.
+    fn finish_pool(
+        &self,
+        p: &PoolPartial,
+        mut e: PoolPartial,
+        gradient: f64,
+        dir: [f64; 2],
+        speed: Option<f64>,
+    ) -> Option<crate::diagnostics::qoi::MeltPool> {
+        let tm = self.state.qoi.melting_temperature?;
+        let (np, d) = (self.dist.n_owned_points(), &self.dist);
+        e.gradient = gradient;
+        let holds = p.s_min == e.s_min && p.gradient == e.gradient;
+        let mut r = Packed::new();
+        let along = r.min(if holds && p.along.is_finite() { p.along } else { f64::INFINITY });
+        let trail = p.trail.map(|c| r.min(if holds { c } else { f64::INFINITY }));
+        d.reduce_packed(&mut r);
+        let along = r.get_min(along);
+        e.along = if along.is_finite() { along } else { f64::NAN };
+        e.trail = trail.map(|t| r.get_min(t));
+        let (theta_p, grad_p) = self.system.point_fields();
+        let cloud = &self.problem.cloud;
+        let local = PoolPartial::trailing_sums(
             &cloud.point_position[..np],
             &theta_p[..np],
             &grad_p[..np],
             &cloud.point_volume[..np],
             tm,
-            trail,
+            e.trail,
             self.state.qoi.top_z,
-        )
-        .map(|x| d.sum(x));
-        let g = g.with_trailing_mean(sums, dir);
-        g.pool(self.state.qoi.top_z, speed)
+        );
+        let mut r = Packed::new();
+        let slots = local.map(|x| r.sum(x));
+        d.reduce_packed(&mut r);
+        let e = e.with_trailing_mean(slots.map(|s| r.get_sum(s)), dir);
+        e.pool(self.state.qoi.top_z, speed)
+    }
+
+    /// The melt pool now ([`crate::diagnostics::qoi::MeltPool`]), measured along the scan
+    /// direction of the step just taken. Collective.
+    fn melt_pool(&self) -> Option<crate::diagnostics::qoi::MeltPool> {
+        let (p, dir, speed) = self.pool_partial()?;
+        let d = &self.dist;
+        let mut r = Packed::new();
+        let slots = Self::pack_extents(&mut r, &p);
+        d.reduce_packed(&mut r);
+        let e = Self::pool_extents(&r, &slots);
+        if e.is_empty() {
+            return None;
+        }
+        let gradient = d.min(if p.s_min == e.s_min { p.gradient } else { f64::INFINITY });
+        self.finish_pool(&p, e, gradient, dir, speed)
     }
 
     /// Nodes below the initial temperature minus 1 K after the last step.
@@ -1083,6 +1243,7 @@ impl ThermalRun<'_> {
             *a = saved;
         }
         self.system.point_fields_at(&self.state.theta);
+        self.observed = true;
         Ok(())
     }
 

@@ -755,11 +755,14 @@ where
     let mut ckpt_sim = SimCadence::new(sc.output.checkpoint_every_s, run.state.time);
     let mut last_ckpt_wall = Instant::now();
     while run.state.step < total {
-        run.step(Some(petsc), stages).map_err(|e| Failure::Failed(e.to_string()))?;
+        // The stored energy and the current pool at the QoI cadence; running extremes and
+        // integrals every step (`ThermalRun::step_at_cadence`).
+        run.step_at_cadence(Some(petsc), stages).map_err(|e| Failure::Failed(e.to_string()))?;
         // `time.stop_when_cooled`: the cooling time ends the run like its last step.
         let cooled = stops_cooled(sc, &run.state.qoi);
         let final_step = run.state.step == total || cooled;
         if run.state.step % sc.output.qoi_every_steps.max(1) == 0 || final_step {
+            run.observe();
             let e = run.state.energy;
             let q = &run.state.qoi;
             let mut row = vec![
@@ -792,6 +795,7 @@ where
         let sim_due = ckpt_sim.due(run.state.time);
         // The last step's checkpoint is the final one, written once after the loop.
         if (every(sc.output.checkpoint_every_steps, run.state.step) || sim_due || wall_due) && !final_step {
+            run.observe();
             write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
             if wall_due && root {
                 println!("checkpoint at step {} (wall-time cadence)", run.state.step);
@@ -804,6 +808,7 @@ where
             &format!("θmax {:.1} K", run.state.qoi.max_temperature),
         );
         if !final_step && stop {
+            run.observe();
             let p = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
             if root {
                 println!(
@@ -832,6 +837,7 @@ where
         // A restart from the final checkpoint: still leave the last step's fields.
         write_fields(&mut series, ray_series.as_mut(), world, &run, sc, stages, &mut log)?;
     }
+    run.observe();
     let final_ckpt = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
     if root {
         println!("checkpoint: {}", final_ckpt.display());

@@ -382,6 +382,12 @@ impl ThermalSystem {
     /// Total stored enthalpy Σ_I m_I h(θ_I): owned nodes in local order, then over ranks.
     /// The terms m_I h(θ_I) are evaluated in parallel, then summed in order.
     pub fn stored_energy(&mut self, theta: &[f64], dist: &Decomposition) -> f64 {
+        let local = self.stored_energy_local(theta);
+        dist.sum(local)
+    }
+
+    /// This rank's part of [`Self::stored_energy`] (its owned nodes), for a packed reduction.
+    pub fn stored_energy_local(&mut self, theta: &[f64]) -> f64 {
         let no = self.n_owned;
         let material = &self.disc.material;
         self.node_scratch.resize(no, 0.0);
@@ -390,8 +396,7 @@ impl ThermalSystem {
             .zip(self.mass[..no].par_iter().zip(&theta[..no]))
             .with_min_len(crate::physics::thermal::CHUNK)
             .for_each(|(o, (&m, &t))| *o = m * material.enthalpy(t));
-        let local: f64 = self.node_scratch.iter().sum();
-        dist.sum(local)
+        self.node_scratch.iter().sum()
     }
 
     /// The step's nodal source powers `(local owned node, W)` (a surface flux), for every term
@@ -463,6 +468,11 @@ impl ThermalSystem {
     /// Energy lost through the boundary at rates R(θ): the terms' outflow (Robin, radiation) plus what
     /// fixed nodes absorb (owned nodes, summed over ranks).
     fn boundary_power(&self, theta: &[f64], dist: &Decomposition) -> f64 {
+        dist.sum(self.boundary_power_local(theta))
+    }
+
+    /// This rank's part of [`Self::boundary_power`].
+    fn boundary_power_local(&self, theta: &[f64]) -> f64 {
         let free = |i: usize| !self.is_fixed[i];
         let robin: f64 = self.terms.iter().map(|t| t.outflow(theta, &free)).sum();
         let fixed: f64 = self
@@ -472,7 +482,7 @@ impl ThermalSystem {
             .filter(|(i, _)| (*i as usize) < self.n_owned)
             .map(|&(i, _)| self.rate[i as usize])
             .sum();
-        dist.sum(robin + fixed)
+        robin + fixed
     }
 
     /// Replaces the conduction part of `self.rate` (Galerkin, from [`Self::rates`] at `theta`)
@@ -612,12 +622,28 @@ impl ThermalSystem {
         form: CapacityForm,
         dist: &Decomposition,
     ) -> Result<StepEnergy, SystemError> {
+        let (input, power) = self.explicit_step_local(theta, dt, power_p, input_w, form, dist)?;
+        Ok(StepEnergy { input, boundary_loss: dt * dist.sum(power) })
+    }
+
+    /// [`Self::explicit_step`] without its one all-reduce: returns the input Δt P and this
+    /// rank's part of the boundary power [W] (at θ^n), which the caller sums over the ranks
+    /// with the step's other scalars ([`crate::parallel::Packed`]) and multiplies by Δt.
+    pub fn explicit_step_local(
+        &mut self,
+        theta: &mut [f64],
+        dt: f64,
+        power_p: &[f64],
+        input_w: f64,
+        form: CapacityForm,
+        dist: &Decomposition,
+    ) -> Result<(f64, f64), SystemError> {
         self.rates(theta, power_p);
         if self.limited {
             self.limit(theta, dist, &dist.dofs.rows, false)?;
         }
         let input = dt * input_w;
-        let boundary_loss = dt * self.boundary_power(theta, dist);
+        let boundary_power = self.boundary_power_local(theta);
         let (material, mass, is_fixed, rate) = (&self.disc.material, &self.mass, &self.is_fixed, &self.rate);
         theta[..self.n_owned]
             .par_iter_mut()
@@ -637,7 +663,7 @@ impl ThermalSystem {
                 };
             });
         dist.forward(theta)?;
-        Ok(StepEnergy { input, boundary_loss })
+        Ok((input, boundary_power))
     }
 
     /// One backward Euler step solved by Newton: F_I(θ) = m_I (h(θ_I) − h(θ_I^n)) − Δt R_I(θ),
