@@ -37,7 +37,15 @@ fn main() {
         meltpoint_io::select_mpi_io_component();
         let universe = mpi::initialize().expect("MPI");
         let petsc = meltpoint::petsc::Petsc::init(&universe.world(), &[]).expect("PETSc");
-        implicit_linear(&petsc);
+        if std::env::var("MELTPOINT_BENCH_INLINE").is_ok_and(|v| v == "1") {
+            // One thread, and the run on it (its parallel loops inline, no wake-ups of
+            // another thread, which on a loaded machine cost more than the loops).
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("pool");
+            println!("  (MELTPOINT_BENCH_INLINE=1: one thread, the loops run inline on it)");
+            pool.install(|| implicit_linear(&petsc));
+        } else {
+            implicit_linear(&petsc);
+        }
         return;
     }
     let n: usize = std::env::var("MELTPOINT_BENCH_CELLS").ok().and_then(|s| s.parse().ok()).unwrap_or(26);
@@ -105,6 +113,29 @@ dt_s = 1e-9
         );
         if form == "galerkin" {
             galerkin_figures(&p, per_step, triad);
+            // The same steps observed at a QoI cadence (`ThermalRun::step_at_cadence`): running
+            // extremes and integrals every step, stored energy and the current pool every
+            // `output.qoi_every_steps` (here once per repetition of 20 steps).
+            let every = format!("output.qoi_every_steps={steps}");
+            let sc = parse(&text, &[format!("physics.conduction=\"{form}\""), every]).expect("scene").scene;
+            let mut rates = Vec::new();
+            for _ in 0..5 {
+                let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
+                let mut st = Stages::new();
+                let t = Instant::now();
+                for _ in 0..steps {
+                    run.step_at_cadence(None, &mut st).expect("step");
+                }
+                rates.push(t.elapsed().as_secs_f64() / steps as f64);
+            }
+            let at_cadence = median(rates);
+            println!(
+                "  {form}: explicit step observed every {steps} steps (median of 5 × {steps}): {:.3} ms ({:.2} of the every-step figure), point-updates per second {:.3e}",
+                at_cadence * 1e3,
+                at_cadence / per_step,
+                np as f64 / at_cadence
+            );
+            galerkin_figures(&p, at_cadence, triad);
         }
     }
     println!("  limiter cost per explicit step: limited / galerkin = {:.2}", per_form[1] / per_form[0]);
@@ -432,6 +463,7 @@ const LIMITED_RUN: &[&str] =
 /// scene's default limited conduction (nonlinear in θ: α follows the iterate).
 /// `MELTPOINT_BENCH_PEER_EDGE` sets the edge length (m).
 fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
+    const REPEATS: usize = 5;
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("jobs/scenes/peer-halfspace-ci.toml");
     let text = std::fs::read_to_string(&path).expect("peer-halfspace-ci.toml");
     let edge = std::env::var("MELTPOINT_BENCH_PEER_EDGE").unwrap_or_else(|_| "1e-5".into());
@@ -468,16 +500,41 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
     let sc0 = parse(&text, &base).expect("scene").scene;
     let p = std::sync::Arc::new(build(&sc0, path.parent().expect("scene dir")).expect("build"));
     let steps = (sc0.time.end_s / sc0.time.dt_s).round() as usize;
+    {
+        let th: Vec<f64> = (0..p.cloud.n_nodes()).map(|i| 300.0 + i as f64 * 1e-3).collect();
+        let np = p.cloud.n_points();
+        let (mut tp, mut gp) = (vec![0.0; np], vec![[0.0; 3]; np]);
+        let (mut a, mut b) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..50 {
+            let t = Instant::now();
+            meltpoint::physics::thermal::point_values(&p.shape, &th, &mut tp);
+            a = a.min(t.elapsed().as_secs_f64());
+            let t = Instant::now();
+            meltpoint::physics::thermal::point_fields(&p.shape, &th, &mut tp, &mut gp);
+            b = b.min(t.elapsed().as_secs_f64());
+        }
+        println!("  θ_p alone {:.3} ms, θ_p and ∇θ_p {:.3} ms (fastest of 50)", a * 1e3, b * 1e3);
+    }
+    let pre = meltpoint::parallel::Decomposition::serial(&p).prealloc;
     println!(
-        "implicit linear bench: peer-halfspace-ci, surface flux (5.4), {} nodes, edge {edge} m, {steps} steps of {:e} s (first step apart), QoIs every {qoi_every} steps (MELTPOINT_BENCH_QOI_EVERY), median of 3",
+        "  {} support entries (point pass), {} tangent entries (sparse product)",
+        p.shape.n.len(),
+        pre.d_nnz.iter().map(|&n| n as usize).sum::<usize>()
+    );
+    println!(
+        "implicit linear bench: peer-halfspace-ci, surface flux (5.4), {} nodes, edge {edge} m, {steps} steps of {:e} s (first step apart), QoIs every {qoi_every} steps (MELTPOINT_BENCH_QOI_EVERY), {REPEATS} runs each",
         p.cloud.n_nodes(),
         sc0.time.dt_s
     );
-    println!("  | case | step [ms] | KSP solve [ms] | step / solve | KSP its/step | Newton/step | tangents | PC set-ups | first step [ms] |");
+    println!("  | case | step [ms] | KSP solve [ms] | step / solve | fastest run: step / solve [ms] | KSP its/step | Newton/step | tangents | PC set-ups | first step [ms] |");
     let mut best: Option<(f64, &str)> = None;
     let mut steps_of = Vec::new();
+    let mut best_fastest: Option<(f64, &str)> = None;
     // MELTPOINT_BENCH_LINEAR_CASES=n: the first n rows only.
-    let n_cases = std::env::var("MELTPOINT_BENCH_LINEAR_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(cases.len());
+    let n_cases = std::env::var("MELTPOINT_BENCH_LINEAR_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(cases.len());
     for case in cases.iter().take(n_cases) {
         for (k, v) in case.options {
             petsc.set_option(k, Some(v)).expect("PETSc option");
@@ -488,7 +545,7 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
         let (mut step_ms, mut solve_ms, mut first_ms) = (Vec::new(), Vec::new(), Vec::new());
         let (mut sources_ms, mut assembly_ms, mut diag_ms) = (Vec::new(), Vec::new(), Vec::new());
         let (mut its, mut newton, mut work) = (0.0, 0.0, Default::default());
-        for _ in 0..3 {
+        for _ in 0..REPEATS {
             let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
             let mut st = Stages::new();
             let t = Instant::now();
@@ -510,11 +567,14 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
             newton = (run.state.counters.newton_iterations - c0.newton_iterations) as f64 / n;
             work = run.linear_work;
         }
+        let fastest = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+        let (step_best, solve_best) = (fastest(&step_ms), fastest(&solve_ms));
         let (step, solve) = (median(step_ms), median(solve_ms));
         println!(
-            "  | {} | {step:.2} | {solve:.2} | {:.2} | {its:.1} | {newton:.2} | {} | {} | {:.1} |",
+            "  | {} | {step:.2} | {solve:.2} | {:.2} | {step_best:.2} / {solve_best:.2} = {:.2} | {its:.1} | {newton:.2} | {} | {} | {:.1} |",
             case.name,
             step / solve,
+            step_best / solve_best,
             work.tangent_assemblies,
             work.pc_setups,
             median(first_ms)
@@ -528,16 +588,22 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
         if case.set == GALERKIN && best.is_none_or(|(b, _)| solve < b) {
             best = Some((solve, case.name));
         }
-        steps_of.push((case.name, step));
+        if case.set == GALERKIN && best_fastest.is_none_or(|(b, _)| solve_best < b) {
+            best_fastest = Some((solve_best, case.name));
+        }
+        steps_of.push((case.name, step, step_best));
     }
     let (solve, name) = best.expect("cases");
-    let step = steps_of
-        .iter()
-        .filter(|(n, _)| n.starts_with("galerkin,"))
-        .map(|c| c.1)
-        .fold(f64::INFINITY, f64::min);
+    let linear = || steps_of.iter().filter(|c| c.0.starts_with("galerkin,"));
+    let step = linear().map(|c| c.1).fold(f64::INFINITY, f64::min);
     println!(
-        "  fastest linear step {step:.2} ms against one KSP solve with the best preconditioner ({name}) {solve:.2} ms: ratio {:.2} (goal <= 1.5)",
+        "  fastest linear step {step:.2} ms against one KSP solve with the best preconditioner ({name}) {solve:.2} ms: ratio {:.2} (goal <= 1.5; medians of {REPEATS} runs)",
+        step / solve
+    );
+    let (solve, name) = best_fastest.expect("cases");
+    let step = linear().map(|c| c.2).fold(f64::INFINITY, f64::min);
+    println!(
+        "  the same from the fastest of the {REPEATS} runs of each case (the least disturbed on a shared machine): {step:.2} ms against ({name}) {solve:.2} ms: ratio {:.2}",
         step / solve
     );
 }

@@ -565,5 +565,39 @@ fn traffic_counts_match_the_halo_layout() {
         assert_eq!(per_step("halo_bytes", r), 8.0 * other, "rank {r}");
         reductions.push(per_step("reductions", r));
     }
-    assert!(reductions[0] > 0.0 && reductions[0] == reductions[1], "{reductions:?}");
+    // The all-reduces of a step (issue #18 item 6), derived: cube-uniform-ci writes its QoIs
+    // every 50 steps, so steps 20..39 of the long run are not observed, and the two runs
+    // differ by those 20 steps and by the observation of their last step (40 against 20).
+    // A step that is not observed packs its scalars into 2 all-reduces (sums; maxima and
+    // minima), plus 1 when the nodal max rose or the min fell (the holder of the new extreme);
+    // an observed step has that third one always (stored energy, the trailing point's G) and
+    // a fourth when a pool is molten (∇θ·d at the trailing point). Which steps set an extreme
+    // and hold a pool comes from a run that writes every step.
+    let every =
+        run_on(2, s, "traffic-every", &["--set", "time.end_s=4e-7", "--set", "output.qoi_every_steps=1"]);
+    let csv = std::fs::read_to_string(every.join("qoi.csv")).unwrap();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+    let (imax, imin, ipool) = (col("max_temperature_K"), col("min_temperature_K"), col("pool_length_m"));
+    let rows: Vec<Vec<f64>> =
+        lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap_or(f64::NAN)).collect()).collect();
+    assert_eq!(rows.len(), 40);
+    // rows[k - 1] is step k.
+    let moved = |k: usize| {
+        let (a, b) = (&rows[k - 2], &rows[k - 1]);
+        (b[imax] > a[imax] || b[imin] < a[imin]) as u64
+    };
+    let pool = |k: usize| rows[k - 1][ipool].is_finite() as i64;
+    let expected = (20..40).map(|k| 2 + moved(k) as i64).sum::<i64>() + pool(40) - pool(20);
+    let extremes: u64 = (20..40).map(moved).sum();
+    println!(
+        "expected {expected} all-reduces over steps 20..39 ({extremes} of them set a new extreme; pool at step 20: {}, at 40: {}), measured {:?} (was 22 per step before packing)",
+        pool(20),
+        pool(40),
+        reductions.iter().map(|r| r * steps as f64).collect::<Vec<_>>()
+    );
+    for r in &reductions {
+        assert_eq!(r * steps as f64, expected as f64, "{reductions:?}");
+    }
 }

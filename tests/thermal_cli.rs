@@ -383,3 +383,62 @@ fn the_header_hints_at_the_linear_path() {
     // Two steps, one tangent: the linear path was taken.
     assert_eq!(s["counts"]["tangent_assemblies"].as_u64(), Some(1), "{}", s["counts"]);
 }
+
+/// QoIs at their cadence (issue #15 item 3): a run that observes every N steps (stored
+/// energy, the current pool) writes at each of its qoi.csv rows the row that a run observing
+/// every step writes at the same step — the same text, so every value bitwise — and the same
+/// summary QoIs and energy totals: the running extremes and integrals (max/min temperature
+/// and their nodes, molten volume, melt depth, longest pool, the energy input and losses,
+/// consolidation and cooling times) are taken every step either way. Explicit
+/// (cube-uniform-ci, through melting), implicit nonlinear (plate-track-ci, a moving pool) and
+/// implicit linear (peer-halfspace-ci with Galerkin conduction: residuals from the matrix).
+#[test]
+fn qoi_rows_at_a_cadence_are_the_every_step_rows() {
+    let peer: &[&str] = &[
+        "--set",
+        "laser.source=\"surface-flux\"",
+        "--set",
+        "laser.profile=\"gaussian-untruncated\"",
+        "--set",
+        "physics.conduction=\"galerkin\"",
+    ];
+    let cases: [(&str, &str, u64, &[&str]); 3] = [
+        ("cadence-explicit", "jobs/scenes/cube-uniform-ci.toml", 7, &[]),
+        ("cadence-implicit", "jobs/scenes/plate-track-ci.toml", 4, &[]),
+        ("cadence-linear", "jobs/scenes/peer-halfspace-ci.toml", 3, peer),
+    ];
+    for (name, scene, n, extra) in cases {
+        let rows_of = |tag: &str, every: u64| {
+            let mut args = extra.to_vec();
+            let set = format!("output.qoi_every_steps={every}");
+            args.extend(["--set", set.as_str()]);
+            let (code, s, _, se) = run_scene(&format!("{name}-{tag}"), scene, &args);
+            assert_eq!(code, 0, "{name} every {every}: {se}");
+            let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("{name}-{tag}"));
+            let csv = std::fs::read_to_string(dir.join("qoi.csv")).unwrap();
+            let rows: Vec<String> = csv.lines().skip(1).map(str::to_owned).collect();
+            (s, rows)
+        };
+        let (s1, all) = rows_of("1", 1);
+        let (sn, some) = rows_of("n", n);
+        let steps = s1["steps"].as_u64().unwrap();
+        assert_eq!(all.len() as u64, steps, "{name}");
+        // Rows at multiples of n, and the last step's.
+        let expect = steps / n + (steps % n != 0) as u64;
+        assert_eq!(
+            some.len() as u64,
+            expect,
+            "{name}: {} rows at a cadence of {n} over {steps} steps",
+            some.len()
+        );
+        let step_of = |r: &str| r.split(',').next().unwrap().parse::<f64>().unwrap() as usize;
+        for r in &some {
+            let k = step_of(r);
+            assert_eq!(r, &all[k - 1], "{name}: row of step {k} at a cadence of {n} against every step");
+        }
+        for key in ["qoi", "energy"] {
+            assert_eq!(s1[key], sn[key], "{name}: summary {key}");
+        }
+        println!("{name}: {} rows at a cadence of {n} equal to the every-step rows of {steps} steps; summary qoi and energy equal", some.len());
+    }
+}

@@ -95,6 +95,19 @@ pub fn point_fields(sf: &ShapeFunctions, theta: &[f64], theta_p: &mut [f64], gra
     );
 }
 
+/// θ_p = Σ_I N_I(x_p) θ_I alone (the values of [`point_fields`], bitwise: the same sums in the
+/// same order, without the gradients).
+pub fn point_values(sf: &ShapeFunctions, theta: &[f64], theta_p: &mut [f64]) {
+    theta_p.par_iter_mut().enumerate().with_min_len(CHUNK).for_each(|(p, t)| {
+        let r = sf.range(p);
+        let mut tv = 0.0;
+        for (&i, &n) in sf.supports.nodes[r.clone()].iter().zip(&sf.n[r]) {
+            tv += n * theta[i as usize];
+        }
+        *t = tv;
+    });
+}
+
 /// Calls `f(points, o)` for consecutive chunks of [`CHUNK`] points, in parallel, with `o`
 /// the slice of `out` holding the support entries of those points (entry `e` of the cloud is
 /// `o[e − offsets[points.start]]`). Every chunk writes only its own entries, so there are no

@@ -500,10 +500,16 @@ impl<'p> ThermalRun<'p> {
 
     /// Whether the step just taken is a QoI step (`output.qoi_every_steps`, or the last).
     fn qoi_step(&self) -> bool {
-        self.state.step % self.scene.output.qoi_every_steps.max(1) == 0 || self.state.step >= self.total_steps()
+        self.state.step % self.scene.output.qoi_every_steps.max(1) == 0
+            || self.state.step >= self.total_steps()
     }
 
-    fn advance(&mut self, petsc: Option<&'p Petsc>, stages: &mut Stages, always: bool) -> Result<(), RunError> {
+    fn advance(
+        &mut self,
+        petsc: Option<&'p Petsc>,
+        stages: &mut Stages,
+        always: bool,
+    ) -> Result<(), RunError> {
         let (dt_s, rest) = (self.scene.time.dt_s, self.scene.time.end_s - self.state.time);
         let mut dt = dt_s.min(rest).max(0.0);
         if dt <= 0.0 {
@@ -647,7 +653,13 @@ impl<'p> ThermalRun<'p> {
     fn track(&mut self, observe: bool) -> Result<(), RunError> {
         let (no, np) = (self.dist.n_owned_nodes(), self.dist.n_owned_points());
         // θ_p, ∇θ_p at θ^{n+1} for the QoIs; the next explicit step's rates start from them.
-        self.system.point_fields_at(&self.state.theta);
+        // After an implicit step they are current unless its residual came from the matrix;
+        // then a step that is not observed needs θ_p alone (∇θ_p serves the pool's G only).
+        if observe || self.scene.time.scheme == Scheme::Explicit {
+            self.system.point_fields_at(&self.state.theta);
+        } else {
+            self.system.point_values_at(&self.state.theta);
+        }
         let heating_over = self.heating_over(self.state.time);
         let theta = &self.state.theta[..no];
         let mut r = Packed::new();
@@ -685,13 +697,19 @@ impl<'p> ThermalRun<'p> {
             };
             return Err(RunError::NotFinite { node, value, t: self.state.time });
         }
-        let g = QoiPartial { lo: r.get_min(lo), hi: r.get_max(hi), volume: r.get_sum(volume), z_min: r.get_min(z_min) };
+        let g = QoiPartial {
+            lo: r.get_min(lo),
+            hi: r.get_max(hi),
+            volume: r.get_sum(volume),
+            z_min: r.get_min(z_min),
+        };
         // The values that depend on the reduced ones, in one more packed all-reduce: which node
         // set a new extreme (the smallest global id holding it; gids are exact in f64), and
         // when observed the stored energy and the trailing point's G.
         let q = &self.state.qoi;
         let gids = &self.problem.cloud.node_gid[..no];
-        let holder = |v: f64| theta.iter().zip(gids).find(|(t, _)| **t == v).map_or(f64::INFINITY, |(_, &g)| g as f64);
+        let holder =
+            |v: f64| theta.iter().zip(gids).find(|(t, _)| **t == v).map_or(f64::INFINITY, |(_, &g)| g as f64);
         let mut r2 = Packed::new();
         let coldest = (g.lo < q.min_temperature).then(|| r2.min(holder(g.lo)));
         let hottest = (g.hi > q.max_temperature).then(|| r2.min(holder(g.hi)));
@@ -749,6 +767,7 @@ impl<'p> ThermalRun<'p> {
         let stored = r.sum(self.system.stored_energy_local(&self.state.theta));
         self.dist.reduce_packed(&mut r);
         self.state.energy.stored = r.get_sum(stored);
+        self.system.point_fields_at(&self.state.theta);
         let pool = self.melt_pool();
         self.state.qoi.set_pool(pool);
         self.observed = true;
@@ -886,22 +905,23 @@ impl<'p> ThermalRun<'p> {
         let c = &self.problem.cloud;
         let no = self.dist.n_owned_nodes();
         let owned = &c.node_gid[..no];
-        self.probes
+        // One packed all-reduce for all probes.
+        let mut r = Packed::new();
+        let slots: Vec<Option<SumSlot>> = self
+            .probes
             .iter()
-            .map(|w| match w {
-                None => {
-                    self.dist.sum(0.0);
-                    f64::NAN
-                }
-                Some(w) => {
+            .map(|w| {
+                w.as_ref().map(|w| {
                     let mine: f64 = w
                         .iter()
                         .filter_map(|&(g, n)| owned.binary_search(&g).ok().map(|i| n * self.state.theta[i]))
                         .sum();
-                    self.dist.sum(mine)
-                }
+                    r.sum(mine)
+                })
             })
-            .collect()
+            .collect();
+        self.dist.reduce_packed(&mut r);
+        slots.iter().map(|s| s.map_or(f64::NAN, |s| r.get_sum(s))).collect()
     }
 
     /// What the coldest (`coldest = true`) or hottest node seen is, now: position, body,
@@ -946,7 +966,11 @@ impl<'p> ThermalRun<'p> {
                 self.state.theta[i],
             ];
         }
-        let v: Vec<f64> = v.iter().map(|&x| self.dist.sum(x)).collect();
+        // The owner's values, every other rank's zeros: one packed all-reduce.
+        let mut r = Packed::new();
+        let slots: Vec<SumSlot> = v.iter().map(|&x| r.sum(x)).collect();
+        self.dist.reduce_packed(&mut r);
+        let v: Vec<f64> = slots.iter().map(|&s| r.get_sum(s)).collect();
         Some(ExtremeNode {
             gid,
             position: [v[0], v[1], v[2]],

@@ -84,6 +84,10 @@ pub struct ThermalSystem {
     /// that a second request at the same θ — the run's QoIs after a step, then the next
     /// step's rates — does not gather them again.
     fields_of: Vec<f64>,
+    /// Whether `grad_p` is that of `fields_of` too (false after [`Self::point_values_at`]).
+    grads_valid: bool,
+    /// R_I(0) of the affine terms besides conduction, at the last [`Self::matrix_residual`].
+    rate_zero: Vec<f64>,
     /// Per-node scratch (the stored-energy terms).
     node_scratch: Vec<f64>,
     entries: Vec<f64>,
@@ -154,6 +158,11 @@ struct TangentRows {
     entry_point: Vec<u32>,
     /// Local node index of each entry's column.
     col_local: Vec<u32>,
+    /// A linear system's −Δt ∂R_I/∂θ_J of each entry (the tangent without the storage term,
+    /// summed apart so that it carries no round-off of m_I c), and the Δt (bits) it was
+    /// assembled with; empty and `None` otherwise.
+    rate_vals: Vec<f64>,
+    rate_dt: Option<u64>,
     /// K_IJ of each entry at the last limited residual (flux correction only).
     kvals: Vec<f64>,
     /// α_IJ of each entry at the last limited residual (flux correction only).
@@ -229,6 +238,8 @@ impl ThermalSystem {
             theta_p: vec![0.0; np],
             grad_p: vec![[0.0; 3]; np],
             fields_of: Vec::new(),
+            grads_valid: false,
+            rate_zero: Vec::new(),
             node_scratch: Vec::new(),
             entries: vec![0.0; sf.n.len()],
             rate: vec![0.0; n_nodes],
@@ -344,6 +355,8 @@ impl ThermalSystem {
             vals,
             entry_point,
             col_local,
+            rate_vals: Vec::new(),
+            rate_dt: None,
             kvals: Vec::new(),
             alpha: Vec::new(),
         })
@@ -416,13 +429,36 @@ impl ThermalSystem {
     /// unless they were last gathered at the same θ (bit for bit), so they are the same
     /// numbers either way.
     fn update_point_fields(&mut self, theta: &[f64]) {
-        let same = self.fields_of.len() == theta.len()
-            && self.fields_of.iter().zip(theta).all(|(a, b)| a.to_bits() == b.to_bits());
-        if !same {
+        if !(self.grads_valid && self.fields_at(theta)) {
             point_fields(&self.disc.shape, theta, &mut self.theta_p, &mut self.grad_p);
             self.fields_of.clear();
             self.fields_of.extend_from_slice(theta);
+            self.grads_valid = true;
         }
+    }
+
+    /// Whether `theta_p` was last gathered at `theta`, bit for bit.
+    fn fields_at(&self, theta: &[f64]) -> bool {
+        self.fields_of.len() == theta.len()
+            && self.fields_of.iter().zip(theta).all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+
+    /// θ_p of the local points at `theta` (bitwise those of [`Self::point_fields_at`]): gathered
+    /// alone, without ∇θ_p, unless they are current. The point extremes of a step that is not
+    /// observed need no more (after a linear implicit step, whose residual came from the matrix).
+    pub fn point_values_at(&mut self, theta: &[f64]) -> &[f64] {
+        if !self.fields_at(theta) {
+            crate::physics::thermal::point_values(&self.disc.shape, theta, &mut self.theta_p);
+            self.fields_of.clear();
+            self.fields_of.extend_from_slice(theta);
+            self.grads_valid = false;
+        }
+        &self.theta_p
+    }
+
+    /// Whether θ_p and ∇θ_p are current at `theta` (no gather needed).
+    pub fn fields_current(&self, theta: &[f64]) -> bool {
+        self.grads_valid && self.fields_at(theta)
     }
 
     /// θ_p and ∇θ_p of the local points at `theta` (see [`Self::update_point_fields`]): the
@@ -432,9 +468,132 @@ impl ThermalSystem {
         (&self.theta_p, &self.grad_p)
     }
 
-    /// θ_p and ∇θ_p of the last [`Self::point_fields_at`] or rate evaluation.
+    /// θ_p and ∇θ_p of the last [`Self::point_fields_at`] or rate evaluation (∇θ_p stale after
+    /// [`Self::point_values_at`]).
     pub fn point_fields(&self) -> (&[f64], &[[f64; 3]]) {
         (&self.theta_p, &self.grad_p)
+    }
+
+    /// [`TangentRows::rate_vals`] for Δt = `dt` (the pattern built first if needed), unless
+    /// they are current: the rows of −Δt ∂R/∂θ summed as the tangent's rows of
+    /// [`Self::assemble_tangent`] but without the storage term. A linear system's only.
+    fn ensure_rate_vals(&mut self, x: &[f64], dt: f64, rows_of: &[u64]) -> Result<(), PetscError> {
+        if self.tangent.is_none() {
+            self.tangent = Some(self.tangent_rows(rows_of)?);
+        }
+        if self.tangent.as_ref().is_some_and(|t| t.rate_dt == Some(dt.to_bits())) {
+            return Ok(());
+        }
+        let mut t = self.tangent.take().expect("built above");
+        let sf = &self.disc.shape;
+        let infl = &self.disc.influence;
+        let no = self.n_owned;
+        let f = PointFields {
+            sf,
+            volume: &self.disc.cloud.point_volume,
+            theta_p: &self.theta_p,
+            grad_p: &self.grad_p,
+            power_p: &[],
+        };
+        // Constant properties: k and dk/dθ = 0 whatever θ_p the fields hold.
+        for term in &mut self.terms {
+            term.prepare(&f);
+            term.prepare_tangent(&f);
+        }
+        let th = x;
+        let TangentRows { offsets, diag, pair_offsets, slot, entry_point, rate_vals, rate_dt, .. } = &mut t;
+        let sys = &*self;
+        {
+            rate_vals.resize(offsets[no], 0.0);
+            let rrows = split_rows(rate_vals, offsets, no);
+            rrows.into_par_iter().with_min_len(64).for_each_init(Vec::new, |buf: &mut Vec<f64>, (i, row)| {
+                row.iter_mut().for_each(|v| *v = 0.0);
+                if !sys.assembles_row(i) {
+                    return;
+                }
+                let d = diag[i] - offsets[i];
+                for term in &sys.terms {
+                    row[d] += dt * term.nodal_tangent_at(i as u32, th[i]);
+                }
+                for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
+                    let p = entry_point[e as usize] as usize;
+                    let r = sf.range(p);
+                    let (a, m) = (e as usize - r.start, r.len());
+                    buf.clear();
+                    buf.resize(m, 0.0);
+                    for term in &sys.terms {
+                        term.add_point_tangent_row(p, a, &f, buf);
+                    }
+                    let k0 = pair_offsets[p] + a * m;
+                    for (k, &v) in buf.iter().enumerate() {
+                        row[slot[k0 + k] as usize - offsets[i]] += dt * v;
+                    }
+                }
+            });
+            *rate_dt = Some(dt.to_bits());
+        }
+        self.tangent = Some(t);
+        Ok(())
+    }
+
+    /// Δt R_I(x) of a linear system (owned rows) from its assembled rows of −Δt ∂R/∂θ
+    /// ([`TangentRows::rate_vals`], built at the first call with a Δt): Δt R_I(0) − Σ_J
+    /// (−Δt ∂R_I/∂θ_J) x_J, with R(0) the affine terms' rates at θ = 0 besides conduction
+    /// (which vanishes there: sources, surface flux, Robin's α dA θ∞). One sparse product
+    /// over the owned rows (172 k entries on peer-halfspace-ci) instead of the point pass of
+    /// [`Self::rates`] (the gather of θ_p and ∇θ_p, the conduction entries and their nodal
+    /// sums over 216 k support entries); the same R(x) up to the round-off of the other
+    /// summation order.
+    fn matrix_rates(
+        &mut self,
+        x: &[f64],
+        dt: f64,
+        power_p: &[f64],
+        rows_of: &[u64],
+    ) -> Result<Vec<f64>, PetscError> {
+        self.ensure_rate_vals(x, dt, rows_of)?;
+        let n = self.mass.len();
+        let np = self.disc.shape.n_points();
+        // R(0) of the terms after conduction (terms[0]).
+        self.rate_zero.clear();
+        self.rate_zero.resize(n, 0.0);
+        let zeros_p = vec![0.0; if self.terms[1..].iter().any(|t| t.has_point_terms()) { np } else { 0 }];
+        if !zeros_p.is_empty() {
+            let zeros_g = vec![[0.0; 3]; np];
+            let f = PointFields {
+                sf: &self.disc.shape,
+                volume: &self.disc.cloud.point_volume,
+                theta_p: &zeros_p,
+                grad_p: &zeros_g,
+                power_p,
+            };
+            for t in &mut self.terms[1..] {
+                t.prepare(&f);
+            }
+            let terms: Vec<&dyn ThermalTerm> =
+                self.terms[1..].iter().filter(|t| t.has_point_terms()).map(|t| t.as_ref()).collect();
+            for_each_chunk_entries(&self.disc.shape, &mut self.entries, |points, o| {
+                o.iter_mut().for_each(|v| *v = 0.0);
+                for t in &terms {
+                    t.add_point_rates(points.clone(), &f, o);
+                }
+            });
+            self.disc.influence.gather(&self.entries, &mut self.rate_zero);
+        }
+        let zeros = vec![0.0; n];
+        for t in &self.terms[1..] {
+            t.add_nodal_rate(&zeros, &mut self.rate_zero);
+        }
+        let t = self.tangent.as_ref().expect("checked above");
+        let r0 = &self.rate_zero;
+        let mut out = vec![0.0; self.n_owned];
+        out.par_iter_mut().enumerate().with_min_len(256).for_each(|(i, o)| {
+            let e = t.offsets[i]..t.offsets[i + 1];
+            let kx: f64 =
+                t.rate_vals[e.clone()].iter().zip(&t.col_local[e]).map(|(&k, &j)| k * x[j as usize]).sum();
+            *o = dt * r0[i] - kx;
+        });
+        Ok(out)
     }
 
     /// Nodal rates R_I(θ) (6.9), the sum of the terms, into `self.rate`: per support entry
@@ -692,6 +851,9 @@ impl ThermalSystem {
         let scale = dist.max(local_scale).max(input.abs());
         let rows = dist.dofs.rows.clone();
         let mut mallocs = self.assembly_mallocs;
+        let matrix_residual = self.linear
+            && newton.linear_steps != crate::scene::LinearSteps::Newton
+            && self.boundary.fixed.is_empty();
         let outcome = {
             let limited = self.limited;
             let mut step = ImplicitStep {
@@ -704,6 +866,8 @@ impl ThermalSystem {
                 theta: Vec::new(),
                 evaluations: 0,
                 limiter_evaluations: newton.limiter_iterations,
+                first: true,
+                matrix_residual,
             };
             let mut total = NewtonReport::default();
             let mut pass = 0u32;
@@ -910,11 +1074,34 @@ struct ImplicitStep<'s> {
     evaluations: u32,
     /// Evaluations during which the limiter is recomputed (`solver.newton.limiter_iterations`).
     limiter_evaluations: u32,
+    /// Whether the next residual is the step's first (at θⁿ).
+    first: bool,
+    /// Whether a first residual may come from the kept tangent ([`ThermalSystem::matrix_rates`]):
+    /// a linear system whose tangent is kept (`linear_steps = "reuse"`) and that has no fixed
+    /// nodes (whose absorbed flux the audit reads from the evaluated rates).
+    matrix_residual: bool,
 }
 
 impl NonlinearSystem for ImplicitStep<'_> {
     fn residual(&mut self, x: &[f64], f: &mut [f64]) -> Result<(), SystemError> {
         let s = &mut *self.sys;
+        // A linear step's first residual, F(θⁿ), from the kept tangent (one sparse product).
+        let first = std::mem::take(&mut self.first);
+        if first && self.matrix_residual {
+            {
+                let dt_r = s.matrix_rates(x, self.dt, self.power_p, self.rows)?;
+                for (i, fi) in f.iter_mut().enumerate() {
+                    *fi = if s.is_fixed[i] || s.mass[i] <= 0.0 {
+                        0.0
+                    } else {
+                        s.mass[i] * (s.disc.material.enthalpy(x[i]) - self.h_old[i]) - dt_r[i]
+                    };
+                }
+                self.theta.clear();
+                self.theta.extend_from_slice(x);
+                return Ok(());
+            }
+        }
         s.rates(x, self.power_p);
         if s.limited {
             // The limiter follows the iterate for the first evaluations of a step, then is
