@@ -519,7 +519,7 @@ fn implicit_linear(petsc: &meltpoint::petsc::Petsc) {
     println!(
         "  {} support entries (point pass), {} tangent entries (sparse product)",
         p.shape.n.len(),
-        pre.d_nnz.iter().map(|&n| n as usize).sum::<usize>()
+        pre.d_nnz.iter().sum::<usize>()
     );
     println!(
         "implicit linear bench: peer-halfspace-ci, surface flux (5.4), {} nodes, edge {edge} m, {steps} steps of {:e} s (first step apart), QoIs every {qoi_every} steps (MELTPOINT_BENCH_QOI_EVERY), {REPEATS} runs each",

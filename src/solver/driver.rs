@@ -654,8 +654,10 @@ impl<'p> ThermalRun<'p> {
         let (no, np) = (self.dist.n_owned_nodes(), self.dist.n_owned_points());
         // θ_p, ∇θ_p at θ^{n+1} for the QoIs; the next explicit step's rates start from them.
         // After an implicit step they are current unless its residual came from the matrix;
-        // then a step that is not observed needs θ_p alone (∇θ_p serves the pool's G only).
-        if observe || self.scene.time.scheme == Scheme::Explicit {
+        // then a step that is not observed needs θ_p alone, unless a pool is tracked (its
+        // extents take the isotherm projections along ∇θ_p).
+        let pool_tracked = self.state.qoi.melting_temperature.is_some();
+        if observe || pool_tracked || self.scene.time.scheme == Scheme::Explicit {
             self.system.point_fields_at(&self.state.theta);
         } else {
             self.system.point_values_at(&self.state.theta);
