@@ -163,6 +163,9 @@ struct TangentRows {
     /// assembled with; empty and `None` otherwise.
     rate_vals: Vec<f64>,
     rate_dt: Option<u64>,
+    /// The nodal terms' part of each owned row's diagonal, Δt Σ −∂R_I/∂θ_I (Robin), kept apart
+    /// from `rate_vals` (which then hold the point terms only, rows summing to zero).
+    rate_nodal: Vec<f64>,
     /// K_IJ of each entry at the last limited residual (flux correction only).
     kvals: Vec<f64>,
     /// α_IJ of each entry at the last limited residual (flux correction only).
@@ -357,6 +360,7 @@ impl ThermalSystem {
             col_local,
             rate_vals: Vec::new(),
             rate_dt: None,
+            rate_nodal: Vec::new(),
             kvals: Vec::new(),
             alpha: Vec::new(),
         })
@@ -501,19 +505,24 @@ impl ThermalSystem {
             term.prepare_tangent(&f);
         }
         let th = x;
-        let TangentRows { offsets, diag, pair_offsets, slot, entry_point, rate_vals, rate_dt, .. } = &mut t;
+        let TangentRows { offsets, pair_offsets, slot, entry_point, rate_vals, rate_dt, rate_nodal, .. } =
+            &mut t;
         let sys = &*self;
         {
+            rate_nodal.clear();
+            rate_nodal.extend((0..no).map(|i| {
+                if sys.assembles_row(i) {
+                    sys.terms.iter().map(|term| dt * term.nodal_tangent_at(i as u32, th[i])).sum()
+                } else {
+                    0.0
+                }
+            }));
             rate_vals.resize(offsets[no], 0.0);
             let rrows = split_rows(rate_vals, offsets, no);
             rrows.into_par_iter().with_min_len(64).for_each_init(Vec::new, |buf: &mut Vec<f64>, (i, row)| {
                 row.iter_mut().for_each(|v| *v = 0.0);
                 if !sys.assembles_row(i) {
                     return;
-                }
-                let d = diag[i] - offsets[i];
-                for term in &sys.terms {
-                    row[d] += dt * term.nodal_tangent_at(i as u32, th[i]);
                 }
                 for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
                     let p = entry_point[e as usize] as usize;
@@ -538,7 +547,8 @@ impl ThermalSystem {
 
     /// Δt R_I(x) of a linear system (owned rows) from its assembled rows of −Δt ∂R/∂θ
     /// ([`TangentRows::rate_vals`], built at the first call with a Δt): Δt R_I(0) − Σ_J
-    /// (−Δt ∂R_I/∂θ_J) x_J, with R(0) the affine terms' rates at θ = 0 besides conduction
+    /// (−Δt ∂R_I/∂θ_J) x_J (the point terms' part as Σ_J K_IJ (x_J − x_I), their rows summing
+    /// to zero), with R(0) the affine terms' rates at θ = 0 besides conduction
     /// (which vanishes there: sources, surface flux, Robin's α dA θ∞). One sparse product
     /// over the owned rows (172 k entries on peer-halfspace-ci) instead of the point pass of
     /// [`Self::rates`] (the gather of θ_p and ∇θ_p, the conduction entries and their nodal
@@ -588,10 +598,17 @@ impl ThermalSystem {
         let r0 = &self.rate_zero;
         let mut out = vec![0.0; self.n_owned];
         out.par_iter_mut().enumerate().with_min_len(256).for_each(|(i, o)| {
+            // Σ_J K_IJ x_J of the point terms as Σ_J K_IJ (x_J − x_I): their rows sum to zero
+            // (Σ_J ∇N_J = 0, a partition of unity), so a uniform field has exactly no flux
+            // instead of the round-off of Σ_J K_IJ x_J (a few ulps of θ).
             let e = t.offsets[i]..t.offsets[i + 1];
-            let kx: f64 =
-                t.rate_vals[e.clone()].iter().zip(&t.col_local[e]).map(|(&k, &j)| k * x[j as usize]).sum();
-            *o = dt * r0[i] - kx;
+            let xi = x[i];
+            let kx: f64 = t.rate_vals[e.clone()]
+                .iter()
+                .zip(&t.col_local[e])
+                .map(|(&k, &j)| k * (x[j as usize] - xi))
+                .sum();
+            *o = dt * r0[i] - (kx + t.rate_nodal[i] * xi);
         });
         Ok(out)
     }
