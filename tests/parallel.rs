@@ -570,9 +570,10 @@ fn traffic_counts_match_the_halo_layout() {
     // differ by those 20 steps and by the observation of their last step (40 against 20).
     // A step that is not observed packs its scalars into 2 all-reduces (sums; maxima and
     // minima), plus 1 when the nodal max rose or the min fell (the holder of the new extreme);
-    // an observed step has that third one always (stored energy, the trailing point's G) and
-    // a fourth when a pool is molten (∇θ·d at the trailing point). Which steps set an extreme
-    // and hold a pool comes from a run that writes every step.
+    // an observed step has that third one always (stored energy, the trailing point's G) and,
+    // when a pool is molten, two more (∇θ·d and the trailing point; the trailing-gradient
+    // sums). Which steps set an extreme and hold a pool comes from a run that writes every
+    // step.
     let every =
         run_on(2, s, "traffic-every", &["--set", "time.end_s=4e-7", "--set", "output.qoi_every_steps=1"]);
     let csv = std::fs::read_to_string(every.join("qoi.csv")).unwrap();
@@ -589,7 +590,7 @@ fn traffic_counts_match_the_halo_layout() {
         (b[imax] > a[imax] || b[imin] < a[imin]) as u64
     };
     let pool = |k: usize| rows[k - 1][ipool].is_finite() as i64;
-    let expected = (20..40).map(|k| 2 + moved(k) as i64).sum::<i64>() + pool(40) - pool(20);
+    let expected = (20..40).map(|k| 2 + moved(k) as i64).sum::<i64>() + 2 * (pool(40) - pool(20));
     let extremes: u64 = (20..40).map(moved).sum();
     println!(
         "expected {expected} all-reduces over steps 20..39 ({extremes} of them set a new extreme; pool at step 20: {}, at 40: {}), measured {:?} (was 22 per step before packing)",
