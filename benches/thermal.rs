@@ -13,6 +13,11 @@
 //!
 //! Last, the implicit step of the linear peer problem (`peer-halfspace-ci.toml`, constant
 //! properties) against one KSP solve of its tangent, per KSP/PC pair ([`implicit_linear`]).
+//!
+//! `MELTPOINT_BENCH_PART=explicit` runs the explicit rows only (every step and observed at a
+//! QoI cadence), `=implicit-linear` the last table only; there `MELTPOINT_BENCH_QOI_EVERY`
+//! (default 10) sets `output.qoi_every_steps`, `MELTPOINT_BENCH_LINEAR_CASES=n` keeps the
+//! first n rows and `MELTPOINT_BENCH_INLINE=1` runs on one thread with the loops inline.
 
 use std::time::Instant;
 
