@@ -29,9 +29,18 @@ struct Sphere {
 
 /// The sphere of `jobs/scenes/<name>.toml`, built as `meltpoint check` builds it.
 fn sphere(name: &str) -> Sphere {
+    sphere_at(name)
+}
+
+/// [`sphere`], where `sphere-curvature-2p5` is sphere-curvature.toml at an edge of 2.5 µm.
+fn sphere_at(name: &str) -> Sphere {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let path = root.join(format!("jobs/scenes/{name}.toml"));
-    let loaded = meltpoint::scene::load(&path, &[]).unwrap();
+    let (file, set) = match name {
+        "sphere-curvature-2p5" => ("sphere-curvature", vec!["geometry.edge_length_m=2.5e-6".to_string()]),
+        _ => (name, vec![]),
+    };
+    let path = root.join(format!("jobs/scenes/{file}.toml"));
+    let loaded = meltpoint::scene::load(&path, &set).unwrap();
     let problem = meltpoint::setup::build(&loaded.scene, path.parent().unwrap()).unwrap();
     assert_eq!(problem.bodies.len(), 1);
     assert!((loaded.scene.geometry.spheres[0].radius_m - R).abs() < 1e-12 * R);
@@ -79,17 +88,7 @@ struct Row {
 }
 
 fn measure(s: &Sphere, params: &SurfaceParams) -> Row {
-    let g = surface_geometry(
-        &SurfaceInput {
-            shape: &s.shape,
-            node_position: &s.cloud.node_position,
-            point_position: &s.cloud.point_position,
-            point_volume: &s.cloud.point_volume,
-            point_mass: &s.cloud.point_mass,
-        },
-        params,
-    )
-    .unwrap();
+    let g = surface_geometry(&SurfaceInput::of(&s.shape, &s.cloud), params).unwrap();
     let (mut e_div, mut e_mean, mut m_div, mut m_mean, mut r_div, mut r_mean, mut n) =
         (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0, 0.0, 0usize);
     for p in (0..s.cloud.n_points()).filter(|&p| s.surface_point[p]) {
@@ -318,6 +317,8 @@ fn errors_not_panics() {
         point_position: &s.cloud.point_position,
         point_volume: &s.cloud.point_volume,
         point_mass: &s.cloud.point_mass[1..],
+        node_gid: &s.cloud.node_gid,
+        point_tet_nodes: &s.cloud.point_tet_nodes,
     };
     assert!(matches!(
         surface_geometry(&input, &SurfaceParams::default()),
@@ -352,17 +353,7 @@ fn run_writes_surface_fields_and_qois_of_the_sphere() {
     let (so, se) = common::text(&o);
     assert_eq!(o.status.code(), Some(0), "{so}\n{se}");
     let s = sphere("sphere-curvature-ci");
-    let g = surface_geometry(
-        &SurfaceInput {
-            shape: &s.shape,
-            node_position: &s.cloud.node_position,
-            point_position: &s.cloud.point_position,
-            point_volume: &s.cloud.point_volume,
-            point_mass: &s.cloud.point_mass,
-        },
-        &SurfaceParams::default(),
-    )
-    .unwrap();
+    let g = surface_geometry(&SurfaceInput::of(&s.shape, &s.cloud), &SurfaceParams::default()).unwrap();
     // Fields against the library, by gid (gid = index of the global cloud).
     let f = last_fields(&out);
     for (name, want) in [("kappa", &g.kappa), ("kappa_div", &g.kappa_div), ("mean_curvature", &g.kappa_mean)]
@@ -420,14 +411,14 @@ fn run_writes_surface_fields_and_qois_of_the_sphere() {
     assert!(ks * R / 2.0 < 0.25, "spread {}", ks * R / 2.0);
     assert!(ratio > 0.0 && ratio < 0.2, "interior ratio {ratio}");
     // The CSF load at γ = 1.7 N/m (scene): the run's virial pressure is the library's
-    // (csf_force_on_a_sphere_gives_the_laplace_pressure, +17.6 % of 2γ/R at this edge).
+    // (csf_force_on_a_sphere_gives_the_laplace_pressure, −5.6 % of 2γ/R at this edge).
     let (dp, net) = (get("surface_csf_pressure_Pa"), get("surface_csf_net_force_relative"));
     let laplace = 2.0 * 1.7 / R;
     println!(
         "CSF load: Δp = {dp:.5e} Pa vs 2γ/R = {laplace:.5e} Pa ({:+.4}), net {net:.2e}",
         dp / laplace - 1.0
     );
-    assert!((dp / laplace - 1.0).abs() < 0.25 && net < 0.05, "{dp} {net}");
+    assert!((dp / laplace - 1.0).abs() < 0.07 && net < 0.02, "{dp} {net}");
     let counts = &common::summary_of(&out)["counts"]["surface"];
     assert_eq!(
         counts["surface_points"].as_u64(),
@@ -438,70 +429,259 @@ fn run_writes_surface_fields_and_qois_of_the_sphere() {
 // ------------------------------------------------------------------------------------------------
 // The CSF force (4.40), (6.16)
 
+/// One CSF variant on a sphere: the virial pressure, ∫δ dv and the net force.
+#[derive(Debug, Clone, Copy)]
+struct CsfRow {
+    /// Δp = −Σ_I P_I·x_I / (3V) [Pa].
+    dp: f64,
+    /// Σ_p δ_p v_p over the points that carry force (κ ≠ 0) [m²].
+    area: f64,
+    /// |Σ_I P_I| / Σ_p |f_p δ_p v_p|.
+    net: f64,
+    /// max_k |Σ_I P_I − Σ_p f_p δ_p v_p|_k / Σ_p |f_p δ_p v_p| (partition of unity).
+    pu: f64,
+}
+
+#[allow(clippy::needless_range_loop)]
+fn csf_row(s: &Sphere, params: &SurfaceParams, gamma: f64) -> (SurfaceGeometry, CsfRow) {
+    let (nn, np) = (s.cloud.n_nodes(), s.cloud.n_points());
+    let g = surface_geometry(&SurfaceInput::of(&s.shape, &s.cloud), params).unwrap();
+    let v = &s.cloud.point_volume;
+    let p = csf_nodal_forces(&s.shape, nn, np, &vec![gamma; np], &g.kappa_csf, &g.point_normals, &g.delta, v)
+        .unwrap();
+    let (mut direct, mut scale, mut area) = ([0.0f64; 3], 0.0f64, 0.0f64);
+    for q in 0..np {
+        let w = -gamma * g.kappa_csf[q] * g.delta[q] * v[q];
+        for k in 0..3 {
+            direct[k] += w * g.point_normals[q][k];
+        }
+        scale += w.abs();
+        if g.kappa_csf[q] != 0.0 {
+            area += g.delta[q] * v[q];
+        }
+    }
+    let total: [f64; 3] = std::array::from_fn(|k| p.iter().map(|f| f[k]).sum::<f64>());
+    let pu = (0..3).map(|k| (total[k] - direct[k]).abs()).fold(0.0, f64::max) / scale;
+    let net = total.iter().map(|x| x * x).sum::<f64>().sqrt() / scale;
+    let virial: f64 =
+        p.iter().zip(&s.cloud.node_position).map(|(f, x)| f[0] * x[0] + f[1] * x[1] + f[2] * x[2]).sum();
+    let volume: f64 = v.iter().sum();
+    (g, CsfRow { dp: -virial / (3.0 * volume), area, net, pu })
+}
+
+fn norm3(v: &[f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+fn v_of(s: &Sphere) -> &[f64] {
+    &s.cloud.point_volume
+}
+
+/// Area of the level set φ = `level` of the piecewise-linear nodal φ over the points' tetrahedra.
+fn level_area(s: &Sphere, phi: &[f64], level: f64) -> f64 {
+    s.cloud
+        .point_tet_nodes
+        .iter()
+        .map(|t| {
+            let x = t.map(|i| s.cloud.node_position[i as usize]);
+            let f = t.map(|i| phi[i as usize]);
+            level_set_area_in_tet(&x, &f, level)
+        })
+        .sum()
+}
+
+/// Marching tetrahedra on closed forms: a plane through a unit cube's six tetrahedra has area 1
+/// at any level, and a linear φ's level set in one tetrahedron is the exact section.
+#[test]
+fn level_set_area_of_planes_is_exact() {
+    // The cube [0,1]³ as six tetrahedra around the diagonal (0,0,0)–(1,1,1).
+    let c = |i: usize| [(i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64];
+    let tets = [[0, 1, 3, 7], [0, 3, 2, 7], [0, 2, 6, 7], [0, 6, 4, 7], [0, 4, 5, 7], [0, 5, 1, 7]];
+    for (level, dir) in [(0.3, [0.0, 0.0, 1.0]), (0.71, [1.0, 0.0, 0.0]), (0.5, [0.0, 1.0, 0.0])] {
+        let a: f64 = tets
+            .iter()
+            .map(|t| {
+                let x = t.map(c);
+                let f = x.map(|p| p[0] * dir[0] + p[1] * dir[1] + p[2] * dir[2]);
+                level_set_area_in_tet(&x, &f, level)
+            })
+            .sum();
+        assert!((a - 1.0).abs() < 1e-14, "{level} {dir:?}: {a}");
+    }
+    // φ = x + y + z in the corner tetrahedron: the section at level t is an equilateral
+    // triangle with vertices t·e_k, area √3 t²/2; at t > 1 nothing.
+    let x = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let f = x.map(|p: [f64; 3]| p[0] + p[1] + p[2]);
+    for t in [0.2, 0.5, 0.9] {
+        let a = level_set_area_in_tet(&x, &f, t);
+        assert!((a - 3f64.sqrt() / 2.0 * t * t).abs() < 1e-15, "{t}: {a}");
+    }
+    assert_eq!(level_set_area_in_tet(&x, &f, 1.5), 0.0);
+    // The diagonal section φ = x at ½ of a tetrahedron with two vertices on each side: the
+    // quadrilateral through the midpoints of four edges.
+    let x = [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 1.0]];
+    let f = x.map(|p: [f64; 3]| p[0]);
+    // Cut points: (½,0,0), (½,0,½), (½,½,½)... computed: the section of the prism-like tet.
+    let a = level_set_area_in_tet(&x, &f, 0.5);
+    let (v, g) = tet_linear(&x, &f, &[0.25, 0.25, 0.25]).unwrap();
+    assert!(
+        (v - 0.25).abs() < 1e-15 && (g[0] - 1.0).abs() < 1e-15 && g[1].abs() < 1e-15 && g[2].abs() < 1e-15
+    );
+    // Vertices below: 0, 1 (x = 0); above: 2, 3 (x = 1): cuts on 0-2 (½,0,0), 0-3 (½,0,½),
+    // 1-3 (½,½,½), 1-2 (½,½,0): a unit-½ square, area ¼.
+    assert!((a - 0.25).abs() < 1e-15, "{a}");
+}
+
 /// The surface-tension load (6.16) on a sphere of R = 20 µm, γ = 1.7 N/m (fig. 8.3's value),
-/// level-set geometry at the defaults. Closed forms: by the partition of unity Σ_I P_I equals
-/// Σ_p f_p δ_p v_p (round-off); a uniform pressure jump Δp on a closed surface has the virial
-/// Σ_I P_I · x_I = −Δp ∮ n·x da = −3 Δp V, so Δp = −Σ_I P_I·x_I / (3V) must be Laplace's
-/// 2γ/R; by symmetry the net force vanishes (up to the mesh's asymmetry, relative to γκA);
-/// and ∫ δ dv over the surface points is the area 4πR².
+/// level-set geometry, for the deltas and the depth correction. Closed forms: by the partition
+/// of unity Σ_I P_I equals Σ_p f_p δ_p v_p (round-off); a uniform pressure jump Δp on a closed
+/// surface has the virial Σ_I P_I · x_I = −Δp ∮ n·x da = −3 Δp V, so Δp = −Σ_I P_I·x_I / (3V)
+/// must be Laplace's 2γ/R; by symmetry the net force vanishes (up to the mesh's asymmetry);
+/// with the level-set-area delta ∫ δ dv is the area of the φ = ½ level set (marching
+/// tetrahedra over the points' tetrahedra, to round-off) — and where the band delta's area
+/// goes is measured here too.
 #[test]
 #[allow(clippy::needless_range_loop)]
 fn csf_force_on_a_sphere_gives_the_laplace_pressure() {
     let gamma = 1.7;
     let laplace = 2.0 * gamma / R;
-    let mut errs = Vec::new();
-    for name in ["sphere-curvature-ci", "sphere-curvature"] {
-        let s = sphere(name);
-        let (nn, np) = (s.cloud.n_nodes(), s.cloud.n_points());
-        let g = surface_geometry(
-            &SurfaceInput {
-                shape: &s.shape,
-                node_position: &s.cloud.node_position,
-                point_position: &s.cloud.point_position,
-                point_volume: &s.cloud.point_volume,
-                point_mass: &s.cloud.point_mass,
-            },
-            &SurfaceParams::default(),
-        )
-        .unwrap();
-        let v = &s.cloud.point_volume;
-        let p = csf_nodal_forces(&s.shape, nn, np, &vec![gamma; np], &g.kappa, &g.point_normals, &g.delta, v)
-            .unwrap();
-        let (mut direct, mut scale, mut area) = ([0.0f64; 3], 0.0f64, 0.0f64);
-        for q in 0..np {
-            let w = -gamma * g.kappa[q] * g.delta[q] * v[q];
-            for k in 0..3 {
-                direct[k] += w * g.point_normals[q][k];
-            }
-            scale += w.abs();
-            if g.kappa[q] != 0.0 {
-                area += g.delta[q] * v[q];
-            }
-        }
-        let total: [f64; 3] =
-            (0..3).map(|k| p.iter().map(|f| f[k]).sum::<f64>()).collect::<Vec<_>>().try_into().unwrap();
-        let pu = (0..3).map(|k| (total[k] - direct[k]).abs()).fold(0.0, f64::max) / scale;
-        let net = total.iter().map(|x| x * x).sum::<f64>().sqrt() / scale;
-        let virial: f64 =
-            p.iter().zip(&s.cloud.node_position).map(|(f, x)| f[0] * x[0] + f[1] * x[1] + f[2] * x[2]).sum();
-        let volume: f64 = v.iter().sum();
-        let dp = -virial / (3.0 * volume);
-        let exact_area = 4.0 * std::f64::consts::PI * R * R;
+    let exact_area = 4.0 * std::f64::consts::PI * R * R;
+    let variants = [
+        ("seed (9.9), |c|/c̃ (6.16), C = 5e-7 m", GradientKind::Seed, DeltaKind::Color, false),
+        ("level set, band", GradientKind::LevelSet, DeltaKind::Band, false),
+        ("level set, band, depth-corrected κ", GradientKind::LevelSet, DeltaKind::Band, true),
+        ("level set, area of φ = ½ (default)", GradientKind::LevelSet, DeltaKind::LevelSetArea, false),
+        (
+            "level set, area of φ = ½, depth-corrected κ",
+            GradientKind::LevelSet,
+            DeltaKind::LevelSetArea,
+            true,
+        ),
+    ];
+    let mut default_err = Vec::new();
+    for name in ["sphere-curvature-ci", "sphere-curvature", "sphere-curvature-2p5"] {
+        let s = sphere_at(name);
+        let np = s.cloud.n_points();
+        let volume: f64 = s.cloud.point_volume.iter().sum();
         println!(
-            "{name}: CSF on the sphere: Δp = {dp:.5e} Pa vs Laplace 2γ/R = {laplace:.5e} Pa ({:+.4}), \
-             |Σ P| / Σ|f δ v| = {net:.2e}, partition of unity {pu:.1e}, ∫δ dv / 4πR² = {:.4}, V / (4/3 πR³) = {:.4}",
-            dp / laplace - 1.0,
-            area / exact_area,
+            "{name} (edge {:.1} µm): {} nodes, {np} points, V / (4/3 πR³) = {:.4}",
+            s.edge / UM,
+            s.cloud.n_nodes(),
             volume / (exact_area * R / 3.0)
         );
-        assert!(pu < 1e-12, "Σ_I P_I against Σ_p f_p δ_p v_p: {pu:e}");
-        assert!(net < 0.05, "net force {net:e} of the total");
-        errs.push((dp / laplace - 1.0).abs());
+        let mut phi = Vec::new();
+        for (label, gradient, delta, depth) in variants {
+            let cutoff_c_m = if gradient == GradientKind::Seed { 5e-7 } else { 0.0 };
+            let params =
+                SurfaceParams { gradient, delta, depth_correction: depth, cutoff_c_m, ..Default::default() };
+            if params == SurfaceParams::default() {
+                assert!(label.ends_with("(default)"));
+            }
+            let (g, r) = csf_row(&s, &params, gamma);
+            println!(
+                "  {label}: Δp = {:.4e} Pa ({:+.4} of 2γ/R), ∫δ dv / 4πR² = {:.4}, |ΣP|/Σ|fδv| = {:.1e}, PU {:.0e}",
+                r.dp,
+                r.dp / laplace - 1.0,
+                r.area / exact_area,
+                r.net,
+                r.pu
+            );
+            assert!(r.pu < 1e-12, "{label}: Σ_I P_I against Σ_p f_p δ_p v_p: {:e}", r.pu);
+            assert!(r.net < 0.05, "{label}: net force {:e} of the total", r.net);
+            if delta == DeltaKind::LevelSetArea {
+                phi = g.phi.clone();
+                let a_half = level_area(&s, &g.phi, 0.5);
+                let all: f64 = g.delta.iter().zip(v_of(&s)).map(|(d, v)| d * v).sum();
+                println!(
+                    "    ∫δ dv over all points / A(½) = {:.3e} − 1, over the surface points: {:.4}",
+                    all / a_half - 1.0,
+                    r.area / a_half
+                );
+                // By construction Σ_p δ_p v_p is the area of the level set (round-off); the
+                // points that carry it are surface points but for a few interior tetrahedra.
+                assert!((all / a_half - 1.0).abs() < 1e-12, "{label}: Σ δ v {all} vs A(½) {a_half}");
+                assert!(r.area / a_half > 0.98, "{label}: ∫δ dv {} vs A(½) {a_half}", r.area);
+            }
+            if params == SurfaceParams::default() {
+                default_err.push((s.edge, r.dp / laplace - 1.0));
+            }
+        }
+        // Where the area goes: A(φ) of the level sets by marching tetrahedra, the coarea mean
+        // over the band [½, φ_s] and the band delta's quadrature split at φ_p = ½.
+        let a = |l: f64| level_area(&s, &phi, l);
+        let levels: Vec<f64> = (0..=10).map(|k| 0.5 + 0.025 * k as f64).collect();
+        let coarea = levels.windows(2).map(|w| 0.5 * (a(w[0]) + a(w[1])) * (w[1] - w[0])).sum::<f64>() / 0.25;
+        let phi_boundary: Vec<f64> = {
+            let mut on = vec![false; s.cloud.n_nodes()];
+            for (p, &sp) in s.surface_point.iter().enumerate() {
+                if sp {
+                    for &i in &s.cloud.point_tet_nodes[p] {
+                        on[i as usize] |= s.surface_node[i as usize];
+                    }
+                }
+            }
+            (0..s.cloud.n_nodes()).filter(|&i| on[i]).map(|i| phi[i]).collect()
+        };
+        let mean_b = phi_boundary.iter().sum::<f64>() / phi_boundary.len() as f64;
+        let band = {
+            let g = surface_geometry(
+                &SurfaceInput::of(&s.shape, &s.cloud),
+                &SurfaceParams { delta: DeltaKind::Band, depth_correction: false, ..Default::default() },
+            )
+            .unwrap();
+            let phi_p = interpolate_scalar(&s.shape, &g.phi).unwrap();
+            let (mut inner, mut outer) = (0.0, 0.0);
+            for p in 0..np {
+                if g.kappa[p] != 0.0 {
+                    let w = g.delta[p] * s.cloud.point_volume[p];
+                    if phi_p[p] >= 0.5 {
+                        inner += w;
+                    } else {
+                        outer += w;
+                    }
+                }
+            }
+            // The same band quadrature with the exact φ(x_p), |∇φ(x_p)| at the points (no
+            // smoothing, no node → point interpolation), over the points with ½ ≤ φ(x_p) < 0.75.
+            let mean_v = s.cloud.point_volume.iter().sum::<f64>() / np as f64;
+            let (fx, gx) = level_set_color(
+                &s.cloud.point_position,
+                &s.cloud.point_position,
+                &s.cloud.point_volume,
+                4.0 * mean_v.cbrt(),
+            )
+            .unwrap();
+            let exact: f64 = (0..np)
+                .filter(|&p| (0.5..0.75).contains(&fx[p]))
+                .map(|p| norm3(&gx[p]) * s.cloud.point_volume[p] / 0.25)
+                .sum();
+            // ... and over the surface points of the method (φ_p interpolated from the nodes).
+            let flagged: f64 = (0..np)
+                .filter(|&p| g.kappa[p] != 0.0)
+                .map(|p| norm3(&gx[p]) * s.cloud.point_volume[p] / 0.25)
+                .sum();
+            [inner / exact_area, outer / exact_area, exact / exact_area, flagged / exact_area]
+        };
+        println!(
+            "  level sets / 4πR²: A(½) = {:.4} (r½ = {:.3} µm), A(0.75) = {:.4}, coarea mean over [½, 0.75] = {:.4}; \
+             φ at the mesh-boundary nodes {mean_b:.3} (mean); band ∫δ dv / 4πR² from points φ_p ≥ ½ {:.4}, φ_p < ½ {:.4}; \
+             with the exact |∇φ(x_p)| over ½ ≤ φ(x_p) < 0.75: {:.4}, over the method's surface points: {:.4}",
+            a(0.5) / exact_area,
+            (a(0.5) / (4.0 * std::f64::consts::PI)).sqrt() / UM,
+            a(0.75) / exact_area,
+            coarea / exact_area,
+            band[0],
+            band[1],
+            band[2],
+            band[3]
+        );
     }
-    // Measured: +17.6 % (5 µm), +21.0 % (3 µm) — the band's ∫δ dv over-counts the area by
-    // 21–23 % and does not converge with h (docs/accuracy.md); the bound keeps it from getting
-    // worse, it is not the 5 % of the droplet must-show.
-    assert!(errs.iter().all(|&e| e < 0.25), "Laplace pressure errors {errs:?}");
+    // Measured (docs/accuracy.md): the default Δp is −5.6 %, −2.8 %, −2.2 % of 2γ/R at 5, 3
+    // and 2.5 µm — within 5 % at 3 µm (the droplet must-show's bound) and converging.
+    println!("default Δp/(2γ/R) − 1 by edge: {default_err:?}");
+    let e: Vec<f64> = default_err.iter().map(|x| x.1.abs()).collect();
+    assert!(e[1] < 0.035 && e[2] < 0.03, "Δp at 3 / 2.5 µm: {default_err:?}");
+    assert!(e[0] > e[1] && e[1] > e[2], "no convergence 5 → 3 → 2.5 µm: {default_err:?}");
 }
 
 /// A bad `[diagnostics.surface]` value is bad input: exit 2, the message names the key.

@@ -68,13 +68,7 @@ pub fn evaluate(
     params: &SurfaceParams,
 ) -> Result<SurfaceReport, SurfaceError> {
     let c = &local.cloud;
-    let input = SurfaceInput {
-        shape: &local.shape,
-        node_position: &c.node_position,
-        point_position: &c.point_position,
-        point_volume: &c.point_volume,
-        point_mass: &c.point_mass,
-    };
+    let input = SurfaceInput::of(&local.shape, c);
     let g = surface_geometry_on(&input, &c.point_gid, params, dist)?;
     let (no, np) = (dist.n_owned_nodes(), dist.n_owned_points());
     let mut r = SurfaceReport {
@@ -188,8 +182,16 @@ fn csf_load(
     let c = &local.cloud;
     let (nn, np, no) = (c.n_nodes(), c.n_points(), dist.n_owned_points());
     let gam = vec![gamma; np];
-    let p =
-        csf_nodal_forces(&local.shape, nn, no, &gam, &g.kappa, &g.point_normals, &g.delta, &c.point_volume)?;
+    let p = csf_nodal_forces(
+        &local.shape,
+        nn,
+        no,
+        &gam,
+        &g.kappa_csf,
+        &g.point_normals,
+        &g.delta,
+        &c.point_volume,
+    )?;
     let mut flat: Vec<f64> = p.iter().flatten().copied().collect();
     SurfaceHalo::reverse_add(dist, &mut flat, 3)?;
     let (mut virial, mut total) = (0.0, [0.0; 3]);
@@ -199,7 +201,7 @@ fn csf_load(
             total[k] += f[k];
         }
     }
-    let scale: f64 = (0..no).map(|q| (gamma * g.kappa[q] * g.delta[q] * c.point_volume[q]).abs()).sum();
+    let scale: f64 = (0..no).map(|q| (gamma * g.kappa_csf[q] * g.delta[q] * c.point_volume[q]).abs()).sum();
     let volume: f64 = c.point_volume[..no].iter().sum();
     let (virial, scale, volume) = (dist.sum(virial), dist.sum(scale), dist.sum(volume));
     let total = total.map(|t| dist.sum(t));

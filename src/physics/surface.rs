@@ -92,6 +92,12 @@ pub enum SurfaceError {
     /// A parameter outside its admissible range.
     #[error("surface parameter `{name}` = {value} is outside {range}")]
     OutOfRange { name: &'static str, value: f64, range: &'static str },
+    /// Two parameters that do not go together: `name` is the one refused.
+    #[error("surface parameter `{name}`: {reason}")]
+    Incompatible { name: &'static str, reason: &'static str },
+    /// A point's tetrahedron has a node that is not local (the level-set area needs all four).
+    #[error("surface geometry: node {node} of the tetrahedron of point {point} is not on this rank")]
+    MissingTetNode { point: usize, node: u64 },
     /// A halo exchange or gather of the partitioned cloud failed.
     #[error("surface geometry: halo exchange: {0}")]
     Halo(String),
@@ -132,6 +138,22 @@ pub enum CurvatureMethod {
     /// `κ = κ_1 + κ_2 = 2H` from the principal curvatures (9.4)–(9.8).
     #[default]
     Principal,
+}
+
+/// Which surface delta `δ_p` of (6.12), (6.16) the CSF load uses ([`SurfaceGeometry::delta`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeltaKind {
+    /// `δ_p v_p = a_p`, the area of the φ = ½ level set inside point p's tetrahedron (φ
+    /// linear between its four nodes: marching tetrahedra), so `∫ δ dv = Σ_p a_p` is the area
+    /// of that level set by construction ([`level_set_area_in_tet`]).
+    #[default]
+    LevelSetArea,
+    /// `δ_p = |∇φ|_p / (φ_s − ½)` on the surface points, the band's color jump by the coarea
+    /// formula (level-set gradient only); over-counts the area by 21–23 % on the sphere.
+    Band,
+    /// `δ_p = |c_p| / c̃_p`, as (6.16) reads (the seed's).
+    Color,
 }
 
 fn default_smoothing_passes() -> u32 {
@@ -178,6 +200,14 @@ pub struct SurfaceParams {
     /// is φ ≈ 1/2, the interior φ ≈ 1).
     #[serde(default = "default_surface_level")]
     pub surface_level: f64,
+    /// Surface delta of the CSF load (default the area of the φ = ½ level set per point).
+    #[serde(default)]
+    pub delta: DeltaKind,
+    /// Curvature of the CSF load taken to the φ = ½ level set: `κ_s = κ / (1 + d κ/2)` with
+    /// the depth `d = (φ(x_p) − ½)/|∇φ|` of the point below it (parallel surfaces of a
+    /// sphere; default false: it lowers the virial pressure on the sphere, docs/accuracy.md).
+    #[serde(default)]
+    pub depth_correction: bool,
     /// Run diagnostics only: a constant surface tension γ [N/m] for which the CSF load (6.16)
     /// is evaluated and reported (net force, the pressure jump by the virial), not applied
     /// (default none: no CSF diagnostics).
@@ -196,6 +226,8 @@ impl Default for SurfaceParams {
             cutoff_c_m: default_cutoff_c(),
             radius_factor: default_radius_factor(),
             surface_level: default_surface_level(),
+            delta: DeltaKind::default(),
+            depth_correction: false,
             csf_gamma_N_m: None,
         }
     }
@@ -221,6 +253,12 @@ impl SurfaceParams {
         )?;
         if let Some(g) = self.csf_gamma_N_m {
             bad("csf_gamma_N_m", g, g > 0.0, "(0, ∞)")?;
+        }
+        if self.delta == DeltaKind::Band && self.gradient == GradientKind::Seed {
+            return Err(SurfaceError::Incompatible {
+                name: "delta",
+                reason: "\"band\" needs gradient = \"level-set\" (the band is one of φ)",
+            });
         }
         Ok(())
     }
@@ -841,6 +879,91 @@ pub fn level_set_color(
     Ok(out.into_iter().unzip())
 }
 
+/// Area of the level set `φ = level` of the linear interpolant of the vertex values `phi` in
+/// the tetrahedron `x` (marching tetrahedra): a triangle when one vertex lies on the other
+/// side of the level, a planar quadrilateral when two do (area ½ |d₁ × d₂| of its diagonals).
+/// Vertices with `φ < level` are below; a face shared by two tetrahedra is cut the same way
+/// from both, so the pieces tile the level set of the piecewise-linear field.
+pub fn level_set_area_in_tet(x: &[[f64; 3]; 4], phi: &[f64; 4], level: f64) -> f64 {
+    let cut = |a: usize, b: usize| -> [f64; 3] {
+        let t = (level - phi[a]) / (phi[b] - phi[a]);
+        [
+            x[a][0] + t * (x[b][0] - x[a][0]),
+            x[a][1] + t * (x[b][1] - x[a][1]),
+            x[a][2] + t * (x[b][2] - x[a][2]),
+        ]
+    };
+    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let below: Vec<usize> = (0..4).filter(|&k| phi[k] < level).collect();
+    let above: Vec<usize> = (0..4).filter(|&k| phi[k] >= level).collect();
+    match below.len() {
+        1 | 3 => {
+            let (lone, rest) = if below.len() == 1 { (below[0], &above) } else { (above[0], &below) };
+            let p: Vec<[f64; 3]> = rest.iter().map(|&k| cut(lone, k)).collect();
+            0.5 * norm(&cross(&sub(p[1], p[0]), &sub(p[2], p[0])))
+        }
+        2 => {
+            let (a, b, c, d) = (below[0], below[1], above[0], above[1]);
+            // The cycle ac, ad, bd, bc: diagonals ac–bd and ad–bc.
+            0.5 * norm(&cross(&sub(cut(a, c), cut(b, d)), &sub(cut(a, d), cut(b, c))))
+        }
+        _ => 0.0,
+    }
+}
+
+/// The linear interpolant of the vertex values `phi` in the tetrahedron `x` at `at`: its value
+/// and (constant) gradient; `None` for a degenerate tetrahedron.
+pub fn tet_linear(x: &[[f64; 3]; 4], phi: &[f64; 4], at: &[f64; 3]) -> Option<(f64, [f64; 3])> {
+    let e: Vec<[f64; 3]> =
+        (1..4).map(|k| [x[k][0] - x[0][0], x[k][1] - x[0][1], x[k][2] - x[0][2]]).collect();
+    let j = nalgebra::Matrix3::new(
+        e[0][0], e[0][1], e[0][2], e[1][0], e[1][1], e[1][2], e[2][0], e[2][1], e[2][2],
+    );
+    // Rows of J are the edges: J ∇φ = (φ_k − φ_0)_k.
+    let inv = j.try_inverse()?;
+    let g = inv * nalgebra::Vector3::new(phi[1] - phi[0], phi[2] - phi[0], phi[3] - phi[0]);
+    let d = [at[0] - x[0][0], at[1] - x[0][1], at[2] - x[0][2]];
+    Some((phi[0] + g[0] * d[0] + g[1] * d[1] + g[2] * d[2], [g[0], g[1], g[2]]))
+}
+
+/// Per point: the area `a_p` of the level set φ = `level[p]` in its tetrahedron and the depth
+/// `d_p = (φ(x_p) − level[p])/|∇φ|` of the point below it, φ linear in the tetrahedron between
+/// the nodal values `phi`; points with a tetrahedron node off this rank get `(0, 0)` (an error
+/// for the first `n_owned`).
+fn level_set_cells(
+    input: &SurfaceInput,
+    phi: &[f64],
+    level: &[f64],
+    n_owned: usize,
+) -> Result<Vec<(f64, f64)>> {
+    let np = input.point_position.len();
+    check_len("point_tet_nodes", np, input.point_tet_nodes.len())?;
+    check_len("node_gid", input.node_position.len(), input.node_gid.len())?;
+    let mut by_gid: Vec<(u64, usize)> = input.node_gid.iter().enumerate().map(|(i, &g)| (g, i)).collect();
+    by_gid.sort_unstable();
+    let out = par_map(np, |p| {
+        let mut x = [[0.0; 3]; 4];
+        let mut f = [0.0; 4];
+        for (k, &g) in input.point_tet_nodes[p].iter().enumerate() {
+            match by_gid.binary_search_by_key(&g, |e| e.0) {
+                Ok(j) => {
+                    x[k] = input.node_position[by_gid[j].1];
+                    f[k] = phi[by_gid[j].1];
+                }
+                Err(_) if p >= n_owned => return Ok((0.0, 0.0)),
+                Err(_) => return Err(SurfaceError::MissingTetNode { point: p, node: g }),
+            }
+        }
+        let area = level_set_area_in_tet(&x, &f, level[p]);
+        let depth = match tet_linear(&x, &f, &input.point_position[p]) {
+            Some((v, g)) if norm(&g) > 0.0 => (v - level[p]) / norm(&g),
+            _ => 0.0,
+        };
+        Ok((area, depth))
+    });
+    out.into_iter().collect()
+}
+
 // ------------------------------------------------------------------------------------------------
 // Fig. 6.2 as one call
 
@@ -852,6 +975,25 @@ pub struct SurfaceInput<'a> {
     pub point_position: &'a [[f64; 3]],
     pub point_volume: &'a [f64],
     pub point_mass: &'a [f64],
+    /// Global ids of the local nodes (the tetrahedra below name nodes by gid).
+    pub node_gid: &'a [u64],
+    /// The four node gids of the tetrahedron each point was made from (its volume's cell).
+    pub point_tet_nodes: &'a [[u64; 4]],
+}
+
+impl<'a> SurfaceInput<'a> {
+    /// The inputs of a cloud and its shape functions (color by mass or volume chosen later).
+    pub fn of(shape: &'a ShapeFunctions, cloud: &'a crate::discretization::Cloud) -> Self {
+        Self {
+            shape,
+            node_position: &cloud.node_position,
+            point_position: &cloud.point_position,
+            point_volume: &cloud.point_volume,
+            point_mass: &cloud.point_mass,
+            node_gid: &cloud.node_gid,
+            point_tet_nodes: &cloud.point_tet_nodes,
+        }
+    }
 }
 
 /// Everything fig. 6.2 computes, per node and per point.
@@ -865,7 +1007,8 @@ pub struct SurfaceGeometry {
     pub nodal_color: Vec<f64>,
     /// Nodal volume `v_I = Σ_p N_I v_p`.
     pub nodal_volume: Vec<f64>,
-    /// Smoothed color field φ at the nodes (level set only, else empty).
+    /// Smoothed color field φ at the nodes (when the gradient, the delta or the depth
+    /// correction needs it, else empty).
     pub phi: Vec<f64>,
     /// Nodal normals `n_I` (6.17).
     pub nodal_normals: Vec<[f64; 3]>,
@@ -887,8 +1030,15 @@ pub struct SurfaceGeometry {
     /// across which the color changes by `[c̃] = w̄ (φ_s − ½)` (Brackbill et al.'s jump `[c]`
     /// of the band; by the coarea formula `∫_band |∇φ| dv = (φ_s − ½) A`), so
     /// `δ_p = |∇φ|_p / (φ_s − ½)` (zero when `φ_s ≤ ½`). Seed's gradient: `[c̃] = c̃_p`, the
-    /// smoothed nodal color interpolated to the point, as (6.16) reads.
+    /// smoothed nodal color interpolated to the point, as (6.16) reads. Level-set area
+    /// ([`DeltaKind::LevelSetArea`], the default): `δ_p = a_p / v_p` with `a_p` the area of
+    /// the φ = ½ level set in the point's tetrahedron, so `Σ_p δ_p v_p` is that level set's
+    /// area; exact at the owned points (a ghost point with a tetrahedron node off this rank
+    /// gets 0).
     pub delta: Vec<f64>,
+    /// The κ of the CSF load: [`Self::kappa`] taken to the φ = ½ level set when
+    /// `depth_correction` is on (`κ / (1 + d κ/2)`), else equal to it.
+    pub kappa_csf: Vec<f64>,
 }
 
 /// Fig. 6.2 (no forces) on one rank: color, color gradient, cut-off, smoothing, normals,
@@ -927,31 +1077,41 @@ pub fn surface_geometry_on(
     let (nno, npo) = (halo.owned_nodes(), halo.owned_points());
     let nodal_volume = nodal_color_on(shape, input.point_volume, nn, halo)?;
     let mut nodal_c = nodal_color_on(shape, color, nn, halo)?;
+    // φ and ∇φ at the local nodes: the level-set gradient, the level-set area delta and the
+    // depth correction need them.
+    let need_phi = params.gradient == GradientKind::LevelSet
+        || params.delta == DeltaKind::LevelSetArea
+        || params.depth_correction;
+    let (phi, grad_phi) = if need_phi {
+        let n_points = halo.sum(npo as f64);
+        let mean_v = halo.sum(input.point_volume[..npo].iter().sum::<f64>()) / n_points.max(1.0);
+        let r = params.radius_factor * mean_v.cbrt();
+        // φ reaches r_φ beyond the supports: evaluated at the owned nodes from the points
+        // of all ranks (in global-id order), then forwarded.
+        let (x, v) = gather_points(input, point_gid, halo)?;
+        let (phi_o, g_o) = level_set_color(&input.node_position[..nno], &x, &v, r)?;
+        let mut pg = vec![0.0; 4 * nn];
+        for i in 0..nno {
+            pg[4 * i] = phi_o[i];
+            pg[4 * i + 1..4 * i + 4].copy_from_slice(&g_o[i]);
+        }
+        halo.forward(&mut pg, 4)?;
+        let phi: Vec<f64> = pg.chunks_exact(4).map(|c| c[0]).collect();
+        let grad: Vec<[f64; 3]> = pg.chunks_exact(4).map(|g| [g[1], g[2], g[3]]).collect();
+        (phi, grad)
+    } else {
+        (Vec::new(), Vec::new())
+    };
     let mut jump = 0.0;
-    let (raw, phi) = match params.gradient {
-        GradientKind::Seed => (nodal_color_gradient_on(shape, color, nn, halo)?, Vec::new()),
+    let raw = match params.gradient {
+        GradientKind::Seed => nodal_color_gradient_on(shape, color, nn, halo)?,
         GradientKind::LevelSet => {
-            let n_points = halo.sum(npo as f64);
-            let mean_v = halo.sum(input.point_volume[..npo].iter().sum::<f64>()) / n_points.max(1.0);
-            let r = params.radius_factor * mean_v.cbrt();
-            // φ reaches r_φ beyond the supports: evaluated at the owned nodes from the points
-            // of all ranks (in global-id order), then forwarded.
-            let (x, v) = gather_points(input, point_gid, halo)?;
-            let (phi_o, g_o) = level_set_color(&input.node_position[..nno], &x, &v, r)?;
-            let mut pg = vec![0.0; 4 * nn];
-            for i in 0..nno {
-                pg[4 * i] = phi_o[i];
-                pg[4 * i + 1..4 * i + 4].copy_from_slice(&g_o[i]);
-            }
-            halo.forward(&mut pg, 4)?;
             // Same units and orientation as (9.9): c_I = −w̄ ∇φ with the mean nodal color
             // w̄ = Σ_p w_p / n_nodes (a constant: scaling by the local v_I would inflate the
             // interior, where TetGen's nodal volumes are ~10× the surface's).
             let scale = halo.sum(color[..npo].iter().sum::<f64>()) / halo.sum(nno as f64).max(1.0);
             jump = scale;
-            let phi: Vec<f64> = pg.chunks_exact(4).map(|c| c[0]).collect();
-            let c = pg.chunks_exact(4).map(|g| [-scale * g[1], -scale * g[2], -scale * g[3]]).collect();
-            (c, phi)
+            grad_phi.iter().map(|g| [-scale * g[0], -scale * g[1], -scale * g[2]]).collect()
         }
     };
     let mut c = raw.clone();
@@ -1007,15 +1167,29 @@ pub fn surface_geometry_on(
         CurvatureMethod::Divergence => kappa_div.clone(),
         CurvatureMethod::Principal => kappa_mean.iter().map(|h| 2.0 * h).collect(),
     };
-    let delta = match params.gradient {
-        GradientKind::LevelSet => {
+    let cells = if params.delta == DeltaKind::LevelSetArea || params.depth_correction {
+        level_set_cells(input, &phi, &vec![0.5; np], npo)?
+    } else {
+        Vec::new()
+    };
+    let delta = match params.delta {
+        DeltaKind::LevelSetArea => cells.iter().zip(input.point_volume).map(|(c, v)| c.0 / v).collect(),
+        DeltaKind::Band => {
             let band = jump * (params.surface_level - 0.5);
             cp.iter().map(|c| if band > 0.0 { norm(c) / band } else { 0.0 }).collect()
         }
-        GradientKind::Seed => {
+        DeltaKind::Color => {
             let cs = interpolate_scalar(shape, &nodal_c)?;
             cp.iter().zip(&cs).map(|(c, &w)| if w > 0.0 { norm(c) / w } else { 0.0 }).collect()
         }
+    };
+    // Parallel surfaces of a sphere: at depth d below the level set a principal curvature is
+    // k = 1/(R − d), the level set's k_s = 1/R = k/(1 + d k); with κ = 2k, κ_s = κ/(1 + d κ/2)
+    // (the denominator kept ≥ ½ for points far outside the level set).
+    let kappa_csf = if params.depth_correction {
+        kappa.iter().zip(&cells).map(|(&k, c)| k / (1.0 + 0.5 * c.1 * k).max(0.5)).collect()
+    } else {
+        kappa.clone()
     };
     Ok(SurfaceGeometry {
         raw_color_gradient: raw,
@@ -1031,6 +1205,7 @@ pub fn surface_geometry_on(
         kappa_mean,
         kappa,
         delta,
+        kappa_csf,
     })
 }
 
@@ -1039,12 +1214,13 @@ pub fn surface_geometry_on(
 
 /// The nodal surface-tension load of (6.16) without the Marangoni term: the traction (4.40)
 /// `t = −γ κ n` as the volumetric force `f_p δ_p` of the CSF model (6.12), `f_p = −γ_p κ_p n_p`,
-/// `δ_p = |c_p| / [c̃]` ([`SurfaceGeometry::delta`]), scattered with the shape functions,
+/// `δ_p` of [`SurfaceGeometry::delta`] (by default the level-set area per volume), scattered
+/// with the shape functions,
 ///
 /// `P_I = Σ_p N_I(x_p) (−γ_p κ_p n_p) δ_p v_p` (6.16),
 ///
 /// over the first `n_points` points (the owned ones: on a partitioned cloud reverse-add the
-/// result, [`SurfaceHalo::reverse_add`]). κ is the sum of the principal curvatures (`2/R` on a
+/// result, [`SurfaceHalo::reverse_add`]). Pass [`SurfaceGeometry::kappa_csf`]; κ is the sum of the principal curvatures (`2/R` on a
 /// sphere, the module's convention), so a sphere feels the Laplace pressure `γ κ = 2γ/R`.
 /// Points with `κ_p = 0` (off the surface) carry no force. By the partition of unity
 /// `Σ_I P_I = Σ_p f_p δ_p v_p` exactly. Sequential scatter in point order.
