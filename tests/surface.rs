@@ -557,6 +557,7 @@ fn csf_force_on_a_sphere_gives_the_laplace_pressure() {
             DeltaKind::LevelSetArea,
             true,
         ),
+        ("level set, band scaled to the area of φ = ½", GradientKind::LevelSet, DeltaKind::BandArea, false),
     ];
     let mut default_err = Vec::new();
     for name in ["sphere-curvature-ci", "sphere-curvature", "sphere-curvature-2p5"] {

@@ -152,6 +152,10 @@ pub enum DeltaKind {
     /// `δ_p = |∇φ|_p / (φ_s − ½)` on the surface points, the band's color jump by the coarea
     /// formula (level-set gradient only); over-counts the area by 21–23 % on the sphere.
     Band,
+    /// `δ_p = s |∇φ|_p / (φ_s − ½)`: the band's δ scaled by one factor `s` so that
+    /// `∫ δ dv` over the surface points is the area of the φ = ½ level set (the level-set
+    /// area's total with the band's smoother distribution; level-set gradient only).
+    BandArea,
     /// `δ_p = |c_p| / c̃_p`, as (6.16) reads (the seed's).
     Color,
 }
@@ -208,6 +212,12 @@ pub struct SurfaceParams {
     /// sphere; default false: it lowers the virial pressure on the sphere, docs/accuracy.md).
     #[serde(default)]
     pub depth_correction: bool,
+    /// The load of each point moved to the point's own parallel surface: `δ_p` scaled by
+    /// `(1 − d κ_s/2)²` (the area of the level-set piece at the point's depth d), so that a
+    /// drop whose load sits at the points' radius r_p < R has the level set's Laplace pressure
+    /// inside (F / 4π r_p² = γ κ_s); default false.
+    #[serde(default)]
+    pub parallel_area: bool,
     /// Run diagnostics only: a constant surface tension γ [N/m] for which the CSF load (6.16)
     /// is evaluated and reported (net force, the pressure jump by the virial), not applied
     /// (default none: no CSF diagnostics).
@@ -228,6 +238,7 @@ impl Default for SurfaceParams {
             surface_level: default_surface_level(),
             delta: DeltaKind::default(),
             depth_correction: false,
+            parallel_area: false,
             csf_gamma_N_m: None,
         }
     }
@@ -254,10 +265,11 @@ impl SurfaceParams {
         if let Some(g) = self.csf_gamma_N_m {
             bad("csf_gamma_N_m", g, g > 0.0, "(0, ∞)")?;
         }
-        if self.delta == DeltaKind::Band && self.gradient == GradientKind::Seed {
+        if matches!(self.delta, DeltaKind::Band | DeltaKind::BandArea) && self.gradient == GradientKind::Seed
+        {
             return Err(SurfaceError::Incompatible {
                 name: "delta",
-                reason: "\"band\" needs gradient = \"level-set\" (the band is one of φ)",
+                reason: "\"band\" and \"band-area\" need gradient = \"level-set\" (the band is one of φ)",
             });
         }
         Ok(())
@@ -1167,16 +1179,28 @@ pub fn surface_geometry_on(
         CurvatureMethod::Divergence => kappa_div.clone(),
         CurvatureMethod::Principal => kappa_mean.iter().map(|h| 2.0 * h).collect(),
     };
-    let cells = if params.delta == DeltaKind::LevelSetArea || params.depth_correction {
+    let cells = if matches!(params.delta, DeltaKind::LevelSetArea | DeltaKind::BandArea)
+        || params.depth_correction
+        || params.parallel_area
+    {
         level_set_cells(input, &phi, &vec![0.5; np], npo)?
     } else {
         Vec::new()
     };
-    let delta = match params.delta {
+    let mut delta: Vec<f64> = match params.delta {
         DeltaKind::LevelSetArea => cells.iter().zip(input.point_volume).map(|(c, v)| c.0 / v).collect(),
-        DeltaKind::Band => {
+        DeltaKind::Band | DeltaKind::BandArea => {
             let band = jump * (params.surface_level - 0.5);
-            cp.iter().map(|c| if band > 0.0 { norm(c) / band } else { 0.0 }).collect()
+            let mut d: Vec<f64> = cp.iter().map(|c| if band > 0.0 { norm(c) / band } else { 0.0 }).collect();
+            if params.delta == DeltaKind::BandArea {
+                let area = halo.sum(cells[..npo].iter().map(|c| c.0).sum::<f64>());
+                let got = halo.sum(
+                    (0..npo).filter(|&p| surface_point[p]).map(|p| d[p] * input.point_volume[p]).sum::<f64>(),
+                );
+                let scale = if got > 0.0 { area / got } else { 0.0 };
+                d.iter_mut().for_each(|x| *x *= scale);
+            }
+            d
         }
         DeltaKind::Color => {
             let cs = interpolate_scalar(shape, &nodal_c)?;
@@ -1191,6 +1215,11 @@ pub fn surface_geometry_on(
     } else {
         kappa.clone()
     };
+    if params.parallel_area {
+        for ((d, c), &k) in delta.iter_mut().zip(&cells).zip(&kappa_csf) {
+            *d *= (1.0 - 0.5 * c.1 * k).clamp(0.5, 1.5).powi(2);
+        }
+    }
     Ok(SurfaceGeometry {
         raw_color_gradient: raw,
         color_gradient: c,
