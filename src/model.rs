@@ -76,13 +76,11 @@ impl Model {
         if !scene.boundary.fixed.is_empty() {
             terms.push(Term::FixedTemperature);
         }
-        // Validation refuses `thermo-elastic` and `surface_tension_N_m` until they are built;
-        // the terms are listed here for when they are.
         let mechanics = scene.physics.mechanics.is_mechanical();
         if mechanics {
             terms.push(Term::Mechanics);
         }
-        if scene.physics.surface_tension_N_m.is_some_and(|g| g > 0.0) {
+        if mechanics && scene.physics.surface_tension.is_some() {
             terms.push(Term::SurfaceTension);
         }
         let steps = (scene.time.end_s / scene.time.dt_s - 1e-9).ceil().max(1.0) as u64;

@@ -177,7 +177,7 @@ fn unbuilt_physics_exits_2() {
         ),
         (
             "surface_tension_N_m = 1.7",
-            "error: physics.surface_tension_N_m: surface tension (CSF, 6.16) is not built yet",
+            "error: physics.surface_tension_N_m: is not a key (got 1.7 N/m): surface tension (CSF, 6.16) is the table",
         ),
         ("thermal = false", "error: physics.thermal: false leaves nothing to solve"),
     ];

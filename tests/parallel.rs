@@ -422,6 +422,21 @@ fn sphere_curvature_surface_same_on_1_2_ranks() {
     }
 }
 
+/// `droplet-ci` (a liquid sphere under the CSF load of `[physics.surface_tension]`, #17) for
+/// its first 3 steps on 1 and 2 ranks: the load is computed on the replicated cloud on every
+/// rank, the QoIs (mean pressure, kinetic energy, displacement) and the energy agree.
+#[test]
+fn droplet_same_qois_on_1_2_ranks() {
+    let scene = "jobs/scenes/droplet-ci.toml";
+    let extra = ["--set", "time.end_s=3e-7"];
+    let dirs: Vec<PathBuf> = [1, 2].into_iter().map(|n| run_on(n, scene, "droplet", &extra)).collect();
+    let (q, which) = summary_difference(&dirs[0], &dirs[1]);
+    eprintln!("droplet-ci, 3 steps, 1 vs 2 ranks: QoIs/energy {q:.2e} ({which})");
+    assert!(q <= CROSS_RANK, "{which} (relative {q:e})");
+    let p = summary_of(&dirs[0])["qoi"]["mean_pressure_Pa"].as_f64().unwrap();
+    assert!(p > 1e3, "the load must compress the droplet: mean pressure {p} Pa");
+}
+
 #[test]
 fn every_ci_scene_is_covered() {
     // A new CI scene must get a cross-rank test above.
@@ -448,6 +463,8 @@ fn every_ci_scene_is_covered() {
         "plate-two-beams-ci",
         // Surface diagnostics: sphere_curvature_surface_same_on_1_2_ranks.
         "sphere-curvature-ci",
+        // Surface tension in the mechanics: droplet_same_qois_on_1_2_ranks.
+        "droplet-ci",
     ];
     for e in std::fs::read_dir(root().join("jobs/scenes")).unwrap() {
         let name = e.unwrap().path().file_stem().unwrap().to_string_lossy().into_owned();

@@ -555,15 +555,40 @@ pub struct Physics {
     /// (chapter 4); `"melt-pool"` is refused (not built yet).
     #[serde(default)]
     pub mechanics: Mechanics,
-    /// Surface tension γ (CSF, 6.16); absent = no CSF pass. Not built yet: validation refuses
-    /// the key whatever its value.
+    /// The old scalar key of surface tension: refused, the table
+    /// [`Physics::surface_tension`] replaced it.
     pub surface_tension_N_m: Option<f64>,
+    /// `[physics.surface_tension]`: the CSF load (6.16) in the momentum balance of a
+    /// thermo-mechanical run; absent = none.
+    pub surface_tension: Option<SurfaceTension>,
     /// Energy form of the capacity term.
     #[serde(default)]
     pub capacity: CapacityForm,
     /// Form of the conduction operator; absent = [`Physics::conduction_form`]'s default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub conduction: Option<ConductionForm>,
+}
+
+/// Surface tension as a load of the mechanics: the CSF force (6.16) `P_I = Σ_p N_I(x_p)
+/// (−γ κ_p n_p) δ_p v_p` of the surface geometry of fig. 6.2 on the current (moved) cloud,
+/// evaluated once per step at the step's start and frozen within it (Picard: its tangent is
+/// dropped, as (6.16) evaluates it at x_{p n}).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(non_snake_case)]
+pub struct SurfaceTension {
+    /// γ [N/m]; absent = the material data file's `surface_tension_N_m` (SS316L: 1.7 N/m,
+    /// the seed's constant of §8.1).
+    pub gamma_N_m: Option<f64>,
+    /// The load is ramped on as γ ½ (1 − cos(π t / ramp_s)) over [0, ramp_s] (a body at rest
+    /// put under a sudden load rings in its undamped breathing mode: the trapezoidal Newmark
+    /// rule does not damp it and the liquid's viscosity is deviatoric); default 0: on at once.
+    #[serde(default)]
+    pub ramp_s: f64,
+    /// The surface geometry of the load: the keys of `[diagnostics.surface]` and their
+    /// defaults ([`crate::physics::surface::SurfaceParams`]) except `csf_gamma_N_m`.
+    #[serde(default)]
+    pub geometry: crate::physics::surface::SurfaceParams,
 }
 
 /// The conduction operator (6.15).
@@ -583,6 +608,7 @@ impl Default for Physics {
             thermal: true,
             mechanics: Mechanics::default(),
             surface_tension_N_m: None,
+            surface_tension: None,
             capacity: CapacityForm::default(),
             conduction: None,
         }
@@ -1069,7 +1095,8 @@ pub struct Diagnostics {
     /// QoIs of a thermal run; the table's presence turns it on, its keys and defaults are those
     /// of [`crate::physics::surface::SurfaceParams`] (color "volume" | "mass", gradient
     /// "level-set" | "seed", curvature "principal" | "divergence", smoothing_passes,
-    /// curvature_passes, cutoff_c_m, radius_factor, surface_level, csf_gamma_N_m).
+    /// curvature_passes, cutoff_c_m, radius_factor, surface_level, delta "level-set-area" |
+    /// "band" | "color", depth_correction, csf_gamma_N_m).
     pub surface: Option<crate::physics::surface::SurfaceParams>,
 }
 

@@ -276,11 +276,45 @@ fn the_mechanics_table_is_checked_key_by_key() {
 }
 
 #[test]
-fn surface_tension_is_refused_whatever_its_value() {
+fn the_old_surface_tension_key_is_refused_whatever_its_value() {
     for v in ["0", "1.7", "-1", "nan"] {
         let e = err(GOOD, &[&format!("physics.surface_tension_N_m={v}")]);
         assert_eq!(e.path, "physics.surface_tension_N_m", "{v}");
-        assert!(e.reason.contains("not built yet"), "{e}");
+        assert!(e.reason.contains("[physics.surface_tension]"), "{e}");
+    }
+}
+
+#[test]
+fn surface_tension_needs_mechanics_and_a_positive_gamma() {
+    // GOOD is a thermal scene: the load of the mechanics is refused there.
+    let e = err(GOOD, &["physics.surface_tension.gamma_N_m=1.7"]);
+    assert_eq!(e.path, "physics.surface_tension");
+    assert!(e.reason.contains("physics.mechanics"), "{e}");
+    // On a thermo-elastic scene it parses, and is a term of the model.
+    let te = thermo_elastic();
+    let s = parse(&te, &["physics.surface_tension.gamma_N_m=1.7".to_string()]).expect("valid").scene;
+    assert_eq!(s.physics.surface_tension.as_ref().unwrap().gamma_N_m, Some(1.7));
+    assert!(crate::model::Model::of(&s).terms.contains(&crate::model::Term::SurfaceTension));
+    for (set, key) in [
+        ("physics.surface_tension.gamma_N_m=-1", "physics.surface_tension.gamma_N_m"),
+        ("physics.surface_tension.ramp_s=-1e-6", "physics.surface_tension.ramp_s"),
+        (
+            "physics.surface_tension.geometry.csf_gamma_N_m=1.7",
+            "physics.surface_tension.geometry.csf_gamma_N_m",
+        ),
+        (
+            "physics.surface_tension.geometry.surface_level=2",
+            "physics.surface_tension.geometry.surface_level",
+        ),
+        ("physics.surface_tension.geometry.gradient=\"seed\"", "physics.surface_tension.geometry.delta"),
+    ] {
+        let set = if key.ends_with(".delta") {
+            vec![set, "physics.surface_tension.geometry.delta=\"band\""]
+        } else {
+            vec![set]
+        };
+        let e = err(&te, &set);
+        assert_eq!(e.path, key, "{set:?}: {e}");
     }
 }
 

@@ -573,12 +573,20 @@ impl Beam {
 
 /// A surface-parameter error at its key below `diagnostics.surface`.
 fn surface_error(e: crate::physics::surface::SurfaceError) -> SceneError {
+    surface_error_at("diagnostics.surface", e)
+}
+
+/// A surface-parameter error at its key below the table `at`.
+fn surface_error_at(at: &str, e: crate::physics::surface::SurfaceError) -> SceneError {
     use crate::physics::surface::SurfaceError;
     match e {
         SurfaceError::OutOfRange { name, value, range } => {
-            SceneError::new(format!("diagnostics.surface.{name}"), format!("must be in {range}, got {value}"))
+            SceneError::new(format!("{at}.{name}"), format!("must be in {range}, got {value}"))
         }
-        e => SceneError::new("diagnostics.surface", e.to_string()),
+        SurfaceError::Incompatible { name, reason } => {
+            SceneError::new(format!("{at}.{name}"), reason.to_string())
+        }
+        e => SceneError::new(at, e.to_string()),
     }
 }
 
@@ -607,8 +615,40 @@ impl Physics {
         if let Some(g) = self.surface_tension_N_m {
             return Err(SceneError::new(
                 "physics.surface_tension_N_m",
-                format!("surface tension (CSF, 6.16) is not built yet: remove the key (got {g} N/m)"),
+                format!(
+                    "is not a key (got {g} N/m): surface tension (CSF, 6.16) is the table \
+                     [physics.surface_tension] with gamma_N_m (thermo-mechanical runs)"
+                ),
             ));
+        }
+        if let Some(st) = &self.surface_tension {
+            if !self.mechanics.is_mechanical() {
+                return Err(SceneError::new(
+                    "physics.surface_tension",
+                    "is a load of the mechanics: needs physics.mechanics = \"thermo-elastic\" or \"full\"",
+                ));
+            }
+            if let Some(g) = st.gamma_N_m {
+                if !(g.is_finite() && g > 0.0) {
+                    return Err(SceneError::new(
+                        "physics.surface_tension.gamma_N_m",
+                        format!("must be in (0, ∞) N/m, got {g}"),
+                    ));
+                }
+            }
+            if !(st.ramp_s.is_finite() && st.ramp_s >= 0.0) {
+                return Err(SceneError::new(
+                    "physics.surface_tension.ramp_s",
+                    format!("must be in [0, ∞) s, got {}", st.ramp_s),
+                ));
+            }
+            if st.geometry.csf_gamma_N_m.is_some() {
+                return Err(SceneError::new(
+                    "physics.surface_tension.geometry.csf_gamma_N_m",
+                    "is the diagnostic's γ: the load's is physics.surface_tension.gamma_N_m",
+                ));
+            }
+            st.geometry.validate().map_err(|e| surface_error_at("physics.surface_tension.geometry", e))?;
         }
         Ok(())
     }

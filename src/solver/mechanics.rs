@@ -165,6 +165,11 @@ pub struct TmRun {
     comm: Option<mpi::topology::SimpleCommunicator>,
     /// When the laser stops for good (the heating-over test of the trackers).
     laser_off_s: f64,
+    /// Surface tension `(γ [N/m], ramp [s], geometry)` of `[physics.surface_tension]`, if on.
+    csf: Option<(f64, f64, crate::physics::surface::SurfaceParams)>,
+    /// The CSF load (6.16) P_I of the current step [N] (global nodes; empty without surface
+    /// tension): from the geometry of the cloud at the step's start, frozen within the step.
+    pub csf_load: Vec<[f64; 3]>,
 }
 
 /// Why a thermo-elastic run could not be set up.
@@ -265,7 +270,22 @@ impl TmRun {
             assembly_mallocs: 0,
             comm: None,
             laser_off_s: crate::solver::driver::laser_off_time(scene),
+            csf: None,
+            csf_load: Vec::new(),
         };
+        if let Some(st) = &scene.physics.surface_tension {
+            let gamma = st
+                .gamma_N_m
+                .or_else(|| run.problem.data.as_ref().and_then(|d| d.surface_tension_N_m))
+                .ok_or_else(|| {
+                    TmSetupError::Material(
+                        "physics.surface_tension.gamma_N_m: missing, and the material has no \
+                         surface_tension_N_m"
+                            .into(),
+                    )
+                })?;
+            run.csf = Some((gamma, st.ramp_s, st.geometry));
+        }
         run.mass = run.lumped_mass();
         if run.model.is_some() {
             run.init_history().map_err(TmSetupError::Material)?;
@@ -350,6 +370,11 @@ impl TmRun {
             return Ok(());
         }
         let t0 = self.state.time;
+        // Surface tension on the cloud of the step's start, frozen over the step (and its
+        // halvings): Picard, no tangent.
+        if self.csf.is_some() {
+            self.csf_load = stages.time("surface", || self.surface_load(t0 + dt))?;
+        }
         let mut report = TmStepReport::default();
         let (mut done, mut h) = (0.0, dt);
         while done < dt * (1.0 - 1e-12) {
@@ -426,6 +451,36 @@ impl TmRun {
             q.point_max_temperature = q.point_max_temperature.max(t);
         }
         Ok(())
+    }
+
+    /// The CSF load (6.16) on the current cloud: the surface geometry of fig. 6.2
+    /// ([`crate::physics::surface::surface_geometry`]) and `P_I = Σ_p N_I (−γ κ_p n_p) δ_p v_p`
+    /// with the level-set-area delta by default, at the γ of time `t` (the ramp). Computed on
+    /// the replicated cloud on every rank (the state is replicated), so every rank count
+    /// applies the same load. Empty without surface tension.
+    pub fn surface_load(&self, t: f64) -> Result<Vec<[f64; 3]>, RunError> {
+        use crate::physics::surface::{csf_nodal_forces, surface_geometry, SurfaceInput};
+        let Some((gamma, ramp, params)) = &self.csf else {
+            return Ok(Vec::new());
+        };
+        let gamma =
+            if t < *ramp { gamma * 0.5 * (1.0 - (std::f64::consts::PI * t / ramp).cos()) } else { *gamma };
+        let (c, sf) = (&self.problem.cloud, &self.problem.shape);
+        let why =
+            |e: crate::physics::surface::SurfaceError| RunError::Motion(format!("surface tension: {e}"));
+        let g = surface_geometry(&SurfaceInput::of(sf, c), params).map_err(why)?;
+        let np = c.n_points();
+        csf_nodal_forces(
+            sf,
+            c.n_nodes(),
+            np,
+            &vec![gamma; np],
+            &g.kappa_csf,
+            &g.point_normals,
+            &g.delta,
+            &c.point_volume,
+        )
+        .map_err(why)
     }
 
     /// Σ_I M_I v_I with the current lumped masses.
@@ -566,6 +621,11 @@ impl TmRun {
             dt,
             power: pg.iter().map(|&p| self.power[p]).collect(),
             gravity: self.params.gravity_m_s2,
+            load: if self.csf_load.is_empty() {
+                Vec::new()
+            } else {
+                ng.iter().map(|&g| self.csf_load[g]).collect()
+            },
             eps_s: self.params.stabilization_N,
             constrained,
             target,
@@ -877,6 +937,7 @@ impl TmRun {
             dt,
             power: self.power.clone(),
             gravity: self.params.gravity_m_s2,
+            load: self.csf_load.clone(),
             eps_s: self.params.stabilization_N,
             constrained: vec![false; 4 * nn],
             target: vec![0.0; 4 * nn],

@@ -113,6 +113,9 @@ pub(super) struct TmStep<'a> {
     pub(super) dt: f64,
     pub(super) power: Vec<f64>,
     pub(super) gravity: [f64; 3],
+    /// External nodal loads of the local nodes frozen over the step (the CSF load (6.16));
+    /// empty = none. No tangent.
+    pub(super) load: Vec<[f64; 3]>,
     pub(super) eps_s: f64,
     /// Rows held at `target` (fixed components and temperatures, nodes in no support).
     pub(super) constrained: Vec<bool>,
@@ -380,6 +383,11 @@ impl NonlinearSystem for TmStep<'_> {
         self.fixed_heat = 0.0;
         for i in 0..self.n_owned {
             let mut s = [wall[i][0], wall[i][1], wall[i][2], 0.0];
+            if let Some(p) = self.load.get(i) {
+                for c in 0..3 {
+                    s[c] -= p[c];
+                }
+            }
             for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
                 let v = self.entries[e as usize];
                 for c in 0..4 {
