@@ -179,6 +179,10 @@ fn unbuilt_physics_exits_2() {
             "surface_tension_N_m = 1.7",
             "error: physics.surface_tension_N_m: is not a key (got 1.7 N/m): surface tension (CSF, 6.16) is the table",
         ),
+        (
+            "surface_tension = { gamma_N_m = 1.7 }",
+            "error: physics.surface_tension: is a load of the mechanics: needs physics.mechanics",
+        ),
         ("thermal = false", "error: physics.thermal: false leaves nothing to solve"),
     ];
     for (i, (line, want)) in cases.iter().enumerate() {
