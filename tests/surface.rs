@@ -558,6 +558,12 @@ fn csf_force_on_a_sphere_gives_the_laplace_pressure() {
             true,
         ),
         ("level set, band scaled to the area of φ = ½", GradientKind::LevelSet, DeltaKind::BandArea, false),
+        (
+            "level set, area of φ = ½, one conservative δ pass",
+            GradientKind::LevelSet,
+            DeltaKind::LevelSetArea,
+            false,
+        ),
     ];
     let mut default_err = Vec::new();
     for name in ["sphere-curvature-ci", "sphere-curvature", "sphere-curvature-2p5"] {
@@ -573,8 +579,15 @@ fn csf_force_on_a_sphere_gives_the_laplace_pressure() {
         let mut phi = Vec::new();
         for (label, gradient, delta, depth) in variants {
             let cutoff_c_m = if gradient == GradientKind::Seed { 5e-7 } else { 0.0 };
-            let params =
-                SurfaceParams { gradient, delta, depth_correction: depth, cutoff_c_m, ..Default::default() };
+            let delta_passes = u32::from(label.contains("δ pass"));
+            let params = SurfaceParams {
+                gradient,
+                delta,
+                depth_correction: depth,
+                cutoff_c_m,
+                delta_passes,
+                ..Default::default()
+            };
             if params == SurfaceParams::default() {
                 assert!(label.ends_with("(default)"));
             }
@@ -589,7 +602,7 @@ fn csf_force_on_a_sphere_gives_the_laplace_pressure() {
             );
             assert!(r.pu < 1e-12, "{label}: Σ_I P_I against Σ_p f_p δ_p v_p: {:e}", r.pu);
             assert!(r.net < 0.05, "{label}: net force {:e} of the total", r.net);
-            if delta == DeltaKind::LevelSetArea {
+            if delta == DeltaKind::LevelSetArea && delta_passes == 0 {
                 phi = g.phi.clone();
                 let a_half = level_area(&s, &g.phi, 0.5);
                 let all: f64 = g.delta.iter().zip(v_of(&s)).map(|(d, v)| d * v).sum();

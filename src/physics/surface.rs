@@ -218,6 +218,11 @@ pub struct SurfaceParams {
     /// inside (F / 4π r_p² = γ κ_s); default false.
     #[serde(default)]
     pub parallel_area: bool,
+    /// Smoothing passes (6.19) of δ over the surface points' point neighbours, then one
+    /// factor (summed over ranks) restoring `Σ_p δ_p v_p` over the surface points: a smoother
+    /// load with the same total (default 0).
+    #[serde(default)]
+    pub delta_passes: u32,
     /// Run diagnostics only: a constant surface tension γ [N/m] for which the CSF load (6.16)
     /// is evaluated and reported (net force, the pressure jump by the virial), not applied
     /// (default none: no CSF diagnostics).
@@ -239,6 +244,7 @@ impl Default for SurfaceParams {
             delta: DeltaKind::default(),
             depth_correction: false,
             parallel_area: false,
+            delta_passes: 0,
             csf_gamma_N_m: None,
         }
     }
@@ -1219,6 +1225,26 @@ pub fn surface_geometry_on(
         for ((d, c), &k) in delta.iter_mut().zip(&cells).zip(&kappa_csf) {
             *d *= (1.0 - 0.5 * c.1 * k).clamp(0.5, 1.5).powi(2);
         }
+    }
+    if params.delta_passes > 0 {
+        let total = |d: &[f64]| {
+            halo.sum(
+                (0..npo).filter(|&p| surface_point[p]).map(|p| d[p] * input.point_volume[p]).sum::<f64>(),
+            )
+        };
+        let before = total(&delta);
+        let mut unused = vec![0.0; np];
+        smooth_point_curvatures(
+            shape,
+            point_gid,
+            &surface_point,
+            [&mut delta, &mut unused],
+            params.delta_passes,
+            halo,
+        )?;
+        let after = total(&delta);
+        let f = if after > 0.0 { before / after } else { 0.0 };
+        delta.iter_mut().for_each(|d| *d *= f);
     }
     Ok(SurfaceGeometry {
         raw_color_gradient: raw,
