@@ -1096,7 +1096,8 @@ pub struct Diagnostics {
     /// of [`crate::physics::surface::SurfaceParams`] (color "volume" | "mass", gradient
     /// "level-set" | "seed", curvature "principal" | "divergence", smoothing_passes,
     /// curvature_passes, cutoff_c_m, radius_factor, surface_level, delta "level-set-area" |
-    /// "band" | "color", depth_correction, csf_gamma_N_m).
+    /// "band" | "band-area" | "color", depth_correction, parallel_area, delta_passes,
+    /// csf_gamma_N_m).
     pub surface: Option<crate::physics::surface::SurfaceParams>,
 }
 
