@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 KNOBS = {
     "full": [
         ("geometry.edge_length_m", "[1e-5, 6.6666666666666667e-6, 5e-6, 4e-6]", True),
-        ("time.dt_s", "[2e-6, 1e-6, 5e-7]", True),
+        ("time.dt_s", "[4e-6, 2e-6, 1e-6]", True),
         ("laser.source", '["gaussian", "surface-flux"]', False),
         ("time.integrator", '["backward-euler", "bdf2"]', False),
     ],
