@@ -191,8 +191,14 @@ fn move_scene(world: &SimpleCommunicator, scene: &str, warm_steps: u64, shift_fr
     }
 }
 
+/// The checks themselves, run only in the `mpirun` children of the tests below: the parent
+/// test binary must not initialize MPI while its other test threads spawn processes
+/// (OpenMPI's registered memory makes fork fail with EFAULT, "Bad address").
 #[test]
 fn migration_checks() {
+    if std::env::var_os(CHILD).is_none() {
+        return;
+    }
     meltpoint_io::select_mpi_io_component();
     let universe = mpi::initialize().expect("MPI initialization");
     let world = universe.world();
@@ -222,6 +228,11 @@ fn relaunch(n: usize) {
     let needle = format!("migration checks passed ({n} ranks)");
     assert!(so.contains(&needle), "no `{needle}` line:\n{so}\n{se}");
     eprintln!("{so}");
+}
+
+#[test]
+fn migration_mpirun_n1() {
+    relaunch(1);
 }
 
 #[test]
