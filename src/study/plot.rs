@@ -444,85 +444,83 @@ pub fn write_all(
         }
 
         // Error against cost, with the Pareto front.
-        let pts: Vec<(f64, f64, usize)> = cases
-            .iter()
-            .enumerate()
-            .filter(|(ci, _)| ok[*ci])
-            .filter_map(|(ci, c)| {
-                let wall =
-                    results[ci].summary.as_ref().and_then(|s| s.get("wall_s")).and_then(|w| w.as_f64())?;
-                Some((wall, an.error[ci][qi]?, c.index))
-            })
-            .filter(|p| p.1 > 0.0 && p.0 > 0.0)
-            .collect();
-        if pts.is_empty() {
-            continue;
-        }
-        let xy: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
-        let front = pareto_front(&xy);
-        let chart = Chart {
-            title: format!("{}: error of {q} vs wall time", study.title),
-            x_label: "wall time [s]".into(),
-            y_label: format!("error {}", error_label(q, an, qi)),
-            log_x: true,
-            log_y: true,
-            categories: None,
-            series: vec![Series {
-                label: "cases (number beside)".into(),
-                points: xy,
-                notes: pts.iter().map(|p| format!("  {}", p.2)).collect(),
-                line: false,
-            }],
-            hlines: Vec::new(),
-            front: Some(("Pareto front".into(), front)),
-        };
+        let errors: Vec<Option<f64>> = an.error.iter().map(|e| e[qi]).collect();
         let path = dir.join(format!("{}-error-vs-wall.png", slug(q)));
-        draw(&path, &chart)?;
-        written.push(path);
+        let title = format!("{}: error of {q} vs wall time", study.title);
+        if error_vs_wall(
+            &path,
+            title,
+            format!("error {}", error_label(q, an, qi)),
+            cases,
+            results,
+            &errors,
+            Vec::new(),
+        )? {
+            written.push(path);
+        }
     }
     // The pooled accuracy figure against cost, with the Pareto front and the targets.
     if let Some(acc) = &study.accuracy {
-        let pts: Vec<(f64, f64, usize)> = cases
+        let targets = acc
+            .targets
             .iter()
             .enumerate()
-            .filter(|(ci, _)| ok[*ci])
-            .filter_map(|(ci, c)| {
-                let wall =
-                    results[ci].summary.as_ref().and_then(|s| s.get("wall_s")).and_then(|w| w.as_f64())?;
-                Some((wall, an.accuracy[ci]?, c.index))
-            })
-            .filter(|p| p.1 > 0.0 && p.0 > 0.0)
+            .map(|(i, &t)| HLine { label: format!("target {t}"), y: t, color: i + 1 })
             .collect();
-        if !pts.is_empty() {
-            let xy: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
-            let front = pareto_front(&xy);
-            let chart = Chart {
-                title: format!("{}: pooled error vs wall time", study.title),
-                x_label: "wall time [s]".into(),
-                y_label: format!("rms error / {:e} [-]", acc.scale),
-                log_x: true,
-                log_y: true,
-                categories: None,
-                series: vec![Series {
-                    label: "cases (number beside)".into(),
-                    points: xy,
-                    notes: pts.iter().map(|p| format!("  {}", p.2)).collect(),
-                    line: false,
-                }],
-                hlines: acc
-                    .targets
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &t)| HLine { label: format!("target {t}"), y: t, color: i + 1 })
-                    .collect(),
-                front: Some(("Pareto front".into(), front)),
-            };
-            let path = dir.join("accuracy-vs-wall.png");
-            draw(&path, &chart)?;
+        let path = dir.join("accuracy-vs-wall.png");
+        let title = format!("{}: pooled error vs wall time", study.title);
+        let y_label = format!("rms error / {:e} [-]", acc.scale);
+        if error_vs_wall(&path, title, y_label, cases, results, &an.accuracy, targets)? {
             written.push(path);
         }
     }
     Ok(written)
+}
+
+/// An error (`error[case]`) against the wall time of the successful cases, log–log, with the
+/// Pareto front and `hlines`; `false` (nothing drawn) when no case has both.
+fn error_vs_wall(
+    path: &Path,
+    title: String,
+    y_label: String,
+    cases: &[Case],
+    results: &[CaseResult],
+    error: &[Option<f64>],
+    hlines: Vec<HLine>,
+) -> Result<bool, StudyError> {
+    let pts: Vec<(f64, f64, usize)> = cases
+        .iter()
+        .enumerate()
+        .filter(|(ci, _)| results[*ci].is_ok())
+        .filter_map(|(ci, c)| {
+            let wall = results[ci].summary.as_ref().and_then(|s| s.get("wall_s")).and_then(|w| w.as_f64())?;
+            Some((wall, error[ci]?, c.index))
+        })
+        .filter(|p| p.1 > 0.0 && p.0 > 0.0)
+        .collect();
+    if pts.is_empty() {
+        return Ok(false);
+    }
+    let xy: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
+    let front = pareto_front(&xy);
+    let chart = Chart {
+        title,
+        x_label: "wall time [s]".into(),
+        y_label,
+        log_x: true,
+        log_y: true,
+        categories: None,
+        series: vec![Series {
+            label: "cases (number beside)".into(),
+            points: xy,
+            notes: pts.iter().map(|p| format!("  {}", p.2)).collect(),
+            line: false,
+        }],
+        hlines,
+        front: Some(("Pareto front".into(), front)),
+    };
+    draw(path, &chart)?;
+    Ok(true)
 }
 
 /// `|q − q*| [unit]` or `|q − q(finest)| [unit]`, by the reference the errors use.
