@@ -15,7 +15,7 @@
 //! properties) against one KSP solve of its tangent, per KSP/PC pair ([`implicit_linear`]).
 //!
 //! `MELTPOINT_BENCH_PART=explicit` runs the explicit rows only (every step and observed at a
-//! QoI cadence), `=implicit-linear` the last table only; there `MELTPOINT_BENCH_QOI_EVERY`
+//! QoI cadence), `=kernels` the Galerkin passes one by one, `=implicit-linear` the last table only; there `MELTPOINT_BENCH_QOI_EVERY`
 //! (default 10) sets `output.qoi_every_steps`, `MELTPOINT_BENCH_LINEAR_CASES=n` keeps the
 //! first n rows and `MELTPOINT_BENCH_INLINE=1` runs on one thread with the loops inline.
 
@@ -91,10 +91,14 @@ dt_s = 1e-9
         rayon::current_num_threads(),
         triad / 1e9
     );
+    if part == "kernels" {
+        kernels(&p);
+        return;
+    }
     let mut per_form = Vec::new();
     for form in FORMS {
         let sc = parse(&text, &[format!("physics.conduction=\"{form}\"")]).expect("scene").scene;
-        let (mut rates, mut updates_only) = (Vec::new(), Vec::new());
+        let (mut rates, mut updates_only, mut every_parts) = (Vec::new(), Vec::new(), Vec::new());
         for _ in 0..5 {
             let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
             let mut st = Stages::new();
@@ -104,6 +108,7 @@ dt_s = 1e-9
             }
             rates.push(t.elapsed().as_secs_f64() / steps as f64);
             updates_only.push(st.seconds("explicit_update") / steps as f64);
+            every_parts.push(st);
         }
         let fastest = rates.iter().copied().fold(f64::INFINITY, f64::min);
         let per_step = median(rates);
@@ -116,6 +121,7 @@ dt_s = 1e-9
             median(updates_only.clone()) * 1e3,
             (per_step - median(updates_only)) * 1e3
         );
+        print_parts(&every_parts, steps);
         if form == "galerkin" {
             galerkin_figures(&p, per_step, triad);
             // The same steps observed at a QoI cadence (`ThermalRun::step_at_cadence`): running
@@ -124,6 +130,7 @@ dt_s = 1e-9
             let every = format!("output.qoi_every_steps={steps}");
             let sc = parse(&text, &[format!("physics.conduction=\"{form}\""), every]).expect("scene").scene;
             let mut rates = Vec::new();
+            let mut parts = Vec::new();
             for _ in 0..5 {
                 let mut run = ThermalRun::new(&sc, p.clone()).expect("run");
                 let mut st = Stages::new();
@@ -132,8 +139,10 @@ dt_s = 1e-9
                     run.step_at_cadence(None, &mut st).expect("step");
                 }
                 rates.push(t.elapsed().as_secs_f64() / steps as f64);
+                parts.push(st);
             }
             let at_cadence = median(rates);
+            print_parts(&parts, steps);
             println!(
                 "  {form}: explicit step observed every {steps} steps (median of 5 × {steps}): {:.3} ms ({:.2} of the every-step figure), point-updates per second {:.3e}",
                 at_cadence * 1e3,
@@ -150,6 +159,18 @@ dt_s = 1e-9
     kernels(&p);
     stable_step(&p);
     implicit();
+}
+
+/// The explicit step's stages (sources, the update, the halo exchanges, the diagnostics),
+/// milliseconds per step, medians over the repetitions.
+fn print_parts(parts: &[Stages], steps: usize) {
+    let row: Vec<String> = ["sources", "explicit_update", "halo_exchange", "diagnostics"]
+        .iter()
+        .map(|s| {
+            format!("{s} {:.3}", median(parts.iter().map(|p| p.seconds(s) / steps as f64 * 1e3).collect()))
+        })
+        .collect();
+    println!("    stages, ms per step: {}", row.join(", "));
 }
 
 /// Elements per triad array: 3 × 512 MB, three times this machine's 480 MB last-level cache.
@@ -182,15 +203,17 @@ fn stream_triad() -> f64 {
 /// Bytes the Galerkin explicit step streams, counted from its arrays (each array read or
 /// written once per pass that walks it; the nodal θ gather and the per-chunk entry scratch
 /// are counted as memory traffic although they mostly hit cache): per support entry, per
-/// point and per node.
+/// point and per node. The conduction entries are taken in the pass that gathers θ_p and ∇θ_p
+/// for the QoIs (`ThermalSystem::gather_conduction_ahead`), so ∇N is read once per step.
 fn step_bytes(entries: f64, np: f64, nn: f64) -> (f64, [f64; 3]) {
-    // Per entry: point fields N (8) + ∇N (24) + node index (4) + θ gather (8); conduction ∇N
-    // (24); the source N (8); entry write (8); nodal gather: influence index (4) + value (8).
-    let per_entry = 8.0 + 24.0 + 4.0 + 8.0 + 24.0 + 8.0 + 8.0 + 4.0 + 8.0;
-    // Per point: support offset (8); θ_p, ∇θ_p written (32); k(θ_p): θ_p read, k written
-    // (16); conduction: ∇θ_p, v_p, k_p (40); the source power (8); QoIs: θ_p, z_p, v_p (24),
-    // θ_p again for the point extremes (8), pool: position and θ_p (32).
-    let per_point = 8.0 + 32.0 + 16.0 + 40.0 + 8.0 + 24.0 + 8.0 + 32.0;
+    // Per entry, fields and conduction pass: N (8) + ∇N (24) + node index (4) + θ gather (8)
+    // + entry write (8); rates pass: the source N (8), entry read and write (16); nodal
+    // gather: influence index (4) + value (8).
+    let per_entry = 8.0 + 24.0 + 4.0 + 8.0 + 8.0 + 8.0 + 16.0 + 4.0 + 8.0;
+    // Per point: support offset (8); θ_p, ∇θ_p written (32); v_p for conduction (8); the
+    // source power (8); QoIs: θ_p, z_p, v_p (24), θ_p again for the point extremes (8), pool:
+    // position and θ_p (32).
+    let per_point = 8.0 + 32.0 + 8.0 + 8.0 + 24.0 + 8.0 + 32.0;
     // Per node: the point-field key compared and copied (24); gather offset and rate (16);
     // update: m, fixed flag, rate, θ read and written (33); stored energy: m, θ, scratch
     // written and summed (32); QoIs: θ for the extremes and the count below θ0 (16).
@@ -261,6 +284,19 @@ fn kernels(p: &std::sync::Arc<meltpoint::setup::Problem>) {
         })
     });
     let t_gather = time(&mut || infl.gather(&entries, &mut rate));
+    let z: Vec<f64> = p.cloud.point_position.iter().map(|x| x[2]).collect();
+    let tm = p.material.melting_temperature();
+    let t_partial = time(&mut || {
+        std::hint::black_box(meltpoint::diagnostics::qoi::PointPartial::of(
+            &p.cloud.point_position,
+            &z,
+            &tp,
+            &gp,
+            &p.cloud.point_volume,
+            tm,
+            [1.0, 0.0],
+        ));
+    });
     let dist = meltpoint::parallel::Decomposition::serial(p);
     let mut sys = meltpoint::solver::thermal::ThermalSystem::new(p.clone(), nn, true, false, false);
     let mut th = theta.clone();
@@ -281,6 +317,7 @@ fn kernels(p: &std::sync::Arc<meltpoint::setup::Problem>) {
     println!(
         "  galerkin rates pass by pass (ms): point fields {t_fields:.3}, k(θ_p) {t_prepare:.3}, conduction + source entries {t_chunks:.3}, nodal gather {t_gather:.3}"
     );
+    println!("  the step's QoI partials over the points (extremes, molten volume, pool) {t_partial:.3} ms");
 }
 
 /// Steps of a stability probe; an unstable mode with amplification g shows after

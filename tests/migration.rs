@@ -81,6 +81,7 @@ fn move_scene(world: &SimpleCommunicator, scene: &str, warm_steps: u64, shift_fr
         run.step(None, &mut st).expect("step");
     }
     let material = &global.material;
+    run.point_temperatures();
     let d = run.decomposition();
     let (no, np) = (d.n_owned_nodes(), d.n_owned_points());
     let c = &run.problem().cloud;
@@ -93,7 +94,7 @@ fn move_scene(world: &SimpleCommunicator, scene: &str, warm_steps: u64, shift_fr
             payload: (run.state.theta[i], mass[i]),
         })
         .collect();
-    let theta_p = run.point_temperatures();
+    let theta_p = run.point_temperatures_kept();
     let mut points: Vec<Entity<(f64, f64, f64)>> = (0..np)
         .map(|p| Entity {
             gid: c.point_gid[p],

@@ -496,3 +496,69 @@ fn explicit_step_with_reused_point_fields_is_bitwise_a_fresh_one() {
         assert!(same, "{what}: θ differs from the fresh system's");
     }
 }
+
+/// The explicit Galerkin step takes its conduction entries in the pass that gathers θ_p and
+/// ∇θ_p for the QoIs (`point_fields_conduction_then`): on a jittered SS316L cloud
+/// (temperature-dependent k) at a non-uniform θ, its fields and entries are bitwise those of
+/// the separate passes (`point_fields`, then `Conduction` on zeroed entries), and the chunk
+/// visitor sees every point once, in order.
+#[test]
+fn conduction_taken_with_the_fields_is_bitwise_the_separate_passes() {
+    use meltpoint::physics::terms::{Conduction, PointFields, ThermalTerm};
+    use meltpoint::physics::thermal::{for_each_chunk_entries, point_fields, point_fields_conduction_then};
+    let text = bar_scene(40e-6, 40e-6, 4e-6, false, 0.2, "", 1e-9, 1e-9).replace(
+        "[material.constant]\ndensity_kg_m3 = 8000.0\nconductivity_W_mK = 20.0\nheat_capacity_J_kgK = 500.0\n",
+        "library = \"ss316l\"\n",
+    );
+    let sc = parse(&text, &[]).expect("scene").scene;
+    let p = build(&sc, std::path::Path::new(".")).expect("build");
+    assert!(!p.material.is_constant(), "the test needs k(θ)");
+    let (sf, np, nn) = (&p.shape, p.cloud.n_points(), p.cloud.n_nodes());
+    assert!(np > 2 * meltpoint::physics::thermal::CHUNK, "{np} points: several chunks");
+    let theta: Vec<f64> = p
+        .cloud
+        .node_position
+        .iter()
+        .map(|x| 300.0 + 2e8 * x[0] + 1e13 * x[1] * x[2] + 50.0 * (x[2] * 1e5).sin())
+        .collect();
+    assert_eq!(theta.len(), nn);
+    let (mut tp, mut gp) = (vec![0.0; np], vec![[0.0; 3]; np]);
+    point_fields(sf, &theta, &mut tp, &mut gp);
+    let mut cond = Conduction::new(p.material.clone(), np);
+    let power = vec![0.0; np];
+    let f = PointFields { sf, volume: &p.cloud.point_volume, theta_p: &tp, grad_p: &gp, power_p: &power };
+    cond.prepare(&f);
+    let mut want = vec![f64::NAN; sf.n.len()];
+    for_each_chunk_entries(sf, &mut want, |points, o| {
+        o.iter_mut().for_each(|v| *v = 0.0);
+        cond.add_point_rates(points, &f, o);
+    });
+    let (mut tp2, mut gp2) = (vec![f64::NAN; np], vec![[f64::NAN; 3]; np]);
+    let mut got = vec![f64::NAN; sf.n.len()];
+    let m = &p.material;
+    let seen = point_fields_conduction_then(
+        sf,
+        &theta,
+        &p.cloud.point_volume,
+        |t| m.conductivity(t),
+        &mut tp2,
+        &mut gp2,
+        &mut got,
+        |r, t, g| (r.clone(), t.iter().sum::<f64>(), g.len()),
+    );
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&tp2), bits(&tp));
+    assert_eq!(
+        gp2.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        gp.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
+    assert_eq!(bits(&got), bits(&want));
+    assert!(want.iter().any(|&v| v != 0.0), "a field with conduction");
+    let mut next = 0;
+    for (r, sum, n) in seen {
+        assert_eq!((r.start, n), (next, r.len()));
+        assert_eq!(sum.to_bits(), tp[r.clone()].iter().sum::<f64>().to_bits());
+        next = r.end;
+    }
+    assert_eq!(next, np);
+}

@@ -241,9 +241,43 @@ pub fn point_spacing(volume: f64) -> f64 {
     (6.0 * volume).cbrt()
 }
 
+/// The spacing ℓ_p ([`point_spacing`]) of a point `off` = T_m − θ_p below the isotherm with
+/// |∇θ_p|² = `g2`, when the isotherm projection reaches within it (|off| ≤ |∇θ_p| ℓ_p, g2 > 0);
+/// `None` otherwise. Most points are far from the isotherm: they are rejected by the cubes
+/// |off|³ > |∇θ_p|³ · 6 v_p (with a margin far above round-off) without the cube root, and the
+/// test that decides is the one on ℓ_p itself, so the answer is that of the plain test.
+fn projection_reach(off: f64, g2: f64, volume: f64) -> Option<f64> {
+    if !(g2 > 0.0) {
+        return None;
+    }
+    // |off|⁶ > |∇θ_p|⁶ (6 v_p)²: the cubes' test squared, without a root.
+    let (a2, w) = (off * off, 6.0 * volume);
+    if a2 * a2 * a2 > (1.0 + 1e-6) * (g2 * g2 * g2) * (w * w) {
+        return None;
+    }
+    let (a, gn) = (off.abs(), g2.sqrt());
+    let ell = point_spacing(volume);
+    (a <= gn * ell).then_some(ell)
+}
+
+/// `f` over the fixed chunks of `0..n` ([`crate::physics::thermal::CHUNK`] items each) on
+/// the thread pool, the results in chunk order: folded in that order by the caller, a
+/// reduction gives the same numbers on any thread count.
+fn in_chunks<T: Send>(n: usize, f: impl Fn(std::ops::Range<usize>) -> T + Sync) -> Vec<T> {
+    use rayon::prelude::*;
+    let c = crate::physics::thermal::CHUNK;
+    let chunk = |k: usize| f(k * c..((k + 1) * c).min(n));
+    if n < crate::physics::thermal::SERIAL_BELOW {
+        (0..n.div_ceil(c)).map(chunk).collect()
+    } else {
+        (0..n.div_ceil(c)).into_par_iter().map(chunk).collect()
+    }
+}
+
 impl PoolPartial {
     /// The part of the points given (positions, θ_p, ∇θ_p, volumes v_p) at melting
-    /// temperature `tm`, for the horizontal unit direction `dir`.
+    /// temperature `tm`, for the horizontal unit direction `dir`: the points' chunks in
+    /// parallel, merged in order ([`Self::merge`]), so the same as one pass over them.
     pub fn of(
         positions: &[[f64; 3]],
         theta_p: &[f64],
@@ -252,7 +286,21 @@ impl PoolPartial {
         tm: f64,
         dir: [f64; 2],
     ) -> Self {
-        let mut p = Self {
+        let n = positions.len().min(theta_p.len()).min(grad_p.len()).min(volume.len());
+        in_chunks(n, |r| {
+            let mut p = Self::empty();
+            for i in r {
+                p.visit(&positions[i], theta_p[i], &grad_p[i], volume[i], tm, dir);
+            }
+            p
+        })
+        .into_iter()
+        .fold(Self::empty(), Self::merge)
+    }
+
+    /// Nothing molten, no isotherm.
+    fn empty() -> Self {
+        Self {
             s_min: f64::INFINITY,
             s_max: f64::NEG_INFINITY,
             w_min: f64::INFINITY,
@@ -262,8 +310,32 @@ impl PoolPartial {
             along: f64::NAN,
             trail: [f64::INFINITY; 3],
             molten: false,
-        };
-        let take = |p: &mut Self, x: &[f64; 3], g: &[f64; 3], gn: f64| {
+        }
+    }
+
+    /// `self` of some points followed by `later` of the points after them: what one pass over
+    /// both gives (the trailing point is replaced only by a strictly smaller s, or the same s
+    /// with a strictly smaller G, as in the pass; extremes are exact in any order).
+    pub fn merge(self, later: Self) -> Self {
+        let take = later.s_min < self.s_min || (later.s_min == self.s_min && later.gradient < self.gradient);
+        let t = if take { later } else { self };
+        Self {
+            s_min: t.s_min,
+            gradient: t.gradient,
+            along: t.along,
+            trail: t.trail,
+            s_max: self.s_max.max(later.s_max),
+            w_min: self.w_min.min(later.w_min),
+            w_max: self.w_max.max(later.w_max),
+            z_min: self.z_min.min(later.z_min),
+            molten: self.molten || later.molten,
+        }
+    }
+
+    /// Takes one point (position `x`, θ_p `th`, ∇θ_p `g`, volume `v`) into the partial, as the
+    /// pass of [`Self::of`] does point after point.
+    fn visit(&mut self, x: &[f64; 3], th: f64, g: &[f64; 3], v: f64, tm: f64, dir: [f64; 2]) {
+        let take = |p: &mut Self, x: &[f64; 3], gn: f64| {
             let s = x[0] * dir[0] + x[1] * dir[1];
             let w = -x[0] * dir[1] + x[1] * dir[0];
             if s < p.s_min || (s == p.s_min && gn < p.gradient) {
@@ -277,21 +349,23 @@ impl PoolPartial {
             p.w_max = p.w_max.max(w);
             p.z_min = p.z_min.min(z_of(x));
         };
-        for (((x, &th), g), &v) in positions.iter().zip(theta_p).zip(grad_p).zip(volume) {
-            let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
-            let gn = g2.sqrt();
-            if th >= tm {
-                p.molten = true;
-                take(&mut p, x, g, gn);
-            }
-            let off = tm - th;
-            if g2 > 0.0 && off.abs() <= gn * point_spacing(v) {
-                let t = off / g2;
-                let xs = [x[0] + t * g[0], x[1] + t * g[1], x[2] + t * g[2]];
-                take(&mut p, &xs, g, gn);
-            }
+        let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
+        let off = tm - th;
+        let reach = projection_reach(off, g2, v);
+        if th < tm && reach.is_none() {
+            // Neither molten nor next to the isotherm: most points.
+            return;
         }
-        p
+        let gn = g2.sqrt();
+        if th >= tm {
+            self.molten = true;
+            take(self, x, gn);
+        }
+        if reach.is_some() {
+            let t = off / g2;
+            let xs = [x[0] + t * g[0], x[1] + t * g[1], x[2] + t * g[2]];
+            take(self, &xs, gn);
+        }
     }
 
     /// One rank's sums for the gradient at the trailing point (the reduced [`Self::trail`]):
@@ -323,11 +397,10 @@ impl PoolPartial {
         // same rule on every rank, so the sums do not depend on the rank count).
         for (((x, &th), g), &v) in positions.iter().zip(theta_p).zip(grad_p).zip(volume) {
             let g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2];
-            let ell = point_spacing(v);
             let off = tm - th;
-            if !(g2 > 0.0 && off.abs() <= g2.sqrt() * ell) {
+            let Some(ell) = projection_reach(off, g2, v) else {
                 continue;
-            }
+            };
             let on_top = top_z - trail[2] <= ell;
             let anchor_z = if on_top { top_z } else { trail[2] };
             let t = off / g2;
@@ -437,18 +510,143 @@ impl QoiPartial {
             lo = lo.min(v);
             hi = hi.max(v);
         }
-        let mut vol = 0.0;
-        let mut z_min = f64::INFINITY;
+        let (mut vol, mut z_min) = (0.0, f64::INFINITY);
         if let Some(tm) = melting_temperature {
-            for ((&th, &z), &v) in theta_p.iter().zip(point_z).zip(volume) {
-                if th >= tm {
-                    vol += v;
-                    z_min = z_min.min(z);
+            // The points' chunks in parallel, summed in chunk order.
+            let n = theta_p.len().min(point_z.len()).min(volume.len());
+            for (v, z) in in_chunks(n, |r| {
+                let (mut vol, mut z_min) = (0.0, f64::INFINITY);
+                for ((&th, &z), &v) in theta_p[r.clone()].iter().zip(&point_z[r.clone()]).zip(&volume[r]) {
+                    if th >= tm {
+                        vol += v;
+                        z_min = z_min.min(z);
+                    }
                 }
+                (vol, z_min)
+            }) {
+                vol += v;
+                z_min = z_min.min(z);
             }
         }
         Self { lo, hi, volume: vol, z_min }
     }
+}
+
+/// One rank's partials of a step over its points, from one parallel pass: the extremes of
+/// θ_p, the molten volume Σ v_p (θ_p ≥ T_m) and the lowest molten point, and the melt pool's
+/// [`PoolPartial`]. The same numbers as [`extremes`], [`QoiPartial::of`]'s point part and
+/// [`PoolPartial::of`] (the volume summed chunk by chunk in the same order).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointPartial {
+    /// Smallest θ_p.
+    pub lo: f64,
+    /// Largest θ_p.
+    pub hi: f64,
+    /// Molten volume.
+    pub volume: f64,
+    /// Lowest `point_z` of a molten point (+∞ when none).
+    pub z_min: f64,
+    /// The pool partial along `dir` (with a melting temperature).
+    pub pool: Option<PoolPartial>,
+}
+
+impl PointPartial {
+    /// The partials of the points given (positions, heights `point_z`, θ_p, ∇θ_p, volumes) with
+    /// melting temperature `tm` (none: no volume, depth or pool) and horizontal scan direction
+    /// `dir`; the chunks of [`crate::physics::thermal::CHUNK`] points in parallel, merged in
+    /// order.
+    pub fn of(
+        positions: &[[f64; 3]],
+        point_z: &[f64],
+        theta_p: &[f64],
+        grad_p: &[[f64; 3]],
+        volume: &[f64],
+        tm: Option<f64>,
+        dir: [f64; 2],
+    ) -> Self {
+        let pts = PointPartialInputs { positions, point_z, volume, tm, dir };
+        let n = pts.len().min(theta_p.len()).min(grad_p.len());
+        pts.merge(in_chunks(n, |r| pts.chunk(r.clone(), &theta_p[r.clone()], &grad_p[r])))
+    }
+}
+
+/// What [`PointPartial`] takes besides θ_p and ∇θ_p: the points' positions, heights and
+/// volumes, the melting temperature and the scan direction; its chunks can be taken where
+/// θ_p and ∇θ_p are gathered ([`crate::physics::thermal::point_fields_then`]).
+#[derive(Debug, Clone, Copy)]
+pub struct PointPartialInputs<'a> {
+    /// Positions x_p.
+    pub positions: &'a [[f64; 3]],
+    /// Heights for the melt depth.
+    pub point_z: &'a [f64],
+    /// Volumes v_p.
+    pub volume: &'a [f64],
+    /// Melting temperature (none: no volume, depth or pool).
+    pub tm: Option<f64>,
+    /// Horizontal unit scan direction.
+    pub dir: [f64; 2],
+}
+
+impl PointPartialInputs<'_> {
+    /// Points covered.
+    pub fn len(&self) -> usize {
+        self.positions.len().min(self.point_z.len()).min(self.volume.len())
+    }
+
+    /// Whether no point is covered.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Nothing seen.
+    fn empty(&self) -> PointPartial {
+        PointPartial {
+            lo: f64::INFINITY,
+            hi: f64::NEG_INFINITY,
+            volume: 0.0,
+            z_min: f64::INFINITY,
+            pool: self.tm.map(|_| PoolPartial::empty()),
+        }
+    }
+
+    /// The partial of points `r` (clipped to [`Self::len`]), `theta_p` and `grad_p` holding
+    /// theirs from `r.start` on, in one pass.
+    pub fn chunk(&self, r: std::ops::Range<usize>, theta_p: &[f64], grad_p: &[[f64; 3]]) -> PointPartial {
+        let mut p = self.empty();
+        let start = r.start;
+        for i in r.start..r.end.min(self.len()) {
+            let (th, g) = (theta_p[i - start], &grad_p[i - start]);
+            p.lo = p.lo.min(th);
+            p.hi = p.hi.max(th);
+            if let (Some(tm), Some(pool)) = (self.tm, p.pool.as_mut()) {
+                if th >= tm {
+                    p.volume += self.volume[i];
+                    p.z_min = p.z_min.min(self.point_z[i]);
+                }
+                pool.visit(&self.positions[i], th, g, self.volume[i], tm, self.dir);
+            }
+        }
+        p
+    }
+
+    /// The partials of consecutive chunks, merged in their order.
+    pub fn merge(&self, parts: Vec<PointPartial>) -> PointPartial {
+        parts.into_iter().fold(self.empty(), |a, b| PointPartial {
+            lo: a.lo.min(b.lo),
+            hi: a.hi.max(b.hi),
+            volume: a.volume + b.volume,
+            z_min: a.z_min.min(b.z_min),
+            pool: a.pool.zip(b.pool).map(|(x, y)| x.merge(y)),
+        })
+    }
+}
+
+/// The smallest and largest of `values` (±∞ when empty), their chunks in parallel; exact.
+pub fn extremes(values: &[f64]) -> (f64, f64) {
+    let fold = |(lo, hi): (f64, f64), &t: &f64| (f64::min(lo, t), f64::max(hi, t));
+    in_chunks(values.len(), |r| values[r].iter().fold((f64::INFINITY, f64::NEG_INFINITY), fold))
+        .into_iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |a, (lo, hi)| (a.0.min(lo), a.1.max(hi)))
 }
 
 /// Gap indicator (8.12): one minus the metal volume fraction of the box.
@@ -520,6 +718,24 @@ mod tests {
         let still = part.pool(0.0, None).unwrap();
         assert_eq!((still.rate, still.cooling_rate), (None, None));
         assert_eq!(PoolPartial::of(&x, &th, &g, &vol, 1e9, [1.0, 0.0]).pool(0.0, Some(v)), None);
+        // The chunks taken in parallel and merged in order are one pass over the points, bit
+        // for bit, and so are the fused point partials of a step.
+        let dir = [0.6, 0.8];
+        let mut serial = PoolPartial::empty();
+        for i in 0..x.len() {
+            serial.visit(&x[i], th[i], &g[i], vol[i], tm, dir);
+        }
+        let parallel = PoolPartial::of(&x, &th, &g, &vol, tm, dir);
+        assert_eq!(format!("{serial:?}"), format!("{parallel:?}"));
+        let z: Vec<f64> = x.iter().map(|p| p[2]).collect();
+        let pp = PointPartial::of(&x, &z, &th, &g, &vol, Some(tm), dir);
+        assert_eq!(format!("{:?}", pp.pool.unwrap()), format!("{serial:?}"));
+        let (lo, hi) = th.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &t| (a.min(t), b.max(t)));
+        assert_eq!((pp.lo, pp.hi), (lo, hi));
+        let molten: Vec<usize> = (0..x.len()).filter(|&i| th[i] >= tm).collect();
+        let volume: f64 = molten.iter().map(|&i| vol[i]).sum();
+        assert!((pp.volume - volume).abs() <= 1e-12 * volume, "{} vs {volume}", pp.volume);
+        assert_eq!(pp.z_min, molten.iter().map(|&i| z[i]).fold(f64::INFINITY, f64::min));
     }
 
     /// The trailers of a ThermalQoi: the longest and widest pools seen survive a step without

@@ -138,6 +138,18 @@ fn radial_primitive(radial: &Radial, rho: f64) -> f64 {
     }
 }
 
+/// The radius beyond which a profile delivers nothing that counts: its support, or for the
+/// untruncated Gaussian (5.4) 4.5 R, outside which lies e^{−40.5} = 2.6e-18 of its power
+/// (below round-off of any sum of it), and where F(ρ) ([`radial_primitive`]) is 1/(2π) in
+/// double precision.
+fn far_radius(radial: &Radial) -> f64 {
+    if radial.support().is_finite() {
+        radial.support()
+    } else {
+        4.5 * radial.radius()
+    }
+}
+
 /// ∫ I_rad over the triangle (spot, a, b) (signed: > 0 when counter-clockwise), a and b
 /// relative to the spot: ∫ F(ρ(α)) dα over the angle the edge sweeps, ρ(α) = d / cos α with d
 /// the distance of the edge's line from the spot and α measured from its foot, split where
@@ -155,6 +167,12 @@ fn edge_fan(radial: &Radial, a: [f64; 2], b: [f64; 2]) -> Result<f64> {
     let d = cross.abs() / le2.sqrt();
     let angle = |p: [f64; 2]| (foot[0] * p[1] - foot[1] * p[0]).atan2(foot[0] * p[0] + foot[1] * p[1]);
     let (alpha_a, alpha_b) = (angle(a), angle(b));
+    let far = far_radius(radial);
+    if d >= far {
+        // The edge lies beyond the profile's reach: F(ρ(α)) = F(far) along all of it.
+        let sum = radial_primitive(radial, far) * (alpha_b - alpha_a).abs();
+        return Ok(if alpha_b >= alpha_a { sum } else { -sum });
+    }
     let f = |al: f64| radial_primitive(radial, d / al.cos());
     let mut cuts = vec![alpha_a.min(alpha_b), alpha_a.max(alpha_b)];
     let support = radial.support();
@@ -203,6 +221,49 @@ impl SurfacePowerSummary {
     }
 }
 
+/// The outline edges `(from node, to node, edge)` with each run of collinear edges that
+/// follow one another (through a node where only they meet) joined into one edge: the fans
+/// of [`edge_fan`] are additive along a line, so the continuum integral is the same to its
+/// tolerance, with one adaptive integral per straight side instead of one per edge.
+fn merge_collinear(edges: Vec<(u32, u32, Edge)>) -> Vec<Edge> {
+    let mut starting: std::collections::HashMap<u32, Vec<usize>> = std::collections::HashMap::new();
+    for (k, e) in edges.iter().enumerate() {
+        starting.entry(e.0).or_default().push(k);
+    }
+    let mut ending: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
+    for e in &edges {
+        *ending.entry(e.1).or_default() += 1;
+    }
+    let straight = |a: &Edge, b: &Edge| {
+        let (u, v) = ([a[1][0] - a[0][0], a[1][1] - a[0][1]], [b[1][0] - b[0][0], b[1][1] - b[0][1]]);
+        let cross = u[0] * v[1] - u[1] * v[0];
+        let dot = u[0] * v[0] + u[1] * v[1];
+        dot > 0.0 && cross.abs() <= 1e-12 * u[0].hypot(u[1]) * v[0].hypot(v[1])
+    };
+    // The edge that continues edge k along its line, when the node between them is a plain
+    // point of the outline (one edge in, one out).
+    let link: Vec<Option<usize>> = edges
+        .iter()
+        .map(|e| match (starting.get(&e.1).map(Vec::as_slice), ending.get(&e.1)) {
+            (Some(&[f]), Some(&1)) if straight(&e.2, &edges[f].2) => Some(f),
+            _ => None,
+        })
+        .collect();
+    let mut continued = vec![false; edges.len()];
+    for f in link.iter().flatten() {
+        continued[*f] = true;
+    }
+    let mut out = Vec::new();
+    for k in (0..edges.len()).filter(|&k| !continued[k]) {
+        let (start, mut end) = (edges[k].2[0], k);
+        while let Some(f) = link[end] {
+            end = f;
+        }
+        out.push([start, edges[end].2[1]]);
+    }
+    out
+}
+
 /// A validated surface flux over a fixed set of lit triangles.
 #[derive(Debug, Clone)]
 pub struct SurfaceFlux {
@@ -237,7 +298,7 @@ impl SurfaceFlux {
             }
         }
         let mut edges: std::collections::HashMap<(u32, u32), usize> = std::collections::HashMap::new();
-        let mut list: Vec<Option<Edge>> = Vec::new();
+        let mut list: Vec<Option<(u32, u32, Edge)>> = Vec::new();
         for t in &triangles {
             for k in 0..3 {
                 let (i, j) = (t.nodes[k], t.nodes[(k + 1) % 3]);
@@ -248,11 +309,11 @@ impl SurfaceFlux {
                     edges.remove(&(j, i));
                 } else {
                     edges.insert((i, j), list.len());
-                    list.push(Some([xy(k), xy((k + 1) % 3)]));
+                    list.push(Some((i, j, [xy(k), xy((k + 1) % 3)])));
                 }
             }
         }
-        let outline = list.into_iter().flatten().collect();
+        let outline = merge_collinear(list.into_iter().flatten().collect());
         let bounds = triangles
             .iter()
             .map(|t| {
@@ -299,12 +360,7 @@ impl SurfaceFlux {
     pub fn nodal_powers(&self, power_w: f64, spot: [f64; 2], out: &mut [f64]) -> Result<SurfacePowerSummary> {
         super::error::non_negative("power_w", power_w)?;
         let scale = self.zeta * power_w;
-        // The untruncated Gaussian (5.4) is below e^{−72} of its peak beyond 6R.
-        let reach = if self.radial.support().is_finite() {
-            self.radial.support()
-        } else {
-            6.0 * self.radial.radius()
-        };
+        let reach = far_radius(&self.radial);
         let mut delivered = 0.0;
         for (t, &(c, r)) in self.triangles.iter().zip(&self.bounds) {
             if (c[0] - spot[0]).hypot(c[1] - spot[1]) > reach + r {
@@ -419,6 +475,44 @@ mod tests {
                     r.points.iter().zip(&r.weights).map(|(l, w)| w * l[1].powi(a) * l[2].powi(b)).sum();
                 let exact = 2.0 * fact(a as u32) * fact(b as u32) / fact(a as u32 + b as u32 + 2);
                 assert!((q - exact).abs() < 1e-14, "n {n} ({a},{b}): {q} vs {exact}");
+            }
+        }
+    }
+
+    /// A 7 × 5 grid of unit squares, two triangles each, with a notch (one square left out at
+    /// a corner, so the outline has a concave corner): the outline merges into its 6 straight
+    /// sides, and the continuum power over it (one fan per side) is the sum of the exact
+    /// powers of every triangle (three fans each) to 1e-12, for spots inside, on a side and
+    /// far outside, for every profile.
+    #[test]
+    fn collinear_outline_edges_merge_into_sides_with_the_same_power() {
+        let (nx, ny) = (7u32, 5u32);
+        let id = |i: u32, j: u32| j * (nx + 1) + i;
+        let at = |i: u32, j: u32| [i as f64 * 0.6, j as f64 * 0.6, 0.0];
+        let mut triangles = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                if (i, j) == (nx - 1, ny - 1) {
+                    continue;
+                }
+                let (a, b, c, d) = (id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
+                let (xa, xb, xc, xd) = (at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1));
+                triangles.push(SurfaceTriangle { nodes: [a, b, c], x: [xa, xb, xc] });
+                triangles.push(SurfaceTriangle { nodes: [a, c, d], x: [xa, xc, xd] });
+            }
+        }
+        for kind in [RadialKind::GaussianUntruncated, RadialKind::Gaussian, RadialKind::TopHat] {
+            let p = SurfaceFluxParams { radial: kind, radius_m: 1.0, absorptivity: 1.0, subdivisions: 1 };
+            let flux = SurfaceFlux::new(&p, triangles.clone()).unwrap();
+            assert_eq!(flux.outline.len(), 6, "{kind:?}: {:?}", flux.outline);
+            for spot in [[2.1, 1.3], [0.0, 1.5], [4.2, 3.0], [30.0, -20.0]] {
+                let merged = flux.lit_fraction(spot).unwrap();
+                let each: f64 =
+                    triangles.iter().map(|t| triangle_power(&flux.radial, spot, t).unwrap()).sum();
+                assert!(
+                    (merged - each).abs() <= 1e-12 * each.abs().max(1e-3),
+                    "{kind:?} {spot:?}: {merged} vs {each}"
+                );
             }
         }
     }

@@ -14,6 +14,23 @@ use crate::discretization::ShapeFunctions;
 /// Points per parallel work item: fixed, so the split never depends on the thread count.
 pub const CHUNK: usize = 512;
 
+/// Fewest items a loop hands to the thread pool: below it the loop runs on the calling
+/// thread. A parallel region started outside the pool waits for a worker to take it up, which
+/// on this project's 2-core VM costs ~0.1 ms, more than a loop over a few thousand nodes
+/// (measured on the implicit linear bench, 7161 nodes: 0.12 ms of diagnostics per step).
+pub const SERIAL_BELOW: usize = 16 * CHUNK;
+
+/// `f(i, &mut out[i])` for every item, on the pool in runs of at least `min_len` items when
+/// there are [`SERIAL_BELOW`] or more, else in order on this thread: the same values either
+/// way (every item is computed alone).
+pub fn for_each_item<T: Send>(out: &mut [T], min_len: usize, f: impl Fn(usize, &mut T) + Sync) {
+    if out.len() < SERIAL_BELOW {
+        out.iter_mut().enumerate().for_each(|(i, o)| f(i, o));
+    } else {
+        out.par_iter_mut().enumerate().with_min_len(min_len).for_each(|(i, o)| f(i, o));
+    }
+}
+
 /// The transpose of the supports: for each node, the support entries (indices into
 /// `ShapeFunctions::n`) of the points whose support holds it, sorted by global point id.
 #[derive(Debug, Clone, Default)]
@@ -54,7 +71,7 @@ impl Influence {
 
     /// `out[i] = Σ_{e ∈ influence(i)} vals[e]`, summed in ascending point id.
     pub fn gather(&self, vals: &[f64], out: &mut [f64]) {
-        out.par_iter_mut().enumerate().with_min_len(CHUNK).for_each(|(i, o)| {
+        for_each_item(out, CHUNK, |i, o| {
             let mut s = 0.0;
             for &e in &self.entries[self.offsets[i]..self.offsets[i + 1]] {
                 s += vals[e as usize];
@@ -95,10 +112,109 @@ pub fn point_fields(sf: &ShapeFunctions, theta: &[f64], theta_p: &mut [f64], gra
     );
 }
 
+/// [`point_fields`] (the same sums in the same order), with `f(points, θ_p, ∇θ_p)` called on
+/// each chunk of [`CHUNK`] points right after its fields are gathered, while they are in
+/// cache: the results in chunk order (a reduction folded in that order does not depend on
+/// the thread count).
+pub fn point_fields_then<T: Send>(
+    sf: &ShapeFunctions,
+    theta: &[f64],
+    theta_p: &mut [f64],
+    grad_p: &mut [[f64; 3]],
+    f: impl Fn(std::ops::Range<usize>, &[f64], &[[f64; 3]]) -> T + Sync,
+) -> Vec<T> {
+    theta_p
+        .par_chunks_mut(CHUNK)
+        .zip(grad_p.par_chunks_mut(CHUNK))
+        .enumerate()
+        .map(|(c, (tc, gc))| {
+            let start = c * CHUNK;
+            for (k, (t, g)) in tc.iter_mut().zip(gc.iter_mut()).enumerate() {
+                let (mut tv, mut gv) = (0.0, [0.0; 3]);
+                let r = sf.range(start + k);
+                for ((&i, &n), dn) in
+                    sf.supports.nodes[r.clone()].iter().zip(&sf.n[r.clone()]).zip(&sf.grad_n[r])
+                {
+                    let th = theta[i as usize];
+                    tv += n * th;
+                    for (gk, &dk) in gv.iter_mut().zip(dn) {
+                        *gk += dk * th;
+                    }
+                }
+                *t = tv;
+                *g = gv;
+            }
+            f(start..start + tc.len(), tc, gc)
+        })
+        .collect()
+}
+
+/// [`point_fields_then`], and in the same pass over each chunk the conduction entries
+/// −v_p k(θ_p) ∇N_I(x_p)·∇θ_p of (6.3) into `entries` (support-entry order), with k from
+/// `conductivity`: bitwise the entries [`crate::physics::terms::Conduction`] adds to zeroed
+/// entries. The shape-function gradients are read once for both while they are in cache (the
+/// explicit Galerkin step: the fields at θ^{n+1} serve the step's QoIs and the next step's
+/// rates).
+#[allow(clippy::too_many_arguments)]
+pub fn point_fields_conduction_then<T: Send>(
+    sf: &ShapeFunctions,
+    theta: &[f64],
+    volume: &[f64],
+    conductivity: impl Fn(f64) -> f64 + Sync,
+    theta_p: &mut [f64],
+    grad_p: &mut [[f64; 3]],
+    entries: &mut [f64],
+    f: impl Fn(std::ops::Range<usize>, &[f64], &[[f64; 3]]) -> T + Sync,
+) -> Vec<T> {
+    let offsets = &sf.supports.offsets;
+    let np = theta_p.len();
+    let mut rest = &mut entries[..];
+    let mut chunks = Vec::with_capacity(np / CHUNK + 1);
+    let mut p0 = 0;
+    while p0 < np {
+        let p1 = (p0 + CHUNK).min(np);
+        let (a, b) = rest.split_at_mut(offsets[p1] - offsets[p0]);
+        chunks.push(a);
+        rest = b;
+        p0 = p1;
+    }
+    theta_p
+        .par_chunks_mut(CHUNK)
+        .zip(grad_p.par_chunks_mut(CHUNK))
+        .zip(chunks.into_par_iter())
+        .enumerate()
+        .map(|(c, ((tc, gc), o))| {
+            let start = c * CHUNK;
+            let e0 = offsets[start];
+            for (k, (t, g)) in tc.iter_mut().zip(gc.iter_mut()).enumerate() {
+                let p = start + k;
+                let (mut tv, mut gv) = (0.0, [0.0; 3]);
+                let r = sf.range(p);
+                for ((&i, &n), dn) in
+                    sf.supports.nodes[r.clone()].iter().zip(&sf.n[r.clone()]).zip(&sf.grad_n[r.clone()])
+                {
+                    let th = theta[i as usize];
+                    tv += n * th;
+                    for (gk, &dk) in gv.iter_mut().zip(dn) {
+                        *gk += dk * th;
+                    }
+                }
+                *t = tv;
+                *g = gv;
+                let vk = volume[p] * conductivity(tv);
+                for (o, dn) in o[r.start - e0..r.end - e0].iter_mut().zip(&sf.grad_n[r]) {
+                    *o = 0.0 + -vk * (dn[0] * gv[0] + dn[1] * gv[1] + dn[2] * gv[2]);
+                }
+            }
+            f(start..start + tc.len(), tc, gc)
+        })
+        .collect()
+}
+
 /// θ_p = Σ_I N_I(x_p) θ_I alone (the values of [`point_fields`], bitwise: the same sums in the
 /// same order, without the gradients).
 pub fn point_values(sf: &ShapeFunctions, theta: &[f64], theta_p: &mut [f64]) {
-    theta_p.par_iter_mut().enumerate().with_min_len(CHUNK).for_each(|(p, t)| {
+    for_each_item(theta_p, CHUNK, |p, t| {
         let r = sf.range(p);
         let mut tv = 0.0;
         for (&i, &n) in sf.supports.nodes[r.clone()].iter().zip(&sf.n[r]) {

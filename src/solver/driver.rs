@@ -4,7 +4,9 @@
 
 use std::sync::Arc;
 
-use crate::diagnostics::qoi::{gap_indicator, PoolPartial, QoiPartial, ThermalQoi};
+use crate::diagnostics::qoi::{
+    extremes, gap_indicator, PointPartial, PointPartialInputs, PoolPartial, QoiPartial, ThermalQoi,
+};
 use crate::diagnostics::stages::Stages;
 use crate::parallel::{Decomposition, MaxSlot, MinSlot, Packed, SumSlot};
 use crate::petsc::Petsc;
@@ -287,6 +289,9 @@ impl<'p> ThermalRun<'p> {
             surface_flux,
             scene.physics.conduction_form(scene.time.scheme) == crate::scene::ConductionForm::Limited,
         );
+        if scene.time.scheme == Scheme::Explicit {
+            system.gather_conduction_ahead();
+        }
         let n = system.n_nodes();
         let mut theta = vec![scene.material.initial_temperature_K; n];
         system.apply_fixed(&mut theta);
@@ -684,12 +689,32 @@ impl<'p> ThermalRun<'p> {
         // After an implicit step they are current unless its residual came from the matrix;
         // then a step that is not observed needs θ_p alone, unless a pool is tracked (its
         // extents take the isotherm projections along ∇θ_p).
+        // The points' partials of the step (θ_p extremes, molten volume and depth, the pool)
+        // are taken chunk by chunk where θ_p and ∇θ_p are gathered.
         let pool_tracked = self.state.qoi.melting_temperature.is_some();
-        if observe || pool_tracked || self.scene.time.scheme == Scheme::Explicit {
-            self.system.point_fields_at(&self.state.theta);
+        let (dir, speed) = self.scan_direction();
+        let cloud = &self.problem.cloud;
+        let pts = PointPartialInputs {
+            positions: &cloud.point_position[..np],
+            point_z: &self.point_z[..np],
+            volume: &cloud.point_volume[..np],
+            tm: self.state.qoi.melting_temperature,
+            dir,
+        };
+        let pp = if observe || pool_tracked || self.scene.time.scheme == Scheme::Explicit {
+            pts.merge(self.system.point_fields_at_then(&self.state.theta, |r, t, g| pts.chunk(r, t, g)))
         } else {
-            self.system.point_values_at(&self.state.theta);
-        }
+            // No pool: the partials are the point extremes, which only the points next to a
+            // node beyond the running ones can move.
+            let q = &self.state.qoi;
+            let (lo, hi) = self.system.point_extremes_outside(
+                &self.state.theta,
+                np,
+                q.point_min_temperature,
+                q.point_max_temperature,
+            );
+            PointPartial { lo, hi, volume: 0.0, z_min: f64::INFINITY, pool: None }
+        };
         let heating_over = self.heating_over(self.state.time);
         let theta = &self.state.theta[..no];
         let mut r = Packed::new();
@@ -697,22 +722,12 @@ impl<'p> ThermalRun<'p> {
             std::mem::take(&mut self.pending_loss).into_iter().map(|(h, p)| (h, r.sum(p))).collect();
         let bad = theta.iter().enumerate().find(|(_, v)| !v.is_finite());
         let any_bad = r.any(bad.is_some());
-        let (theta_p, _) = self.system.point_fields();
-        let p = QoiPartial::of(
-            theta,
-            &theta_p[..np],
-            &self.point_z[..np],
-            &self.problem.cloud.point_volume[..np],
-            self.state.qoi.melting_temperature,
-        );
-        let (lo, hi, volume, z_min) = (r.min(p.lo), r.max(p.hi), r.sum(p.volume), r.min(p.z_min));
-        let (plo, phi) = theta_p[..np]
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &t| (lo.min(t), hi.max(t)));
-        let (plo, phi) = (r.min(plo), r.max(phi));
+        let (nlo, nhi) = extremes(theta);
+        let (lo, hi, volume, z_min) = (r.min(nlo), r.max(nhi), r.sum(pp.volume), r.min(pp.z_min));
+        let (plo, phi) = (r.min(pp.lo), r.max(pp.hi));
         let floor = self.scene.material.initial_temperature_K - 1.0;
         let below = r.sum(theta.iter().filter(|&&t| t < floor).count() as f64);
-        let pool = self.pool_partial().map(|(p, dir, speed)| {
+        let pool = pp.pool.map(|p| {
             let slots = Self::pack_extents(&mut r, &p);
             (p, dir, speed, slots)
         });
@@ -809,13 +824,7 @@ impl<'p> ThermalRun<'p> {
     fn pool_partial(&self) -> Option<(PoolPartial, [f64; 2], Option<f64>)> {
         let tm = self.state.qoi.melting_temperature?;
         let np = self.dist.n_owned_points();
-        let t_mid = self.state.time - 0.5 * self.scene.time.dt_s.min(self.state.time);
-        let v = self.source.scan_velocity(t_mid);
-        let speed = v.map(|v| v[0].hypot(v[1])).filter(|&s| s > 0.0);
-        let dir = match (v, speed) {
-            (Some(v), Some(s)) => [v[0] / s, v[1] / s],
-            _ => [1.0, 0.0],
-        };
+        let (dir, speed) = self.scan_direction();
         let (theta_p, grad_p) = self.system.point_fields();
         let cloud = &self.problem.cloud;
         let p = PoolPartial::of(
@@ -827,6 +836,19 @@ impl<'p> ThermalRun<'p> {
             dir,
         );
         Some((p, dir, speed))
+    }
+
+    /// The horizontal scan direction of the step just taken (+x while the spot does not move)
+    /// and the spot's speed (none when it does not move).
+    fn scan_direction(&self) -> ([f64; 2], Option<f64>) {
+        let t_mid = self.state.time - 0.5 * self.scene.time.dt_s.min(self.state.time);
+        let v = self.source.scan_velocity(t_mid);
+        let speed = v.map(|v| v[0].hypot(v[1])).filter(|&s| s > 0.0);
+        let dir = match (v, speed) {
+            (Some(v), Some(s)) => [v[0] / s, v[1] / s],
+            _ => [1.0, 0.0],
+        };
+        (dir, speed)
     }
 
     /// The extents of this rank's pool partial `p` into `r` (one packed all-reduce with the
@@ -1090,8 +1112,14 @@ impl<'p> ThermalRun<'p> {
         self.source.emitted
     }
 
-    /// Point temperatures of the last step.
-    pub fn point_temperatures(&self) -> &[f64] {
+    /// Point temperatures θ_p = Σ N_I θ_I at the state's θ (gathered unless current).
+    pub fn point_temperatures(&mut self) -> &[f64] {
+        self.system.point_values_at(&self.state.theta)
+    }
+
+    /// The point temperatures last gathered: those of the state after
+    /// [`Self::point_temperatures`] or an observed step.
+    pub fn point_temperatures_kept(&self) -> &[f64] {
         self.system.point_fields().0
     }
 

@@ -787,7 +787,7 @@ where
         }
         let fields_due = fields_sim.due(run.state.time);
         if every(sc.output.fields_every_steps, run.state.step) || fields_due || final_step {
-            write_fields(&mut series, ray_series.as_mut(), world, &run, sc, stages, &mut log)?;
+            write_fields(&mut series, ray_series.as_mut(), world, &mut run, sc, stages, &mut log)?;
         }
         let wall_due =
             sc.output.checkpoint_wall_s.is_some_and(|w| last_ckpt_wall.elapsed().as_secs_f64() >= w);
@@ -835,7 +835,7 @@ where
     }
     if log.field_steps == 0 {
         // A restart from the final checkpoint: still leave the last step's fields.
-        write_fields(&mut series, ray_series.as_mut(), world, &run, sc, stages, &mut log)?;
+        write_fields(&mut series, ray_series.as_mut(), world, &mut run, sc, stages, &mut log)?;
     }
     run.observe();
     let final_ckpt = write_checkpoint(world, &writer, &run, ctx, fingerprint, stages, &mut log)?;
@@ -1036,11 +1036,13 @@ fn write_fields<C: Communicator>(
     series: &mut meltpoint_io::XdmfSeries,
     ray_series: Option<&mut meltpoint_io::XdmfSeries>,
     world: &C,
-    run: &crate::solver::driver::ThermalRun<'_>,
+    run: &mut crate::solver::driver::ThermalRun<'_>,
     sc: &crate::scene::Scene,
     stages: &mut Stages,
     log: &mut OutputLog,
 ) -> Result<(), Failure> {
+    // θ_p at the state (gathered when the last step did not keep them).
+    run.point_temperatures();
     let d = run.decomposition();
     if let Some(params) = &sc.diagnostics.surface {
         let r = stages
@@ -1060,7 +1062,7 @@ fn write_fields<C: Communicator>(
     let points = fields::Owned {
         gid: &c.point_gid[..np],
         position: &c.point_position[..np],
-        temperature: &run.point_temperatures()[..np],
+        temperature: &run.point_temperatures_kept()[..np],
     };
     stages
         .time("io", || {

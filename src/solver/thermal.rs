@@ -129,6 +129,12 @@ pub struct ThermalSystem {
     /// Per-node scratch (the stored-energy terms).
     node_scratch: Vec<f64>,
     entries: Vec<f64>,
+    /// Take the conduction entries where θ_p and ∇θ_p are gathered for a step's QoIs
+    /// ([`Self::point_fields_at_then`]; the explicit Galerkin step, [`Self::gather_conduction_ahead`]).
+    ahead: bool,
+    /// Whether `entries` hold the conduction entries alone at `fields_of` (the next rates then
+    /// add the other point terms to them).
+    conduction_ahead: bool,
     rate: Vec<f64>,
     /// Largest `MatGetInfo` malloc count of an assembled tangent (0 with exact preallocation).
     pub assembly_mallocs: u64,
@@ -280,6 +286,8 @@ impl ThermalSystem {
             grad_p: vec![[0.0; 3]; np],
             fields_of: Vec::new(),
             grads_valid: false,
+            ahead: false,
+            conduction_ahead: false,
             rate_zero: Vec::new(),
             node_scratch: Vec::new(),
             entries: vec![0.0; sf.n.len()],
@@ -446,11 +454,12 @@ impl ThermalSystem {
         let no = self.n_owned;
         let material = &self.disc.material;
         self.node_scratch.resize(no, 0.0);
-        self.node_scratch
-            .par_iter_mut()
-            .zip(self.mass[..no].par_iter().zip(&theta[..no]))
-            .with_min_len(crate::physics::thermal::CHUNK)
-            .for_each(|(o, (&m, &t))| *o = m * material.enthalpy(t));
+        let mass = &self.mass;
+        crate::physics::thermal::for_each_item(
+            &mut self.node_scratch,
+            crate::physics::thermal::CHUNK,
+            |i, o| *o = mass[i] * material.enthalpy(theta[i]),
+        );
         self.node_scratch.iter().sum()
     }
 
@@ -472,11 +481,69 @@ impl ThermalSystem {
     /// numbers either way.
     fn update_point_fields(&mut self, theta: &[f64]) {
         if !(self.grads_valid && self.fields_at(theta)) {
+            self.conduction_ahead = false;
             point_fields(&self.disc.shape, theta, &mut self.theta_p, &mut self.grad_p);
             self.fields_of.clear();
             self.fields_of.extend_from_slice(theta);
             self.grads_valid = true;
         }
+    }
+
+    /// [`Self::point_fields_at`], with `f(points, θ_p, ∇θ_p)` on each chunk of
+    /// [`crate::physics::thermal::CHUNK`] local points, taken where the fields are gathered
+    /// ([`crate::physics::thermal::point_fields_then`]) or over the current ones: the results
+    /// in chunk order.
+    pub fn point_fields_at_then<T: Send>(
+        &mut self,
+        theta: &[f64],
+        f: impl Fn(std::ops::Range<usize>, &[f64], &[[f64; 3]]) -> T + Sync,
+    ) -> Vec<T> {
+        use crate::physics::thermal::CHUNK;
+        if self.grads_valid && self.fields_at(theta) {
+            let (tp, gp) = (&self.theta_p, &self.grad_p);
+            return tp
+                .par_chunks(CHUNK)
+                .zip(gp.par_chunks(CHUNK))
+                .enumerate()
+                .map(|(c, (t, g))| f(c * CHUNK..c * CHUNK + t.len(), t, g))
+                .collect();
+        }
+        let out = if self.ahead && !self.limited {
+            let m = &self.disc.material;
+            let out = crate::physics::thermal::point_fields_conduction_then(
+                &self.disc.shape,
+                theta,
+                &self.disc.cloud.point_volume,
+                |t| m.conductivity(t),
+                &mut self.theta_p,
+                &mut self.grad_p,
+                &mut self.entries,
+                f,
+            );
+            self.conduction_ahead = true;
+            out
+        } else {
+            self.conduction_ahead = false;
+            crate::physics::thermal::point_fields_then(
+                &self.disc.shape,
+                theta,
+                &mut self.theta_p,
+                &mut self.grad_p,
+                f,
+            )
+        };
+        self.fields_of.clear();
+        self.fields_of.extend_from_slice(theta);
+        self.grads_valid = true;
+        out
+    }
+
+    /// From now on, take the conduction entries of the next rates where θ_p and ∇θ_p are
+    /// gathered for a step's QoIs ([`Self::point_fields_at_then`]), reading the shape-function
+    /// gradients once for both: for the explicit Galerkin step, whose rates at θ^{n+1} follow
+    /// its QoIs at θ^{n+1}. No effect with the limited conduction.
+    pub fn gather_conduction_ahead(&mut self) {
+        self.ahead = true;
     }
 
     /// Whether `theta_p` was last gathered at `theta`, bit for bit.
@@ -490,12 +557,62 @@ impl ThermalSystem {
     /// observed need no more (after a linear implicit step, whose residual came from the matrix).
     pub fn point_values_at(&mut self, theta: &[f64]) -> &[f64] {
         if !self.fields_at(theta) {
+            self.conduction_ahead = false;
             crate::physics::thermal::point_values(&self.disc.shape, theta, &mut self.theta_p);
             self.fields_of.clear();
             self.fields_of.extend_from_slice(theta);
             self.grads_valid = false;
         }
         &self.theta_p
+    }
+
+    /// The smallest and largest θ_p of the owned points `..np` at `theta` among those that can
+    /// lie outside (`lo`, `hi`), the running point extremes: θ_p = Σ_I N_I θ_I is a convex
+    /// combination of its support's nodal values (LME: N_I > 0, Σ_I N_I = 1), so a point whose
+    /// support holds no node beyond `lo` − m or `hi` + m, m = 1e-12 max(|lo|, |hi|), passes
+    /// neither extreme by more than m and round-off; only the others are gathered (by the sums
+    /// of [`Self::point_values_at`], so bitwise the same θ_p), unless they are more than a
+    /// quarter of the points, when all are. ±∞ when none is a candidate. The extremes updated
+    /// with these are those of every point to 1e-12 relative. θ_p is not kept
+    /// ([`Self::point_values_at`] gathers them again).
+    pub fn point_extremes_outside(&self, theta: &[f64], np: usize, lo: f64, hi: f64) -> (f64, f64) {
+        let (sf, infl) = (&self.disc.shape, &self.disc.influence);
+        let m = 1e-12 * lo.abs().max(hi.abs());
+        let (lo_m, hi_m) = (lo - m, hi + m);
+        let theta_p = |p: usize| {
+            let r = sf.range(p);
+            let mut tv = 0.0;
+            for (&i, &n) in sf.supports.nodes[r.clone()].iter().zip(&sf.n[r]) {
+                tv += n * theta[i as usize];
+            }
+            tv
+        };
+        let offsets = &sf.supports.offsets;
+        let mut points = Vec::new();
+        for (i, &t) in theta.iter().enumerate().take(infl.offsets.len().saturating_sub(1)) {
+            if !(t > lo_m && t < hi_m) {
+                for &e in &infl.entries[infl.offsets[i]..infl.offsets[i + 1]] {
+                    let p = offsets.partition_point(|&o| o <= e as usize) - 1;
+                    if p < np {
+                        points.push(p);
+                    }
+                }
+                if points.len() > np {
+                    break;
+                }
+            }
+        }
+        let fold = |(a, b): (f64, f64), v: f64| (a.min(v), b.max(v));
+        if points.len() > np / 4 {
+            return (0..np)
+                .into_par_iter()
+                .map(theta_p)
+                .fold(|| (f64::INFINITY, f64::NEG_INFINITY), fold)
+                .reduce(|| (f64::INFINITY, f64::NEG_INFINITY), |x, y| (x.0.min(y.0), x.1.max(y.1)));
+        }
+        points.sort_unstable();
+        points.dedup();
+        points.into_iter().map(theta_p).fold((f64::INFINITY, f64::NEG_INFINITY), fold)
     }
 
     /// Whether θ_p and ∇θ_p are current at `theta` (no gather needed).
@@ -607,6 +724,7 @@ impl ThermalSystem {
         self.rate_zero.resize(n, 0.0);
         let zeros_p = vec![0.0; if self.terms[1..].iter().any(|t| t.has_point_terms()) { np } else { 0 }];
         if !zeros_p.is_empty() {
+            self.conduction_ahead = false;
             let zeros_g = vec![[0.0; 3]; np];
             let f = PointFields {
                 sf: &self.disc.shape,
@@ -635,7 +753,7 @@ impl ThermalSystem {
         let t = self.tangent.as_ref().expect("checked above");
         let r0 = &self.rate_zero;
         let mut out = vec![0.0; self.n_owned];
-        out.par_iter_mut().enumerate().with_min_len(256).for_each(|(i, o)| {
+        crate::physics::thermal::for_each_item(&mut out, 256, |i, o| {
             // Σ_J K_IJ x_J of the point terms as Σ_J K_IJ (x_J − x_I): their rows sum to zero
             // (Σ_J ∇N_J = 0, a partition of unity), so a uniform field has exactly no flux
             // instead of the round-off of Σ_J K_IJ x_J (a few ulps of θ).
@@ -653,8 +771,12 @@ impl ThermalSystem {
 
     /// Nodal rates R_I(θ) (6.9), the sum of the terms, into `self.rate`: per support entry
     /// the point terms in order, summed per node in ascending point id, then the nodal terms.
+    /// When the conduction entries were taken ahead at this θ (with the fields,
+    /// [`Self::gather_conduction_ahead`]) the other point terms are added to them: the same
+    /// sums in the same order.
     fn rates(&mut self, theta: &[f64], power_p: &[f64]) {
         self.update_point_fields(theta);
+        let ahead = std::mem::take(&mut self.conduction_ahead) && !self.limited;
         let f = PointFields {
             sf: &self.disc.shape,
             volume: &self.disc.cloud.point_volume,
@@ -662,13 +784,17 @@ impl ThermalSystem {
             grad_p: &self.grad_p,
             power_p,
         };
-        for t in &mut self.terms {
+        // Conduction is terms[0]; taken ahead, its k(θ_p) and entries are already in.
+        let skip = usize::from(ahead);
+        for t in &mut self.terms[skip..] {
             t.prepare(&f);
         }
         let terms: Vec<&dyn ThermalTerm> =
-            self.terms.iter().filter(|t| t.has_point_terms()).map(|t| t.as_ref()).collect();
+            self.terms[skip..].iter().filter(|t| t.has_point_terms()).map(|t| t.as_ref()).collect();
         for_each_chunk_entries(&self.disc.shape, &mut self.entries, |points, o| {
-            o.iter_mut().for_each(|v| *v = 0.0);
+            if !ahead {
+                o.iter_mut().for_each(|v| *v = 0.0);
+            }
             for t in &terms {
                 t.add_point_rates(points.clone(), &f, o);
             }
