@@ -100,6 +100,75 @@ fn explicit_dt_above_the_bound_is_refused_or_substepped_never_silent() {
     assert!(f(&s["energy"]["relative_error"]) <= 1e-10);
 }
 
+/// `time.stable_step = "power"` on the Galerkin erf bar (a hot face, conduction only): the power
+/// step (0.9 of 2/λ after the power iterations) is longer than the Gershgorin step, the same
+/// on 1 and 2 ranks, and a Δt between the two runs in one step where Gershgorin takes two
+/// substeps; both stay within forward Euler's O(Δt) of a run at a tenth of the step (the heat
+/// taken in through the hot face and the probe temperatures: 1.4 % and 3.5 % of the rise for
+/// the power step, 0.6 % and 1.5 % for Gershgorin's two substeps of half the size, first
+/// order); an unstable step would not.
+#[test]
+fn the_power_stable_step_takes_fewer_substeps_and_stays_accurate() {
+    let g = ["--set", "physics.conduction=\"galerkin\"", "--set", "time.over_limit=\"substep\""];
+    let power = ["--set", "time.stable_step=\"power\""];
+    let dt = |d: &'static str| ["--set", d];
+    let run = |name: &str, extra: &[&str], ranks: usize| {
+        let out = scratch(name);
+        let mut c = meltpoint_on(ranks);
+        c.arg("run")
+            .arg(root().join("jobs/scenes/conduction-erf-ci.toml"))
+            .arg("--out")
+            .arg(&out)
+            .args(g)
+            .args(extra);
+        let o = run_limited(c, Duration::from_secs(600));
+        let (so, se) = text(&o);
+        assert!(o.status.success(), "{name}: {so}{se}");
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        let csv = std::fs::read_to_string(out.join("qoi.csv")).unwrap();
+        let (head, last) = (csv.lines().next().unwrap(), csv.lines().last().unwrap());
+        let col = |k: &str| {
+            let i = head.split(',').position(|h| h == k).unwrap_or_else(|| panic!("{k} in {head}"));
+            last.split(',').nth(i).unwrap().parse::<f64>().unwrap()
+        };
+        let values = [
+            col("stored_J"),
+            col("probe_d7_5_temperature_K"),
+            col("probe_d15_temperature_K"),
+            col("probe_d22_5_temperature_K"),
+        ];
+        (s, so, values)
+    };
+    let (sg, _, vg) = run("ss-gershgorin", &dt("time.dt_s=2e-6"), 1);
+    let (sp, so, vp) = run("ss-power", &[&power[..], &dt("time.dt_s=2e-6")].concat(), 1);
+    let (sp2, _, vp2) = run("ss-power-2", &[&power[..], &dt("time.dt_s=2e-6")].concat(), 2);
+    let (_, _, vr) = run("ss-reference", &dt("time.dt_s=2e-7"), 1);
+    let (bound, step) = (f(&sg["qoi"]["explicit_dt_limit_s"]), f(&sp["qoi"]["explicit_dt_power_s"]));
+    println!("Gershgorin step {bound:e} s, power step {step:e} s ({:.2}×)", step / bound);
+    assert!(so.contains("power iteration (300 its, 0.9 of 2/λ)"), "{so}");
+    assert!(step > 1.2 * bound && 0.95 * bound < 2e-6 && 2e-6 < 0.95 * step, "{bound:e} {step:e}");
+    assert_eq!(f(&sp["qoi"]["explicit_dt_limit_s"]), step);
+    assert_eq!(f(&sp2["qoi"]["explicit_dt_power_s"]).to_bits(), step.to_bits(), "1 and 2 ranks");
+    assert_eq!(sg["counts"]["explicit_substeps"].as_u64(), Some(2));
+    assert_eq!(sp["counts"]["explicit_substeps"].as_u64(), Some(1));
+    for (name, v) in [("gershgorin (2 substeps)", vg), ("power", vp), ("power, 2 ranks", vp2)] {
+        let e_stored = (v[0] - vr[0]).abs() / vr[0];
+        let e_probe = (1..4).map(|k| (v[k] - vr[k]).abs() / (vr[k] - 300.0)).fold(0.0, f64::max);
+        println!("{name}: stored {:e} J ({e_stored:.2e} off Δt/10), probes {:.1} {:.1} {:.1} K (largest {e_probe:.2e} of the rise)", v[0], v[1], v[2], v[3]);
+        assert!(e_stored < 5e-2 && e_probe < 5e-2, "{name}: {e_stored:e} {e_probe:e}");
+    }
+    // Temperatures bitwise; the stored energy is a sum over ranks (another order).
+    assert_eq!(
+        vp2[1..].iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        vp[1..].iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
+    assert!((vp2[0] - vp[0]).abs() <= 1e-12 * vp[0]);
+    // Forward Euler is first order: the power run at twice the substep of the Gershgorin run errs about twice as much.
+    let e = |v: &[f64; 4]| (v[1] - vr[1]).abs();
+    assert!(e(&vp) > 1.5 * e(&vg) && e(&vp) < 3.0 * e(&vg), "{} {}", e(&vp), e(&vg));
+}
+
 #[test]
 fn nearly_coincident_nodes_stay_stable_above_the_bound() {
     let (code, s, so, se) = run_scene(

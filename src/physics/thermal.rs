@@ -567,4 +567,51 @@ mod tests {
         assert!(assembled < 0.96 * per_point, "{assembled:e} vs {per_point:e}");
         assert!(power <= exact * (1.0 + 1e-10) && power >= 0.9 * exact, "power {power:e}, exact {exact:e}");
     }
+
+    /// `time.stable_step = "power"`: after [`crate::scene::POWER_ITERATIONS`] power iterations
+    /// the Rayleigh quotient λ is within its margin of the dense λ_max on a structured and on
+    /// a TetGen box (with a Robin diagonal), so the step POWER_STEP_MARGIN × 2/λ is below the
+    /// largest stable step 2/λ_max of forward Euler — and longer than the Gershgorin step.
+    #[test]
+    fn the_power_step_is_stable_and_longer_than_gershgorin() {
+        use crate::scene::{POWER_ITERATIONS, POWER_STEP_MARGIN};
+        let meshes = [
+            ("structured", crate::geometry::mesh_box_structured([0.0; 3], [4e-6; 3], 1e-6).unwrap()),
+            ("TetGen", crate::geometry::mesh_box([0.0; 3], [5e-6; 3], 1e-6).unwrap()),
+        ];
+        for (name, mesh) in meshes {
+            let body = crate::discretization::Body { name: "b".into(), mesh, density: 8000.0 };
+            let cloud = Cloud::from_bodies(&[body]).unwrap();
+            let sf = cloud.initial_shape_functions(&Default::default()).unwrap();
+            let nn = cloud.n_nodes();
+            let infl = Influence::build(&sf, &cloud.point_gid, nn);
+            let mut mass = vec![0.0; nn];
+            lump(&sf, &infl, &cloud.point_mass, &mut Vec::new(), &mut mass);
+            let cap: Vec<f64> = mass.iter().map(|m| m * 500.0).collect();
+            let diag: Vec<f64> = (0..nn).map(|i| if i % 5 == 0 { 2e-7 } else { 0.0 }).collect();
+            let rows = ConductionRows::assemble(&sf, &infl, &cloud.point_volume, 20.0, &cloud.node_gid, nn);
+            let mut a = nalgebra::DMatrix::<f64>::zeros(nn, nn);
+            for i in 0..nn {
+                for e in rows.offsets[i]..rows.offsets[i + 1] {
+                    let j = rows.cols[e] as usize;
+                    a[(i, j)] += rows.vals[e] / (cap[i] * cap[j]).sqrt();
+                }
+                a[(i, i)] += diag[i] / cap[i];
+            }
+            let exact = nalgebra::SymmetricEigen::new(a).eigenvalues.max();
+            let power = rows.power_lambda_max(&cap, &diag, POWER_ITERATIONS);
+            let gershgorin = rows.gershgorin_lambda_max(&cap, &diag);
+            let (stable, step) = (2.0 / exact, POWER_STEP_MARGIN * 2.0 / power);
+            println!(
+                "{name} ({nn} nodes): power λ / λ_max = {:.6}, power step / largest stable step = {:.4}, Gershgorin step / largest stable = {:.4}",
+                power / exact,
+                step / stable,
+                (2.0 / gershgorin) / stable
+            );
+            assert!(power <= exact * (1.0 + 1e-10), "{name}: from below");
+            assert!(power >= 0.99 * exact, "{name}: {power:e} against {exact:e}");
+            assert!(step < 0.95 * stable, "{name}: {step:e} against {stable:e}");
+            assert!(step > 2.0 / gershgorin, "{name}: longer than the Gershgorin step");
+        }
+    }
 }

@@ -830,6 +830,11 @@ pub struct Time {
     /// Explicit steps above the stability bound: substep or refuse.
     #[serde(default)]
     pub over_limit: OverLimit,
+    /// The explicit stability bound: Gershgorin on the assembled rows of C⁻¹(K + D), a bound
+    /// that always holds, or a power iteration on them at setup (closer to the largest stable
+    /// step, with a safety margin since it approaches λ_max from below); Galerkin conduction only.
+    #[serde(default)]
+    pub stable_step: StableStep,
     /// End the run at the cooling time (`diagnostics.cooled_within_K`) instead of at `end_s`
     /// if it comes first.
     #[serde(default)]
@@ -860,6 +865,20 @@ pub enum Integrator {
     BackwardEuler,
     /// Variable-step BDF2 in enthalpy form, second order; its first step is backward Euler.
     Bdf2,
+}
+
+/// How the explicit stability bound 2/λ_max(C⁻¹(K + D)) is estimated.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StableStep {
+    /// Gershgorin on the assembled rows: an upper bound of λ_max, so a step that is always
+    /// stable (0.66 of the largest stable step on the bench box).
+    #[default]
+    Gershgorin,
+    /// [`POWER_ITERATIONS`] power iterations on the whole cloud's rows at
+    /// setup, the step taken [`POWER_STEP_MARGIN`] of 2/λ (0.99 of the largest
+    /// stable step before the margin on the bench box), never below the Gershgorin step.
+    Power,
 }
 
 /// What an explicit step above the stability bound does.
@@ -1191,6 +1210,12 @@ fn default_h5_rows() -> usize {
 fn default_max_substeps() -> u64 {
     10_000
 }
+/// Power iterations of `time.stable_step = "power"` (the Rayleigh quotient reached 0.99997
+/// λ_max after 500 on a 125-node cube, 0.991 of the bisected step after 200 on the bench box).
+pub const POWER_ITERATIONS: usize = 300;
+/// The fraction of 2/λ that `time.stable_step = "power"` takes: the power iteration approaches
+/// λ_max from below.
+pub const POWER_STEP_MARGIN: f64 = 0.9;
 fn default_newton_rtol() -> f64 {
     1e-13
 }

@@ -208,7 +208,10 @@ pub struct StabilityInfo {
     /// The looser bound of sessions before 8: Gershgorin with the sum of |per-point terms|
     /// ([`gershgorin_lambda_max`]), reported beside it.
     pub point_terms_dt: f64,
-    /// The bound explicit steps keep: the Gershgorin bound, or half of it with the
+    /// `time.stable_step = "power"`: [`crate::scene::POWER_STEP_MARGIN`] × 2/λ from
+    /// [`crate::scene::POWER_ITERATIONS`] power iterations on C⁻¹(K + D) ([`power_step`]).
+    pub power_dt: Option<f64>,
+    /// The bound explicit steps keep: the Gershgorin bound (or the power step above it), or half of it with the
     /// flux-corrected conduction (whose local bounds hold for Δt ≤ C_I/(2 L_II), see
     /// [`crate::physics::limiter`]).
     pub step_dt: f64,
@@ -218,6 +221,46 @@ pub struct StabilityInfo {
     pub fried_rheinboldt_dt: f64,
     /// Substeps per step.
     pub substeps: u64,
+}
+
+/// The explicit step of `time.stable_step = "power"`: [`crate::scene::POWER_STEP_MARGIN`] ×
+/// 2/λ, λ the Rayleigh quotient after [`crate::scene::POWER_ITERATIONS`] power iterations on
+/// C⁻¹(K + D) over the whole cloud `global` (K (6.3) at `k_max`, C = m_I `c_min`, D the
+/// Robin and radiation diagonals at `theta_top`): a value from below λ_max, so the margin.
+/// Every rank computes it on the replicated problem in the same order, so the step does not
+/// depend on the rank count. `+∞` for a cloud without conduction.
+pub fn power_step(global: &Problem, k_max: f64, c_min: f64, theta_top: f64) -> f64 {
+    let n = global.cloud.n_nodes();
+    let (mut mass, mut scratch) = (vec![0.0; n], Vec::new());
+    crate::physics::thermal::lump(
+        &global.shape,
+        &global.influence,
+        &global.cloud.point_mass,
+        &mut scratch,
+        &mut mass,
+    );
+    let cap: Vec<f64> = mass.iter().map(|&m| if m > 0.0 { m * c_min } else { f64::INFINITY }).collect();
+    let mut diag = vec![0.0; n];
+    for &(i, a) in &global.boundary.robin {
+        diag[i as usize] += a;
+    }
+    for &(i, a) in &global.boundary.radiation {
+        diag[i as usize] += 4.0 * a * theta_top.powi(3);
+    }
+    let rows = ConductionRows::assemble(
+        &global.shape,
+        &global.influence,
+        &global.cloud.point_volume,
+        k_max,
+        &global.cloud.node_gid,
+        n,
+    );
+    let lam = rows.power_lambda_max(&cap, &diag, crate::scene::POWER_ITERATIONS);
+    if lam > 0.0 {
+        crate::scene::POWER_STEP_MARGIN * 2.0 / lam
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// A thermal run over a problem: on one rank the whole problem, on a rank of a distributed
@@ -335,11 +378,19 @@ impl<'p> ThermalRun<'p> {
         let ng = global.cloud.n_points();
         let mean_v = global.cloud.point_volume.iter().sum::<f64>() / ng.max(1) as f64;
         let fr = fried_rheinboldt_dt(m.density, m.heat_capacity(300.0), m.conductivity(300.0), mean_v, 1.0);
+        // `time.stable_step = "power"` (Galerkin explicit runs): power iterations on the whole
+        // cloud's rows, the same on every rank (the replicated global problem, fixed order).
+        let power_dt = (scene.time.stable_step == crate::scene::StableStep::Power
+            && scene.time.scheme == Scheme::Explicit
+            && !system.limited())
+        .then(|| power_step(&global, k_max, c_min, theta_top));
         let (step_dt, why) = if system.limited() {
             // The limiter's bounds hold for Δt ≤ C_I/(2 q_I), q_I = Σ_{J≠I} max(−K_IJ, 0); with zero
             // row sums Σ_J |K_IJ| = 2 q_I, so half the assembled Gershgorin bound,
             // min_I C_I/(Σ_J |K_IJ| + D_I), keeps them.
             (0.5 * gershgorin_dt, "half the Gershgorin bound of C⁻¹K: the limited conduction's local bounds")
+        } else if let Some(p) = power_dt.filter(|&p| p > gershgorin_dt) {
+            (p, "power iteration on C⁻¹K with its margin (time.stable_step = \"power\")")
         } else {
             (gershgorin_dt, "Gershgorin of C⁻¹K")
         };
@@ -403,6 +454,7 @@ impl<'p> ThermalRun<'p> {
             stability: StabilityInfo {
                 gershgorin_dt,
                 point_terms_dt,
+                power_dt,
                 step_dt,
                 step_dt_reason: why,
                 fried_rheinboldt_dt: fr,

@@ -628,6 +628,13 @@ where
             s.fried_rheinboldt_dt,
             if s.step_dt < s.gershgorin_dt {
                 format!("; limited conduction keeps half: {:.3e} s", s.step_dt)
+            } else if let Some(p) = s.power_dt {
+                format!(
+                    "; power iteration ({} its, {} of 2/λ): {p:.3e} s, the step bound {:.3e} s",
+                    crate::scene::POWER_ITERATIONS,
+                    crate::scene::POWER_STEP_MARGIN,
+                    s.step_dt
+                )
             } else {
                 String::new()
             },
@@ -951,6 +958,9 @@ where
     }
     qoi.insert("explicit_dt_bound_s".into(), s.gershgorin_dt);
     qoi.insert("explicit_dt_limit_s".into(), s.step_dt);
+    if let Some(p) = s.power_dt {
+        qoi.insert("explicit_dt_power_s".into(), p);
+    }
     qoi.insert("fried_rheinboldt_dt_s".into(), s.fried_rheinboldt_dt);
     if root {
         println!(
