@@ -163,7 +163,10 @@ pub fn field_difference(
 }
 
 /// Largest relative difference of the QoIs and energy totals of two runs (every QoI of `a`
-/// must be in `b`; PETSc bookkeeping entries are skipped).
+/// must be in `b`; PETSc bookkeeping entries are skipped). A QoI that is itself a relative
+/// error (`*relative_error*`: a difference of nearly equal numbers, 1e-15 against 2e-15 on
+/// two rank counts) is compared absolutely, and the energy totals relative to the largest of
+/// them (a scene without heating has input 0 and a loss at round-off).
 pub fn summary_difference(a: &Path, b: &Path) -> (f64, String) {
     let (sa, sb) = (summary_of(a), summary_of(b));
     let mut worst = (0.0f64, String::new());
@@ -174,15 +177,19 @@ pub fn summary_difference(a: &Path, b: &Path) -> (f64, String) {
         }
         let x = v.as_f64().unwrap();
         let y = sb["qoi"][k].as_f64().unwrap_or_else(|| panic!("qoi {k} missing in {}", b.display()));
-        let d = (x - y).abs() / x.abs().max(f64::MIN_POSITIVE);
+        let scale = if k.contains("relative_error") { 1.0 } else { x.abs().max(f64::MIN_POSITIVE) };
+        let d = (x - y).abs() / scale;
         if d > worst.0 || (x != y && worst.1.is_empty()) {
             worst = (d, format!("qoi.{k}: {x:e} vs {y:e}"));
         }
     }
-    for k in ["input_J", "stored_J", "boundary_loss_J"] {
+    let keys = ["input_J", "stored_J", "boundary_loss_J"];
+    let scale =
+        keys.iter().map(|k| sa["energy"][k].as_f64().unwrap().abs()).fold(f64::MIN_POSITIVE, f64::max);
+    for k in keys {
         let x = sa["energy"][k].as_f64().unwrap();
         let y = sb["energy"][k].as_f64().unwrap();
-        let d = (x - y).abs() / x.abs().max(f64::MIN_POSITIVE);
+        let d = (x - y).abs() / scale;
         if d > worst.0 {
             worst = (d, format!("energy.{k}: {x:e} vs {y:e}"));
         }
