@@ -92,24 +92,30 @@ pub fn lump(sf: &ShapeFunctions, infl: &Influence, w: &[f64], scratch: &mut Vec<
     infl.gather(scratch, out);
 }
 
+/// θ_p = Σ_I N_I θ_I and ∇θ_p = Σ_I ∇N_I θ_I of point `p`: the one sum every gather of the
+/// point fields takes, so they agree bit for bit.
+#[inline]
+fn point_field(sf: &ShapeFunctions, theta: &[f64], p: usize) -> (f64, [f64; 3]) {
+    let (mut tv, mut gv) = (0.0, [0.0; 3]);
+    let r = sf.range(p);
+    for ((&i, &n), dn) in sf.supports.nodes[r.clone()].iter().zip(&sf.n[r.clone()]).zip(&sf.grad_n[r]) {
+        let th = theta[i as usize];
+        tv += n * th;
+        for (gk, &dk) in gv.iter_mut().zip(dn) {
+            *gk += dk * th;
+        }
+    }
+    (tv, gv)
+}
+
 /// Point temperatures and gradients: θ_p = Σ_I N_I θ_I, ∇θ_p = Σ_I ∇N_I θ_I.
 pub fn point_fields(sf: &ShapeFunctions, theta: &[f64], theta_p: &mut [f64], grad_p: &mut [[f64; 3]]) {
-    theta_p.par_iter_mut().zip(grad_p.par_iter_mut()).enumerate().with_min_len(CHUNK).for_each(
-        |(p, (t, g))| {
-            let (mut tv, mut gv) = (0.0, [0.0; 3]);
-            let r = sf.range(p);
-            for ((&i, &n), dn) in sf.supports.nodes[r.clone()].iter().zip(&sf.n[r.clone()]).zip(&sf.grad_n[r])
-            {
-                let th = theta[i as usize];
-                tv += n * th;
-                for (gk, &dk) in gv.iter_mut().zip(dn) {
-                    *gk += dk * th;
-                }
-            }
-            *t = tv;
-            *g = gv;
-        },
-    );
+    theta_p
+        .par_iter_mut()
+        .zip(grad_p.par_iter_mut())
+        .enumerate()
+        .with_min_len(CHUNK)
+        .for_each(|(p, (t, g))| (*t, *g) = point_field(sf, theta, p));
 }
 
 /// [`point_fields`] (the same sums in the same order), with `f(points, θ_p, ∇θ_p)` called on
@@ -130,19 +136,7 @@ pub fn point_fields_then<T: Send>(
         .map(|(c, (tc, gc))| {
             let start = c * CHUNK;
             for (k, (t, g)) in tc.iter_mut().zip(gc.iter_mut()).enumerate() {
-                let (mut tv, mut gv) = (0.0, [0.0; 3]);
-                let r = sf.range(start + k);
-                for ((&i, &n), dn) in
-                    sf.supports.nodes[r.clone()].iter().zip(&sf.n[r.clone()]).zip(&sf.grad_n[r])
-                {
-                    let th = theta[i as usize];
-                    tv += n * th;
-                    for (gk, &dk) in gv.iter_mut().zip(dn) {
-                        *gk += dk * th;
-                    }
-                }
-                *t = tv;
-                *g = gv;
+                (*t, *g) = point_field(sf, theta, start + k);
             }
             f(start..start + tc.len(), tc, gc)
         })
@@ -167,41 +161,20 @@ pub fn point_fields_conduction_then<T: Send>(
     f: impl Fn(std::ops::Range<usize>, &[f64], &[[f64; 3]]) -> T + Sync,
 ) -> Vec<T> {
     let offsets = &sf.supports.offsets;
-    let np = theta_p.len();
-    let mut rest = &mut entries[..];
-    let mut chunks = Vec::with_capacity(np / CHUNK + 1);
-    let mut p0 = 0;
-    while p0 < np {
-        let p1 = (p0 + CHUNK).min(np);
-        let (a, b) = rest.split_at_mut(offsets[p1] - offsets[p0]);
-        chunks.push(a);
-        rest = b;
-        p0 = p1;
-    }
     theta_p
         .par_chunks_mut(CHUNK)
         .zip(grad_p.par_chunks_mut(CHUNK))
-        .zip(chunks.into_par_iter())
+        .zip(entry_chunks(sf, entries).into_par_iter())
         .enumerate()
-        .map(|(c, ((tc, gc), o))| {
+        .map(|(c, ((tc, gc), (_, o)))| {
             let start = c * CHUNK;
             let e0 = offsets[start];
             for (k, (t, g)) in tc.iter_mut().zip(gc.iter_mut()).enumerate() {
                 let p = start + k;
-                let (mut tv, mut gv) = (0.0, [0.0; 3]);
-                let r = sf.range(p);
-                for ((&i, &n), dn) in
-                    sf.supports.nodes[r.clone()].iter().zip(&sf.n[r.clone()]).zip(&sf.grad_n[r.clone()])
-                {
-                    let th = theta[i as usize];
-                    tv += n * th;
-                    for (gk, &dk) in gv.iter_mut().zip(dn) {
-                        *gk += dk * th;
-                    }
-                }
-                *t = tv;
-                *g = gv;
+                let (tv, gv) = point_field(sf, theta, p);
+                (*t, *g) = (tv, gv);
                 let vk = volume[p] * conductivity(tv);
+                let r = sf.range(p);
                 for (o, dn) in o[r.start - e0..r.end - e0].iter_mut().zip(&sf.grad_n[r]) {
                     *o = 0.0 + -vk * (dn[0] * gv[0] + dn[1] * gv[1] + dn[2] * gv[2]);
                 }
@@ -233,19 +206,25 @@ pub fn for_each_chunk_entries(
     out: &mut [f64],
     f: impl Fn(std::ops::Range<usize>, &mut [f64]) + Sync,
 ) {
+    entry_chunks(sf, out).into_par_iter().for_each(|(r, o)| f(r, o));
+}
+
+/// `out` (one value per support entry) split into the entries of consecutive chunks of
+/// [`CHUNK`] points, each with its points.
+fn entry_chunks<'a>(sf: &ShapeFunctions, out: &'a mut [f64]) -> Vec<(std::ops::Range<usize>, &'a mut [f64])> {
     let offsets = &sf.supports.offsets;
     let np = sf.n_points();
-    let mut rest = &mut out[..];
-    let mut chunks: Vec<(std::ops::Range<usize>, &mut [f64])> = Vec::with_capacity(np / CHUNK + 1);
+    let mut rest = out;
+    let mut chunks = Vec::with_capacity(np / CHUNK + 1);
     let mut p0 = 0;
     while p0 < np {
         let p1 = (p0 + CHUNK).min(np);
-        let (a, b) = rest.split_at_mut(offsets[p1] - offsets[p0]);
+        let (a, b) = std::mem::take(&mut rest).split_at_mut(offsets[p1] - offsets[p0]);
         chunks.push((p0..p1, a));
         rest = b;
         p0 = p1;
     }
-    chunks.into_par_iter().for_each(|(r, o)| f(r, o));
+    chunks
 }
 
 /// Gershgorin bound of the largest eigenvalue of C⁻¹K (K of (6.3) with `k_max`, plus the
@@ -521,14 +500,7 @@ mod tests {
         let diag: Vec<f64> = (0..nn).map(|i| if i % 7 == 0 { 1e-7 } else { 0.0 }).collect();
         let rows = ConductionRows::assemble(&sf, &infl, &cloud.point_volume, k, &cloud.node_gid, nn);
         // Dense C^{-1/2}(K + D)C^{-1/2}, and K summed point by point as a check of the rows.
-        let mut a = nalgebra::DMatrix::<f64>::zeros(nn, nn);
-        for i in 0..nn {
-            for e in rows.offsets[i]..rows.offsets[i + 1] {
-                let j = rows.cols[e] as usize;
-                a[(i, j)] += rows.vals[e] / (cap[i] * cap[j]).sqrt();
-            }
-            a[(i, i)] += diag[i] / cap[i];
-        }
+        let a = dense_scaled(&rows, &cap, &diag);
         let mut kd = nalgebra::DMatrix::<f64>::zeros(nn, nn);
         for p in 0..sf.n_points() {
             for ea in sf.range(p) {
@@ -568,6 +540,20 @@ mod tests {
         assert!(power <= exact * (1.0 + 1e-10) && power >= 0.9 * exact, "power {power:e}, exact {exact:e}");
     }
 
+    /// The dense C^{-1/2}(K + D)C^{-1/2} of `rows`, similar to C⁻¹(K + D) and symmetric.
+    fn dense_scaled(rows: &ConductionRows, cap: &[f64], diag: &[f64]) -> nalgebra::DMatrix<f64> {
+        let nn = cap.len();
+        let mut a = nalgebra::DMatrix::<f64>::zeros(nn, nn);
+        for i in 0..nn {
+            for e in rows.offsets[i]..rows.offsets[i + 1] {
+                let j = rows.cols[e] as usize;
+                a[(i, j)] += rows.vals[e] / (cap[i] * cap[j]).sqrt();
+            }
+            a[(i, i)] += diag[i] / cap[i];
+        }
+        a
+    }
+
     /// `time.stable_step = "power"`: after [`crate::scene::POWER_ITERATIONS`] power iterations
     /// the Rayleigh quotient λ is within its margin of the dense λ_max on a structured and on
     /// a TetGen box (with a Robin diagonal), so the step POWER_STEP_MARGIN × 2/λ is below the
@@ -590,15 +576,7 @@ mod tests {
             let cap: Vec<f64> = mass.iter().map(|m| m * 500.0).collect();
             let diag: Vec<f64> = (0..nn).map(|i| if i % 5 == 0 { 2e-7 } else { 0.0 }).collect();
             let rows = ConductionRows::assemble(&sf, &infl, &cloud.point_volume, 20.0, &cloud.node_gid, nn);
-            let mut a = nalgebra::DMatrix::<f64>::zeros(nn, nn);
-            for i in 0..nn {
-                for e in rows.offsets[i]..rows.offsets[i + 1] {
-                    let j = rows.cols[e] as usize;
-                    a[(i, j)] += rows.vals[e] / (cap[i] * cap[j]).sqrt();
-                }
-                a[(i, i)] += diag[i] / cap[i];
-            }
-            let exact = nalgebra::SymmetricEigen::new(a).eigenvalues.max();
+            let exact = nalgebra::SymmetricEigen::new(dense_scaled(&rows, &cap, &diag)).eigenvalues.max();
             let power = rows.power_lambda_max(&cap, &diag, POWER_ITERATIONS);
             let gershgorin = rows.gershgorin_lambda_max(&cap, &diag);
             let (stable, step) = (2.0 / exact, POWER_STEP_MARGIN * 2.0 / power);

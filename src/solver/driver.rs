@@ -239,14 +239,7 @@ pub fn power_step(global: &Problem, k_max: f64, c_min: f64, theta_top: f64) -> f
         &mut scratch,
         &mut mass,
     );
-    let cap: Vec<f64> = mass.iter().map(|&m| if m > 0.0 { m * c_min } else { f64::INFINITY }).collect();
-    let mut diag = vec![0.0; n];
-    for &(i, a) in &global.boundary.robin {
-        diag[i as usize] += a;
-    }
-    for &(i, a) in &global.boundary.radiation {
-        diag[i as usize] += 4.0 * a * theta_top.powi(3);
-    }
+    let (cap, diag) = (lowest_capacity(&mass, c_min), boundary_diagonal(global, n, theta_top));
     let rows = ConductionRows::assemble(
         &global.shape,
         &global.influence,
@@ -261,6 +254,25 @@ pub fn power_step(global: &Problem, k_max: f64, c_min: f64, theta_top: f64) -> f
     } else {
         f64::INFINITY
     }
+}
+
+/// The smallest lumped capacities m_I c_min the nodes can have, +∞ for a node without mass
+/// (the C of the explicit stability bounds).
+fn lowest_capacity(mass: &[f64], c_min: f64) -> Vec<f64> {
+    mass.iter().map(|&m| if m > 0.0 { m * c_min } else { f64::INFINITY }).collect()
+}
+
+/// The diagonal D of the stability bounds over `n` nodes: the Robin α dA_I (6.51) and the
+/// radiation tangent 4 σ ε dA_I θ³ at `theta_top` (the top of the probed range, like k_max).
+fn boundary_diagonal(problem: &Problem, n: usize, theta_top: f64) -> Vec<f64> {
+    let mut diag = vec![0.0; n];
+    for &(i, a) in &problem.boundary.robin {
+        diag[i as usize] += a;
+    }
+    for &(i, a) in &problem.boundary.radiation {
+        diag[i as usize] += 4.0 * a * theta_top.powi(3);
+    }
+    diag
 }
 
 /// A thermal run over a problem: on one rank the whole problem, on a rank of a distributed
@@ -342,17 +354,10 @@ impl<'p> ThermalRun<'p> {
         let probe: Vec<f64> = (0..=100).map(|i| 50.0 * i as f64).collect();
         let k_max = probe.iter().map(|&t| m.conductivity(t)).fold(0.0, f64::max);
         let c_min = probe.iter().map(|&t| m.heat_capacity(t)).fold(f64::INFINITY, f64::min);
-        let cap: Vec<f64> =
-            system.mass.iter().map(|&mi| if mi > 0.0 { mi * c_min } else { f64::INFINITY }).collect();
-        let mut robin_diag = vec![0.0; n];
-        for &(i, a) in &problem.boundary.robin {
-            robin_diag[i as usize] += a;
-        }
-        // Radiation's diagonal 4 σ ε dA_I θ³ at the top of the probed range (5000 K), like k_max.
+        let cap = lowest_capacity(&system.mass, c_min);
+        // Radiation's diagonal at the top of the probed range (5000 K), like k_max.
         let theta_top = probe.last().copied().unwrap_or(0.0);
-        for &(i, a) in &problem.boundary.radiation {
-            robin_diag[i as usize] += 4.0 * a * theta_top.powi(3);
-        }
+        let robin_diag = boundary_diagonal(&problem, n, theta_top);
         // Rows of owned nodes only: a ghost node's row and capacity are partial. Gershgorin on
         // the assembled rows of C⁻¹K (the step bound), and on the sum of |per-point terms|
         // (the bound of sessions before 8, reported beside it).
